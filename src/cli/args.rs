@@ -1,0 +1,109 @@
+//! Argument definitions (clap derive). `--help` on every command documents every flag.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// dahm: motion planner and digital twin for discretely actuated hyper-redundant
+/// (binary) manipulators. Without a command, runs the default demo.
+#[derive(Debug, Parser)]
+#[command(name = "dahm", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Forward kinematics: every module's top frame in the base frame.
+    Fk(FkArgs),
+    /// Generate or check URDF models.
+    #[command(subcommand)]
+    Model(ModelCommand),
+    /// Run the default demo (also what `dahm` alone does).
+    Demo(DemoArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct FkArgs {
+    /// URDF model file (e.g. models/vgt20.urdf).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Configuration code, one digit 1..8 per module, base module first (e.g. 333).
+    #[arg(long)]
+    pub config: String,
+    /// Print JSON: {"model", "config", "frames": [{"module", "position", "rotation"}]}.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Folder for the demo's outputs.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ModelCommand {
+    /// Write a URDF model of a module stack (the committed models are this output).
+    Generate(GenerateArgs),
+    /// Load a model, validate it against the spec's conventions and summarise it.
+    Check {
+        /// URDF model file.
+        file: PathBuf,
+    },
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ModuleKindArg {
+    /// Planar VGT modules (2D case study).
+    Vgt,
+    /// Spatial 3-RPS modules (3D case study, prototype).
+    Rps,
+}
+
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// Module kind.
+    pub kind: ModuleKindArg,
+    /// Number of stacked modules.
+    #[arg(long, default_value_t = 20)]
+    pub modules: usize,
+    /// Robot name (default: vgt<N> or rps<N>).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Retracted actuator length, m (node to node).
+    #[arg(long, default_value_t = 0.05)]
+    pub retracted_m: f64,
+    /// Extended actuator length, m (node to node).
+    #[arg(long, default_value_t = 0.075)]
+    pub extended_m: f64,
+    /// VGT: length of the fixed links AB and CD, m.
+    #[arg(long, default_value_t = 0.05)]
+    pub width_m: f64,
+    /// 3-RPS: circumradius a of the base joint triangle, m.
+    #[arg(long, default_value_t = 0.05)]
+    pub base_radius_m: f64,
+    /// 3-RPS: circumradius b of the moving joint triangle, m.
+    #[arg(long, default_value_t = 0.05)]
+    pub top_radius_m: f64,
+    /// Actuator (capsule) radius, m.
+    #[arg(long, default_value_t = 0.0025)]
+    pub actuator_radius_m: f64,
+    /// Thickness of the top link / plate, m.
+    #[arg(long, default_value_t = 0.005)]
+    pub plate_thickness_m: f64,
+    /// 3-RPS: plate radius beyond the joint circle, m.
+    #[arg(long, default_value_t = 0.0)]
+    pub plate_margin_m: f64,
+    /// 3-RPS: pneumatic cylinder bore, m (declares `<dahm:cylinder>` on every leg).
+    #[arg(long)]
+    pub bore_m: Option<f64>,
+    /// Pneumatic cylinder piston-rod diameter, m (with --bore-m).
+    #[arg(long, default_value_t = 0.008)]
+    pub rod_m: f64,
+    /// Output file (default: stdout).
+    #[arg(long, short)]
+    pub output: Option<PathBuf>,
+}

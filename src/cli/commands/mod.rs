@@ -1,0 +1,58 @@
+//! One function per command; each validates its inputs into library types first.
+
+mod demo;
+mod fk;
+mod model;
+
+use std::path::{Path, PathBuf};
+
+use super::args::{Cli, Command, ModelCommand};
+use super::Failure;
+use crate::model::{Arm, Model};
+
+pub fn dispatch(cli: Cli) -> Result<(), Failure> {
+    match cli.command {
+        None => demo::run(&super::args::DemoArgs {
+            out: PathBuf::from("out/demo"),
+        }),
+        Some(Command::Demo(args)) => demo::run(&args),
+        Some(Command::Fk(args)) => fk::run(&args),
+        Some(Command::Model(ModelCommand::Generate(args))) => model::generate(&args),
+        Some(Command::Model(ModelCommand::Check { file })) => model::check(&file),
+    }
+}
+
+/// Load a model; a bad file is bad input.
+pub(crate) fn load_model(path: &Path) -> Result<Model, Failure> {
+    crate::model::load(path).map_err(Failure::bad)
+}
+
+/// Parse a code for an arm; a bad code is bad input naming the flag.
+pub(crate) fn parse_code(arm: &Arm, flag: &str, text: &str) -> Result<crate::kinematics::Code, Failure> {
+    crate::kinematics::Code::parse_for(text, arm.module_count())
+        .map_err(|e| Failure::bad(format!("{flag}: {e} ({})", arm.name())))
+}
+
+/// Write a file atomically: a temporary sibling, then rename, so an interrupted run
+/// never leaves a half-written output in place of a good one.
+pub(crate) fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), Failure> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Failure::run(format!("{}: cannot create folder: {e}", dir.display())))?;
+    }
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, contents).map_err(|e| Failure::run(format!("{}: cannot write: {e}", tmp.display())))?;
+    std::fs::rename(&tmp, path).map_err(|e| Failure::run(format!("{}: cannot rename into place: {e}", path.display())))
+}
+
+/// A model file shipped with dahm: relative to the working directory when present,
+/// else to the source tree (so the demo also runs from elsewhere).
+pub(crate) fn shipped_model(name: &str) -> PathBuf {
+    let local = Path::new("models").join(name);
+    if local.exists() {
+        local
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(name)
+    }
+}

@@ -1,0 +1,56 @@
+//! The command line: clap arguments become validated settings once, each command runs
+//! library code, and every failure becomes one line on stderr with exit code 2 (bad
+//! input) or 1 (a failure of the run itself).
+
+mod args;
+mod commands;
+
+use std::ffi::OsString;
+use std::process::ExitCode;
+
+use clap::Parser;
+
+pub use args::Cli;
+
+/// A command's failure: bad input (exit 2) or a failed run (exit 1).
+#[derive(Debug)]
+pub enum Failure {
+    BadInput(String),
+    Run(String),
+}
+
+impl Failure {
+    pub fn bad(message: impl std::fmt::Display) -> Self {
+        Failure::BadInput(message.to_string())
+    }
+    pub fn run(message: impl std::fmt::Display) -> Self {
+        Failure::Run(message.to_string())
+    }
+}
+
+/// Parse arguments and run; the only place that decides exit codes.
+pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            // clap prints help/version to stdout (exit 0) and usage errors to stderr (exit 2).
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+        }
+    };
+    match commands::dispatch(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::BadInput(msg)) => {
+            eprintln!("error: {}", one_line(&msg));
+            ExitCode::from(2)
+        }
+        Err(Failure::Run(msg)) => {
+            eprintln!("error: {}", one_line(&msg));
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join("; ")
+}

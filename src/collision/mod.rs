@@ -1,0 +1,15 @@
+//! Collision: the paper's grid checker (section 3.3) in paper and certified modes, and
+//! an exact continuous checker on parry3d that measures when the grid approximation
+//! lies. Validity of a motion lives here; who searches lives in `planner`.
+
+pub mod checker;
+pub mod cross_check;
+pub mod exact;
+pub mod grid;
+pub mod motion;
+pub mod obstacles;
+
+pub use checker::{CheckMode, GridChecker, Verdict};
+pub use exact::{ExactChecker, ExactVerdict};
+pub use grid::{CellSet, Grid, GridError};
+pub use obstacles::{ObstacleBox, ObstacleError, ObstacleField, ObstacleShape};

@@ -1,0 +1,359 @@
+//! Obstacle fields and their obstacle matrix: the paper's cross field (section 4.1),
+//! a list of (possibly rotated) boxes in metres, or none. Every field also gives its
+//! exact shapes (cuboids) for the exact checker, so both checkers see one geometry.
+
+use std::path::Path;
+
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+
+use super::grid::{CellSet, Grid};
+
+/// Cells between cross centres along each axis (paper: 17).
+pub const CROSS_SPACING_CELLS: usize = 17;
+/// Default cross offset `[x, z]` in cells: centre cells sit at `offset + 17 k`. Chosen so
+/// that `88...8` is collision-free in both 20-module case studies (tested).
+pub const DEFAULT_CROSS_OFFSET_CELLS: [usize; 2] = [13, 8];
+
+/// An obstacle box: centre, half extents and roll-pitch-yaw, in the base frame (3D).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleBox {
+    pub centre_m: [f64; 3],
+    pub half_extents_m: [f64; 3],
+    /// Rotation as roll, pitch, yaw (default: none).
+    #[serde(default)]
+    pub rpy_rad: [f64; 3],
+}
+
+impl ObstacleBox {
+    pub fn pose(&self) -> Isometry3<f64> {
+        let [x, y, z] = self.centre_m;
+        let [r, p, yaw] = self.rpy_rad;
+        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, yaw))
+    }
+}
+
+/// The obstacles of a case space.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ObstacleField {
+    /// No obstacles.
+    None,
+    /// 5-cell crosses, centres `spacing_cells` apart from `offset_cells` (x, z); in 3D
+    /// extruded along y through the whole cube.
+    Crosses {
+        #[serde(default = "default_spacing")]
+        spacing_cells: usize,
+        #[serde(default = "default_offset")]
+        offset_cells: [usize; 2],
+    },
+    /// Boxes in metres.
+    Boxes { boxes: Vec<ObstacleBox> },
+}
+
+fn default_spacing() -> usize {
+    CROSS_SPACING_CELLS
+}
+
+fn default_offset() -> [usize; 2] {
+    DEFAULT_CROSS_OFFSET_CELLS
+}
+
+impl ObstacleField {
+    pub fn paper_crosses() -> Self {
+        ObstacleField::Crosses {
+            spacing_cells: CROSS_SPACING_CELLS,
+            offset_cells: DEFAULT_CROSS_OFFSET_CELLS,
+        }
+    }
+}
+
+/// An exact obstacle shape: a cuboid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObstacleShape {
+    pub pose: Isometry3<f64>,
+    pub half_extents_m: Vector3<f64>,
+}
+
+/// Why an obstacle field is unusable with a grid.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ObstacleError {
+    #[error("box {index}: half_extents_m must be positive and finite, found {found:?}")]
+    BadExtents { index: usize, found: [f64; 3] },
+    #[error("box {index}: centre_m and rpy_rad must be finite")]
+    NotFinite { index: usize },
+    #[error("box {index} lies outside the case space [-{half_side_m}, {half_side_m}] m per axis")]
+    Outside { index: usize, half_side_m: f64 },
+    #[error("crosses: spacing_cells must be at least 3 (crosses would overlap), found {0}")]
+    Spacing(usize),
+    #[error("crosses: offset_cells {offset:?} must be below the grid's {cells} cells per axis")]
+    Offset { offset: [usize; 2], cells: usize },
+    #[error("{path}: {message}")]
+    File { path: String, message: String },
+}
+
+/// The cross centres `[x cell, z cell]` inside the grid.
+fn cross_centres(grid: &Grid, spacing: usize, offset: [usize; 2]) -> Vec<[usize; 2]> {
+    let n = grid.cells_per_axis;
+    let mut out = Vec::new();
+    let first = |o: usize| o % spacing;
+    let mut z = first(offset[1]);
+    while z < n {
+        let mut x = first(offset[0]);
+        while x < n {
+            out.push([x, z]);
+            x += spacing;
+        }
+        z += spacing;
+    }
+    out
+}
+
+/// Check a field against a grid.
+pub fn validate(field: &ObstacleField, grid: &Grid) -> Result<(), ObstacleError> {
+    match field {
+        ObstacleField::None => Ok(()),
+        ObstacleField::Crosses { spacing_cells, offset_cells } => {
+            if *spacing_cells < 3 {
+                return Err(ObstacleError::Spacing(*spacing_cells));
+            }
+            if offset_cells.iter().any(|o| *o >= grid.cells_per_axis) {
+                return Err(ObstacleError::Offset {
+                    offset: *offset_cells,
+                    cells: grid.cells_per_axis,
+                });
+            }
+            Ok(())
+        }
+        ObstacleField::Boxes { boxes } => {
+            for (index, b) in boxes.iter().enumerate() {
+                if b.half_extents_m.iter().any(|h| !(h.is_finite() && *h > 0.0)) {
+                    return Err(ObstacleError::BadExtents {
+                        index,
+                        found: b.half_extents_m,
+                    });
+                }
+                if b.centre_m.iter().chain(&b.rpy_rad).any(|v| !v.is_finite()) {
+                    return Err(ObstacleError::NotFinite { index });
+                }
+                let (lo, hi) = box_aabb(&b.pose(), &Vector3::from(b.half_extents_m));
+                let l = grid.half_side_m;
+                let axes = if grid.dim == 2 { vec![0, 2] } else { vec![0, 1, 2] };
+                let outside = axes.iter().any(|&ax| hi[ax] <= -l || lo[ax] >= l) || (grid.dim == 2 && (hi[1] < 0.0 || lo[1] > 0.0));
+                if outside {
+                    return Err(ObstacleError::Outside { index, half_side_m: l });
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+fn box_aabb(pose: &Isometry3<f64>, half: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let r = pose.rotation.to_rotation_matrix();
+    let abs: Matrix3<f64> = r.matrix().abs();
+    let ext = abs * half;
+    let c = pose.translation.vector;
+    (c - ext, c + ext)
+}
+
+/// Interior overlap of an oriented box and an axis-aligned box (separating axis test;
+/// touching faces do not count).
+fn obb_overlaps_aabb(pose: &Isometry3<f64>, half: &Vector3<f64>, aabb_c: &Vector3<f64>, aabb_h: &Vector3<f64>) -> bool {
+    let r = *pose.rotation.to_rotation_matrix().matrix();
+    let t = pose.translation.vector - aabb_c;
+    let eps = 1e-12;
+    let a_axes = [Vector3::x(), Vector3::y(), Vector3::z()];
+    let b_axes = [r.column(0).into_owned(), r.column(1).into_owned(), r.column(2).into_owned()];
+    let mut axes: Vec<Vector3<f64>> = a_axes.to_vec();
+    axes.extend_from_slice(&b_axes);
+    for a in &a_axes {
+        for b in &b_axes {
+            let c = a.cross(b);
+            if c.norm() > 1e-9 {
+                axes.push(c.normalize());
+            }
+        }
+    }
+    for l in &axes {
+        let ra = aabb_h.x * l.x.abs() + aabb_h.y * l.y.abs() + aabb_h.z * l.z.abs();
+        let rb: f64 = (0..3).map(|i| half[i] * b_axes[i].dot(l).abs()).sum();
+        if t.dot(l).abs() >= ra + rb - eps {
+            return false;
+        }
+    }
+    true
+}
+
+/// The obstacle matrix: cells any part of which is inside an obstacle.
+pub fn rasterise(field: &ObstacleField, grid: &Grid) -> Result<CellSet, ObstacleError> {
+    validate(field, grid)?;
+    let mut cells = grid.empty_set();
+    let n = grid.cells_per_axis;
+    match field {
+        ObstacleField::None => {}
+        ObstacleField::Crosses { spacing_cells, offset_cells } => {
+            for [cx, cz] in cross_centres(grid, *spacing_cells, *offset_cells) {
+                let arms: [(isize, isize); 5] = [(0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)];
+                for (dx, dz) in arms {
+                    let (x, z) = (cx as isize + dx, cz as isize + dz);
+                    if x < 0 || z < 0 || x >= n as isize || z >= n as isize {
+                        continue;
+                    }
+                    let (x, z) = (x as usize, z as usize);
+                    if grid.dim == 2 {
+                        cells.insert(grid.index([x, z, 0]));
+                    } else {
+                        for y in 0..n {
+                            cells.insert(grid.index([x, y, z]));
+                        }
+                    }
+                }
+            }
+        }
+        ObstacleField::Boxes { boxes } => {
+            let h = grid.cell_m;
+            for b in boxes {
+                let pose = b.pose();
+                let half = Vector3::from(b.half_extents_m);
+                let (lo, hi) = box_aabb(&pose, &half);
+                let axes = if grid.dim == 2 { [0, 2, 1] } else { [0, 1, 2] };
+                let mut ranges = [(0usize, 0usize); 3];
+                for (slot, &ax) in axes.iter().enumerate().take(grid.dim) {
+                    let Some(r) = grid.cell_range(lo[ax], hi[ax]) else {
+                        continue;
+                    };
+                    ranges[slot] = r;
+                }
+                let cell_half = if grid.dim == 2 {
+                    Vector3::new(0.5 * h, 0.0, 0.5 * h)
+                } else {
+                    Vector3::repeat(0.5 * h)
+                };
+                for k in ranges[2].0..=ranges[2].1 {
+                    for j in ranges[1].0..=ranges[1].1 {
+                        for i in ranges[0].0..=ranges[0].1 {
+                            let idx = grid.index([i, j, k]);
+                            let c = grid.cell_centre_m(idx);
+                            let c_half = if grid.dim == 2 { cell_half + Vector3::new(0.0, 1e-9, 0.0) } else { cell_half };
+                            if obb_overlaps_aabb(&pose, &half, &c, &c_half) {
+                                cells.insert(idx);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(cells)
+}
+
+/// The field's exact shapes (cuboids). Crosses become two bars each (3 x 1 and 1 x 3
+/// cells), extruded along y through the case space in 3D and over `+-L_max` around the
+/// plane in 2D.
+pub fn shapes(field: &ObstacleField, grid: &Grid) -> Vec<ObstacleShape> {
+    let h = grid.cell_m;
+    let n = grid.cells_per_axis;
+    match field {
+        ObstacleField::None => Vec::new(),
+        ObstacleField::Boxes { boxes } => boxes
+            .iter()
+            .map(|b| ObstacleShape {
+                pose: b.pose(),
+                half_extents_m: Vector3::from(b.half_extents_m),
+            })
+            .collect(),
+        ObstacleField::Crosses { spacing_cells, offset_cells } => {
+            let mut out = Vec::new();
+            let clip = |lo: isize, hi: isize| -> Option<(f64, f64)> {
+                let lo = lo.max(0);
+                let hi = hi.min(n as isize - 1);
+                (lo <= hi).then(|| (grid.cell_lo_m(lo as usize), grid.cell_lo_m(hi as usize) + h))
+            };
+            for [cx, cz] in cross_centres(grid, *spacing_cells, *offset_cells) {
+                let (cx, cz) = (cx as isize, cz as isize);
+                for (xr, zr) in [((cx - 1, cx + 1), (cz, cz)), ((cx, cx), (cz - 1, cz + 1))] {
+                    let (Some((x0, x1)), Some((z0, z1))) = (clip(xr.0, xr.1), clip(zr.0, zr.1)) else {
+                        continue;
+                    };
+                    out.push(ObstacleShape {
+                        pose: Isometry3::translation(0.5 * (x0 + x1), 0.0, 0.5 * (z0 + z1)),
+                        half_extents_m: Vector3::new(0.5 * (x1 - x0), grid.half_side_m, 0.5 * (z1 - z0)),
+                    });
+                }
+            }
+            out
+        }
+    }
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BoxFile {
+    #[serde(rename = "box", default)]
+    boxes: Vec<ObstacleBox>,
+}
+
+/// Read a box list: TOML with `[[box]]` tables (`centre_m`, `half_extents_m`, optional
+/// `rpy_rad`).
+pub fn read_box_file(path: &Path) -> Result<ObstacleField, ObstacleError> {
+    let err = |message: String| ObstacleError::File {
+        path: path.display().to_string(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let file: BoxFile = toml::from_str(&text).map_err(|e| err(format!("not a box list: {}", e.message())))?;
+    if file.boxes.is_empty() {
+        return Err(err("not a box list: expected at least one [[box]] table with centre_m and half_extents_m".into()));
+    }
+    Ok(ObstacleField::Boxes { boxes: file.boxes })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crosses_have_five_cells_each_and_spacing_17() {
+        let g = Grid::new(2, 80, 1.5).unwrap();
+        let cells = rasterise(&ObstacleField::paper_crosses(), &g).unwrap();
+        let centres = cross_centres(&g, 17, DEFAULT_CROSS_OFFSET_CELLS);
+        // Crosses cut by the border lose arms; interior crosses have exactly five cells.
+        let interior = centres.iter().filter(|[x, z]| (1..79).contains(x) && (1..79).contains(z)).count();
+        assert_eq!(centres.len(), 25);
+        assert!(cells.count() >= 5 * interior && cells.count() <= 5 * centres.len());
+        let [x, z] = centres[6];
+        assert!(cells.contains(g.index([x, z, 0])) && cells.contains(g.index([x + 1, z, 0])));
+        assert!(!cells.contains(g.index([x + 1, z + 1, 0])));
+        let g3 = Grid::new(3, 80, 1.5).unwrap();
+        let cells3 = rasterise(&ObstacleField::paper_crosses(), &g3).unwrap();
+        assert_eq!(cells3.count(), 80 * cells.count());
+    }
+
+    #[test]
+    fn box_rasterisation_counts_partial_cells() {
+        let g = Grid::new(3, 10, 1.0).unwrap(); // 0.2 m cells, cell 5 = [0, 0.2)
+        let b = ObstacleBox {
+            centre_m: [0.1, 0.1, 0.1],
+            half_extents_m: [0.15, 0.05, 0.05],
+            rpy_rad: [0.0; 3],
+        };
+        let cells = rasterise(&ObstacleField::Boxes { boxes: vec![b] }, &g).unwrap();
+        // x in [-0.05, 0.25] touches cells 4, 5, 6; y, z in [0.05, 0.15] only cell 5.
+        assert_eq!(cells.count(), 3);
+        let rotated = ObstacleBox {
+            rpy_rad: [0.0, 0.0, std::f64::consts::FRAC_PI_4],
+            ..b
+        };
+        let cells_r = rasterise(&ObstacleField::Boxes { boxes: vec![rotated] }, &g).unwrap();
+        assert!(cells_r.count() >= 3);
+        let outside = ObstacleBox {
+            centre_m: [5.0, 0.0, 0.0],
+            ..b
+        };
+        assert!(matches!(
+            rasterise(&ObstacleField::Boxes { boxes: vec![outside] }, &g),
+            Err(ObstacleError::Outside { index: 0, .. })
+        ));
+    }
+}
