@@ -6,7 +6,7 @@
 //! speed bound and inflates the square by the distance a body point can travel within
 //! half a segment, so the swept cells provably cover the real swept body.
 
-use super::grid::{sweep_square_cells, CellSet, Grid};
+use super::grid::{CellSet, Grid, sweep_square_cells};
 use super::motion::MotionTable;
 use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose};
 
@@ -15,7 +15,9 @@ use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose};
 pub const CERTIFIED_TABLE_STEPS: usize = 64;
 
 /// How a checker approximates the swept body.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum CheckMode {
     /// The paper's approximation: `steps` straight segments (default 2), no inflation.
@@ -29,7 +31,9 @@ pub enum CheckMode {
 pub enum Verdict {
     Free,
     /// Module index (0-based, from the base) whose swept cells first meet an obstacle.
-    Collision { first_module: usize },
+    Collision {
+        first_module: usize,
+    },
 }
 
 impl Verdict {
@@ -134,8 +138,12 @@ impl<P: Pose> GridChecker<P> {
             let moving = a != b;
             for i in 0..samples {
                 // Unchanged modules have one sample; reuse it.
-                let s = self.table.sample(k, a, b, if moving { i * stride } else { 0 });
-                centres[i] = self.grid.axes(&prefix[i].transform_point3(&s.ball.centre_m));
+                let s = self
+                    .table
+                    .sample(k, a, b, if moving { i * stride } else { 0 });
+                centres[i] = self
+                    .grid
+                    .axes(&prefix[i].transform_point3(&s.ball.centre_m));
                 radii[i] = s.ball.radius_m;
                 prefix[i] = prefix[i].compose(&s.top_from_base);
             }
@@ -145,16 +153,30 @@ impl<P: Pose> GridChecker<P> {
                 let r = radii[i].max(radii[i + 1]) + grow;
                 match swept.as_deref_mut() {
                     None => {
-                        if sweep_square_cells(&self.grid, centres[i], centres[i + 1], r, |c| obstacles.contains(c), |_| true) {
+                        if sweep_square_cells(
+                            &self.grid,
+                            centres[i],
+                            centres[i + 1],
+                            r,
+                            |c| obstacles.contains(c),
+                            |_| true,
+                        ) {
                             return Verdict::Collision { first_module: k };
                         }
                     }
                     Some(cells) => {
-                        sweep_square_cells(&self.grid, centres[i], centres[i + 1], r, |_| true, |c| {
-                            hit |= obstacles.contains(c);
-                            cells.insert(c);
-                            false
-                        });
+                        sweep_square_cells(
+                            &self.grid,
+                            centres[i],
+                            centres[i + 1],
+                            r,
+                            |_| true,
+                            |c| {
+                                hit |= obstacles.contains(c);
+                                cells.insert(c);
+                                false
+                            },
+                        );
                     }
                 }
             }
@@ -162,7 +184,9 @@ impl<P: Pose> GridChecker<P> {
                 first = Some(k);
             }
         }
-        first.map_or(Verdict::Free, |first_module| Verdict::Collision { first_module })
+        first.map_or(Verdict::Free, |first_module| Verdict::Collision {
+            first_module,
+        })
     }
 
     /// Cells occupied by the modules' circum squares/cubes in one configuration.
@@ -172,10 +196,17 @@ impl<P: Pose> GridChecker<P> {
         for k in 0..code.len() {
             let s = self.table.sample(k, code.state(k), code.state(k), 0);
             let c = self.grid.axes(&base.transform_point3(&s.ball.centre_m));
-            sweep_square_cells(&self.grid, c, c, s.ball.radius_m, |_| true, |idx| {
-                cells.insert(idx);
-                false
-            });
+            sweep_square_cells(
+                &self.grid,
+                c,
+                c,
+                s.ball.radius_m,
+                |_| true,
+                |idx| {
+                    cells.insert(idx);
+                    false
+                },
+            );
             base = base.compose(&s.top_from_base);
         }
         cells

@@ -28,7 +28,8 @@ fn pose_f32(iso: &Isometry3<f64>) -> Pose {
     let q = iso.rotation.quaternion();
     Pose::from_parts(
         Vector::new(t.x as f32, t.y as f32, t.z as f32),
-        parry3d::math::Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+        parry3d::math::Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32)
+            .normalize(),
     )
 }
 
@@ -77,7 +78,12 @@ pub struct ExactChecker<M: Module> {
 
 impl<M: Module> std::fmt::Debug for ExactChecker<M> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "ExactChecker({} modules, {} obstacles)", self.chain.module_count(), self.obstacles.len())
+        write!(
+            f,
+            "ExactChecker({} modules, {} obstacles)",
+            self.chain.module_count(),
+            self.obstacles.len()
+        )
     }
 }
 
@@ -92,11 +98,20 @@ impl<M: Module + PartialEq> ExactChecker<M> {
             let body = m.body(lengths)?;
             let mut shapes = Vec::new();
             for p in &body.plates {
-                let local: Vec<Vector3<f64>> = p.vertices.iter().map(|v| base_to_top.transform_point(&(*v).into()).coords).collect();
+                let local: Vec<Vector3<f64>> = p
+                    .vertices
+                    .iter()
+                    .map(|v| base_to_top.transform_point(&(*v).into()).coords)
+                    .collect();
                 let half_t = 0.5 * p.thickness_m;
                 if local.len() >= 3 {
-                    let n = (local[1] - local[0]).cross(&(local[2] - local[0])).normalize();
-                    let pts: Vec<Vector> = local.iter().flat_map(|v| [v32(&(v + n * half_t)), v32(&(v - n * half_t))]).collect();
+                    let n = (local[1] - local[0])
+                        .cross(&(local[2] - local[0]))
+                        .normalize();
+                    let pts: Vec<Vector> = local
+                        .iter()
+                        .flat_map(|v| [v32(&(v + n * half_t)), v32(&(v - n * half_t))])
+                        .collect();
                     if let Some(hull) = ConvexPolyhedron::from_convex_hull(&pts) {
                         shapes.push(PlateShape::Prism(hull));
                     }
@@ -106,8 +121,14 @@ impl<M: Module + PartialEq> ExactChecker<M> {
                     let len = (b - a).norm();
                     let dir = (b - a) / len;
                     let angle = (-dir.z).atan2(dir.x); // rotation about y taking x to dir
-                    let pose = Pose::from_parts(v32(&mid), parry3d::math::Rotation::from_rotation_y(angle as f32));
-                    shapes.push(PlateShape::Bar(Cuboid::new(Vector::new(0.5 * len as f32, half_t as f32, half_t as f32)), pose));
+                    let pose = Pose::from_parts(
+                        v32(&mid),
+                        parry3d::math::Rotation::from_rotation_y(angle as f32),
+                    );
+                    shapes.push(PlateShape::Bar(
+                        Cuboid::new(Vector::new(0.5 * len as f32, half_t as f32, half_t as f32)),
+                        pose,
+                    ));
                 }
             }
             plates.push(shapes);
@@ -138,7 +159,13 @@ impl<M: Module + PartialEq> ExactChecker<M> {
     /// Signed distance (negative: penetration depth) of each module's body to the
     /// nearest obstacle at normalised time `t` of `from -> to`, capped at the lookahead.
     /// Returns `(per-module distance, queries)`.
-    pub fn distances_at(&self, from: &Code, to: &Code, t: f64, signed: bool) -> Result<(Vec<f64>, usize), KinematicsError> {
+    pub fn distances_at(
+        &self,
+        from: &Code,
+        to: &Code,
+        t: f64,
+        signed: bool,
+    ) -> Result<(Vec<f64>, usize), KinematicsError> {
         let lengths = self.chain.lengths_between(from, to, t);
         let mut base = M::Pose::identity();
         let mut out = Vec::with_capacity(lengths.len());
@@ -152,7 +179,12 @@ impl<M: Module + PartialEq> ExactChecker<M> {
             for c in &body.capsules {
                 let (a, b) = (world(&c.a), world(&c.b));
                 let r = Vector3::repeat(c.radius_m);
-                parts.push((Pose::IDENTITY, Box::new(Capsule::new(v32(&a), v32(&b), c.radius_m as f32)), a.inf(&b) - r, a.sup(&b) + r));
+                parts.push((
+                    Pose::IDENTITY,
+                    Box::new(Capsule::new(v32(&a), v32(&b), c.radius_m as f32)),
+                    a.inf(&b) - r,
+                    a.sup(&b) + r,
+                ));
             }
             let top_pose = pose_f32(&top.to_iso3());
             for p in &self.plates[k] {
@@ -174,12 +206,19 @@ impl<M: Module + PartialEq> ExactChecker<M> {
                     }
                     queries += 1;
                     let d = if signed {
-                        match parry3d::query::contact(pose, shape.as_ref(), &o.pose, &o.shape, d_min as f32) {
+                        match parry3d::query::contact(
+                            pose,
+                            shape.as_ref(),
+                            &o.pose,
+                            &o.shape,
+                            d_min as f32,
+                        ) {
                             Ok(Some(c)) => c.dist as f64,
                             _ => d_min,
                         }
                     } else {
-                        parry3d::query::distance(pose, shape.as_ref(), &o.pose, &o.shape).map_or(0.0, |s| s.distance as f64)
+                        parry3d::query::distance(pose, shape.as_ref(), &o.pose, &o.shape)
+                            .map_or(0.0, |s| s.distance as f64)
                     };
                     d_min = d_min.min(d);
                 }
@@ -211,7 +250,13 @@ impl<M: Module + PartialEq> ExactChecker<M> {
             let step = d
                 .iter()
                 .zip(&v)
-                .map(|(dk, vk)| if *vk > 0.0 { (dk - 0.5 * self.tolerance_m) / vk } else { f64::INFINITY })
+                .map(|(dk, vk)| {
+                    if *vk > 0.0 {
+                        (dk - 0.5 * self.tolerance_m) / vk
+                    } else {
+                        f64::INFINITY
+                    }
+                })
                 .fold(f64::INFINITY, f64::min);
             t = (t + step).min(1.0);
         }
@@ -223,7 +268,12 @@ impl<M: Module + PartialEq> ExactChecker<M> {
     }
 
     /// Deepest penetration (metres, >= 0) over `samples + 1` evenly spaced times.
-    pub fn max_penetration_m(&self, from: &Code, to: &Code, samples: usize) -> Result<f64, KinematicsError> {
+    pub fn max_penetration_m(
+        &self,
+        from: &Code,
+        to: &Code,
+        samples: usize,
+    ) -> Result<f64, KinematicsError> {
         let mut worst = 0.0_f64;
         for i in 0..=samples.max(1) {
             let t = i as f64 / samples.max(1) as f64;

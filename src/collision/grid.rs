@@ -55,7 +55,11 @@ impl Grid {
     /// Grid coordinates `[x, (y,) z]` of a 3D-embedded point.
     #[inline]
     pub fn axes(&self, p: &Vector3<f64>) -> [f64; 3] {
-        if self.dim == 2 { [p.x, p.z, 0.0] } else { [p.x, p.y, p.z] }
+        if self.dim == 2 {
+            [p.x, p.z, 0.0]
+        } else {
+            [p.x, p.y, p.z]
+        }
     }
 
     /// Lower corner of cell index `i` along any axis.
@@ -161,11 +165,17 @@ impl CellSet {
     }
 
     pub fn union_with(&mut self, other: &CellSet) {
-        self.words.iter_mut().zip(&other.words).for_each(|(a, b)| *a |= b);
+        self.words
+            .iter_mut()
+            .zip(&other.words)
+            .for_each(|(a, b)| *a |= b);
     }
 
     pub fn intersect_with(&mut self, other: &CellSet) {
-        self.words.iter_mut().zip(&other.words).for_each(|(a, b)| *a &= b);
+        self.words
+            .iter_mut()
+            .zip(&other.words)
+            .for_each(|(a, b)| *a &= b);
     }
 
     pub fn intersects(&self, other: &CellSet) -> bool {
@@ -173,7 +183,10 @@ impl CellSet {
     }
 
     pub fn is_subset_of(&self, other: &CellSet) -> bool {
-        self.words.iter().zip(&other.words).all(|(a, b)| a & !b == 0)
+        self.words
+            .iter()
+            .zip(&other.words)
+            .all(|(a, b)| a & !b == 0)
     }
 
     pub fn iter(&self) -> impl Iterator<Item = usize> + '_ {
@@ -304,25 +317,46 @@ mod tests {
         let g = Grid::new(2, 10, 1.0).unwrap(); // cells of 0.2 m
         let mut hit = Vec::new();
         // A point square (r = 0.05) at (0.1, 0.1) sweeping to (0.5, 0.1): cells x 5..7, z 5.
-        sweep_square_cells(&g, [0.1, 0.1, 0.0], [0.5, 0.1, 0.0], 0.05, |_| true, |i| {
-            hit.push(g.unindex(i));
-            false
-        });
+        sweep_square_cells(
+            &g,
+            [0.1, 0.1, 0.0],
+            [0.5, 0.1, 0.0],
+            0.05,
+            |_| true,
+            |i| {
+                hit.push(g.unindex(i));
+                false
+            },
+        );
         assert_eq!(hit, vec![[5, 5, 0], [6, 5, 0], [7, 5, 0]]);
         // A diagonal sweep marks the cells its band crosses, not the bounding box:
         // (0.02, 0.02) -> (0.38, 0.18) with r = 0.01 stays below z = 0.19.
         let mut diag = Vec::new();
-        sweep_square_cells(&g, [0.02, 0.02, 0.0], [0.38, 0.18, 0.0], 0.01, |_| true, |i| {
-            diag.push(g.unindex(i));
-            false
-        });
+        sweep_square_cells(
+            &g,
+            [0.02, 0.02, 0.0],
+            [0.38, 0.18, 0.0],
+            0.01,
+            |_| true,
+            |i| {
+                diag.push(g.unindex(i));
+                false
+            },
+        );
         assert_eq!(diag, vec![[5, 5, 0], [6, 5, 0]]);
         let mut steep = Vec::new();
         // (0.02, 0.02) -> (0.38, 0.38): the band at the corner (0.2, 0.2) touches all four.
-        sweep_square_cells(&g, [0.02, 0.02, 0.0], [0.38, 0.30, 0.0], 0.001, |_| true, |i| {
-            steep.push(g.unindex(i));
-            false
-        });
+        sweep_square_cells(
+            &g,
+            [0.02, 0.02, 0.0],
+            [0.38, 0.30, 0.0],
+            0.001,
+            |_| true,
+            |i| {
+                steep.push(g.unindex(i));
+                false
+            },
+        );
         // Line z = 0.02 + (x - 0.02) * 0.777..: at x = 0.2, z = 0.16 (< 0.2), so it enters
         // cell [6, 5] before [6, 6] and never touches [5, 6].
         assert_eq!(steep, vec![[5, 5, 0], [6, 5, 0], [6, 6, 0]]);

@@ -5,7 +5,9 @@
 
 use nalgebra::Vector3;
 
-use crate::kinematics::{enclosing_ball, Chain, EnclosingBall, KinematicsError, Module, Pose, STATES_PER_MODULE};
+use crate::kinematics::{
+    Chain, EnclosingBall, KinematicsError, Module, Pose, STATES_PER_MODULE, enclosing_ball,
+};
 
 /// Sub-samples per state change used to measure the speed bounds.
 pub const SPEED_SAMPLES: usize = 256;
@@ -58,7 +60,10 @@ fn lerp3(a: [f64; 3], b: [f64; 3], t: f64) -> [f64; 3] {
 
 impl<P: Pose> MotionTable<P> {
     /// Build the tables; `steps` straight segments per change (paper: 2).
-    pub fn new<M: Module<Pose = P> + PartialEq>(chain: &Chain<M>, steps: usize) -> Result<Self, KinematicsError> {
+    pub fn new<M: Module<Pose = P> + PartialEq>(
+        chain: &Chain<M>,
+        steps: usize,
+    ) -> Result<Self, KinematicsError> {
         let steps = steps.max(1);
         let mut distinct: Vec<&M> = Vec::new();
         let mut kind_of = Vec::with_capacity(chain.module_count());
@@ -76,10 +81,17 @@ impl<P: Pose> MotionTable<P> {
             .iter()
             .map(|m| Self::module_motion(*m, steps))
             .collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { steps, kinds, kind_of })
+        Ok(Self {
+            steps,
+            kinds,
+            kind_of,
+        })
     }
 
-    fn module_motion<M: Module<Pose = P>>(m: &M, steps: usize) -> Result<ModuleMotion<P>, KinematicsError> {
+    fn module_motion<M: Module<Pose = P>>(
+        m: &M,
+        steps: usize,
+    ) -> Result<ModuleMotion<P>, KinematicsError> {
         let n = STATES_PER_MODULE;
         let mut samples = Vec::with_capacity(n * n);
         let mut speed = Vec::with_capacity(n * n);
@@ -111,7 +123,8 @@ impl<P: Pose> MotionTable<P> {
                         .fold(reach_m.max(top.origin_m().norm()), f64::max);
                     if let Some((p_top, p_balls)) = &prev {
                         let dt = 1.0 / count as f64;
-                        bound.top_origin_m = bound.top_origin_m.max(top.position_distance_m(p_top) / dt);
+                        bound.top_origin_m =
+                            bound.top_origin_m.max(top.position_distance_m(p_top) / dt);
                         bound.top_angle_rad = bound.top_angle_rad.max(top.angle_to_rad(p_top) / dt);
                         let body = balls
                             .iter()

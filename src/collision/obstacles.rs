@@ -11,8 +11,10 @@ use super::grid::{CellSet, Grid};
 /// Cells between cross centres along each axis (paper: 17).
 pub const CROSS_SPACING_CELLS: usize = 17;
 /// Default cross offset `[x, z]` in cells: centre cells sit at `offset + 17 k`. Chosen so
-/// that `88...8` is collision-free in both 20-module case studies (tested).
-pub const DEFAULT_CROSS_OFFSET_CELLS: [usize; 2] = [13, 8];
+/// that `88...8` is collision-free in both 20-module case studies (tested): a scan of all
+/// 17 x 17 offsets finds only x in 9..=11 (the 3D arm stands in cells 38..41) with a few
+/// z offsets; [10, 12] keeps the widest column gap around the upright arm.
+pub const DEFAULT_CROSS_OFFSET_CELLS: [usize; 2] = [10, 12];
 
 /// An obstacle box: centre, half extents and roll-pitch-yaw, in the base frame (3D).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -29,7 +31,10 @@ impl ObstacleBox {
     pub fn pose(&self) -> Isometry3<f64> {
         let [x, y, z] = self.centre_m;
         let [r, p, yaw] = self.rpy_rad;
-        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, yaw))
+        Isometry3::from_parts(
+            Translation3::new(x, y, z),
+            UnitQuaternion::from_euler_angles(r, p, yaw),
+        )
     }
 }
 
@@ -113,7 +118,10 @@ fn cross_centres(grid: &Grid, spacing: usize, offset: [usize; 2]) -> Vec<[usize;
 pub fn validate(field: &ObstacleField, grid: &Grid) -> Result<(), ObstacleError> {
     match field {
         ObstacleField::None => Ok(()),
-        ObstacleField::Crosses { spacing_cells, offset_cells } => {
+        ObstacleField::Crosses {
+            spacing_cells,
+            offset_cells,
+        } => {
             if *spacing_cells < 3 {
                 return Err(ObstacleError::Spacing(*spacing_cells));
             }
@@ -127,7 +135,10 @@ pub fn validate(field: &ObstacleField, grid: &Grid) -> Result<(), ObstacleError>
         }
         ObstacleField::Boxes { boxes } => {
             for (index, b) in boxes.iter().enumerate() {
-                if b.half_extents_m.iter().any(|h| !(h.is_finite() && *h > 0.0)) {
+                if b.half_extents_m
+                    .iter()
+                    .any(|h| !(h.is_finite() && *h > 0.0))
+                {
                     return Err(ObstacleError::BadExtents {
                         index,
                         found: b.half_extents_m,
@@ -138,10 +149,18 @@ pub fn validate(field: &ObstacleField, grid: &Grid) -> Result<(), ObstacleError>
                 }
                 let (lo, hi) = box_aabb(&b.pose(), &Vector3::from(b.half_extents_m));
                 let l = grid.half_side_m;
-                let axes = if grid.dim == 2 { vec![0, 2] } else { vec![0, 1, 2] };
-                let outside = axes.iter().any(|&ax| hi[ax] <= -l || lo[ax] >= l) || (grid.dim == 2 && (hi[1] < 0.0 || lo[1] > 0.0));
+                let axes = if grid.dim == 2 {
+                    vec![0, 2]
+                } else {
+                    vec![0, 1, 2]
+                };
+                let outside = axes.iter().any(|&ax| hi[ax] <= -l || lo[ax] >= l)
+                    || (grid.dim == 2 && (hi[1] < 0.0 || lo[1] > 0.0));
                 if outside {
-                    return Err(ObstacleError::Outside { index, half_side_m: l });
+                    return Err(ObstacleError::Outside {
+                        index,
+                        half_side_m: l,
+                    });
                 }
             }
             Ok(())
@@ -159,12 +178,21 @@ fn box_aabb(pose: &Isometry3<f64>, half: &Vector3<f64>) -> (Vector3<f64>, Vector
 
 /// Interior overlap of an oriented box and an axis-aligned box (separating axis test;
 /// touching faces do not count).
-fn obb_overlaps_aabb(pose: &Isometry3<f64>, half: &Vector3<f64>, aabb_c: &Vector3<f64>, aabb_h: &Vector3<f64>) -> bool {
+fn obb_overlaps_aabb(
+    pose: &Isometry3<f64>,
+    half: &Vector3<f64>,
+    aabb_c: &Vector3<f64>,
+    aabb_h: &Vector3<f64>,
+) -> bool {
     let r = *pose.rotation.to_rotation_matrix().matrix();
     let t = pose.translation.vector - aabb_c;
     let eps = 1e-12;
     let a_axes = [Vector3::x(), Vector3::y(), Vector3::z()];
-    let b_axes = [r.column(0).into_owned(), r.column(1).into_owned(), r.column(2).into_owned()];
+    let b_axes = [
+        r.column(0).into_owned(),
+        r.column(1).into_owned(),
+        r.column(2).into_owned(),
+    ];
     let mut axes: Vec<Vector3<f64>> = a_axes.to_vec();
     axes.extend_from_slice(&b_axes);
     for a in &a_axes {
@@ -192,7 +220,10 @@ pub fn rasterise(field: &ObstacleField, grid: &Grid) -> Result<CellSet, Obstacle
     let n = grid.cells_per_axis;
     match field {
         ObstacleField::None => {}
-        ObstacleField::Crosses { spacing_cells, offset_cells } => {
+        ObstacleField::Crosses {
+            spacing_cells,
+            offset_cells,
+        } => {
             for [cx, cz] in cross_centres(grid, *spacing_cells, *offset_cells) {
                 let arms: [(isize, isize); 5] = [(0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)];
                 for (dx, dz) in arms {
@@ -235,7 +266,11 @@ pub fn rasterise(field: &ObstacleField, grid: &Grid) -> Result<CellSet, Obstacle
                         for i in ranges[0].0..=ranges[0].1 {
                             let idx = grid.index([i, j, k]);
                             let c = grid.cell_centre_m(idx);
-                            let c_half = if grid.dim == 2 { cell_half + Vector3::new(0.0, 1e-9, 0.0) } else { cell_half };
+                            let c_half = if grid.dim == 2 {
+                                cell_half + Vector3::new(0.0, 1e-9, 0.0)
+                            } else {
+                                cell_half
+                            };
                             if obb_overlaps_aabb(&pose, &half, &c, &c_half) {
                                 cells.insert(idx);
                             }
@@ -263,7 +298,10 @@ pub fn shapes(field: &ObstacleField, grid: &Grid) -> Vec<ObstacleShape> {
                 half_extents_m: Vector3::from(b.half_extents_m),
             })
             .collect(),
-        ObstacleField::Crosses { spacing_cells, offset_cells } => {
+        ObstacleField::Crosses {
+            spacing_cells,
+            offset_cells,
+        } => {
             let mut out = Vec::new();
             let clip = |lo: isize, hi: isize| -> Option<(f64, f64)> {
                 let lo = lo.max(0);
@@ -273,12 +311,17 @@ pub fn shapes(field: &ObstacleField, grid: &Grid) -> Vec<ObstacleShape> {
             for [cx, cz] in cross_centres(grid, *spacing_cells, *offset_cells) {
                 let (cx, cz) = (cx as isize, cz as isize);
                 for (xr, zr) in [((cx - 1, cx + 1), (cz, cz)), ((cx, cx), (cz - 1, cz + 1))] {
-                    let (Some((x0, x1)), Some((z0, z1))) = (clip(xr.0, xr.1), clip(zr.0, zr.1)) else {
+                    let (Some((x0, x1)), Some((z0, z1))) = (clip(xr.0, xr.1), clip(zr.0, zr.1))
+                    else {
                         continue;
                     };
                     out.push(ObstacleShape {
                         pose: Isometry3::translation(0.5 * (x0 + x1), 0.0, 0.5 * (z0 + z1)),
-                        half_extents_m: Vector3::new(0.5 * (x1 - x0), grid.half_side_m, 0.5 * (z1 - z0)),
+                        half_extents_m: Vector3::new(
+                            0.5 * (x1 - x0),
+                            grid.half_side_m,
+                            0.5 * (z1 - z0),
+                        ),
                     });
                 }
             }
@@ -302,9 +345,13 @@ pub fn read_box_file(path: &Path) -> Result<ObstacleField, ObstacleError> {
         message,
     };
     let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
-    let file: BoxFile = toml::from_str(&text).map_err(|e| err(format!("not a box list: {}", e.message())))?;
+    let file: BoxFile =
+        toml::from_str(&text).map_err(|e| err(format!("not a box list: {}", e.message())))?;
     if file.boxes.is_empty() {
-        return Err(err("not a box list: expected at least one [[box]] table with centre_m and half_extents_m".into()));
+        return Err(err(
+            "not a box list: expected at least one [[box]] table with centre_m and half_extents_m"
+                .into(),
+        ));
     }
     Ok(ObstacleField::Boxes { boxes: file.boxes })
 }
@@ -318,10 +365,8 @@ mod tests {
         let g = Grid::new(2, 80, 1.5).unwrap();
         let cells = rasterise(&ObstacleField::paper_crosses(), &g).unwrap();
         let centres = cross_centres(&g, 17, DEFAULT_CROSS_OFFSET_CELLS);
-        // Crosses cut by the border lose arms; interior crosses have exactly five cells.
-        let interior = centres.iter().filter(|[x, z]| (1..79).contains(x) && (1..79).contains(z)).count();
-        assert_eq!(centres.len(), 25);
-        assert!(cells.count() >= 5 * interior && cells.count() <= 5 * centres.len());
+        assert_eq!(centres.len(), 5 * 4); // x: 10, 27, 44, 61, 78; z: 12, 29, 46, 63
+        assert_eq!(cells.count(), 5 * 20); // every cross lies inside the grid
         let [x, z] = centres[6];
         assert!(cells.contains(g.index([x, z, 0])) && cells.contains(g.index([x + 1, z, 0])));
         assert!(!cells.contains(g.index([x + 1, z + 1, 0])));
@@ -345,14 +390,25 @@ mod tests {
             rpy_rad: [0.0, 0.0, std::f64::consts::FRAC_PI_4],
             ..b
         };
-        let cells_r = rasterise(&ObstacleField::Boxes { boxes: vec![rotated] }, &g).unwrap();
+        let cells_r = rasterise(
+            &ObstacleField::Boxes {
+                boxes: vec![rotated],
+            },
+            &g,
+        )
+        .unwrap();
         assert!(cells_r.count() >= 3);
         let outside = ObstacleBox {
             centre_m: [5.0, 0.0, 0.0],
             ..b
         };
         assert!(matches!(
-            rasterise(&ObstacleField::Boxes { boxes: vec![outside] }, &g),
+            rasterise(
+                &ObstacleField::Boxes {
+                    boxes: vec![outside]
+                },
+                &g
+            ),
             Err(ObstacleError::Outside { index: 0, .. })
         ));
     }

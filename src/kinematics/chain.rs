@@ -6,7 +6,7 @@
 use nalgebra::{Isometry3, Vector3};
 
 use super::code::{Code, STATES_PER_MODULE};
-use super::module::{enclosing_ball, EnclosingBall, KinematicsError, Module};
+use super::module::{EnclosingBall, KinematicsError, Module, enclosing_ball};
 use super::pose::Pose;
 
 /// One discrete state of one module, precomputed.
@@ -93,11 +93,16 @@ impl<M: Module> Chain<M> {
         code.states()
             .iter()
             .enumerate()
-            .fold(M::Pose::identity(), |acc, (k, &s)| acc.compose(self.top_from_base(k, s)))
+            .fold(M::Pose::identity(), |acc, (k, &s)| {
+                acc.compose(self.top_from_base(k, s))
+            })
     }
 
     /// Frames at arbitrary actuator lengths (one `[f64; 3]` per module).
-    pub fn frames_at_lengths(&self, lengths_m: &[[f64; 3]]) -> Result<Vec<M::Pose>, KinematicsError> {
+    pub fn frames_at_lengths(
+        &self,
+        lengths_m: &[[f64; 3]],
+    ) -> Result<Vec<M::Pose>, KinematicsError> {
         let mut acc = M::Pose::identity();
         self.modules
             .iter()
@@ -161,7 +166,9 @@ impl<P: Pose> ChainCache<P> {
         }
         let mut suffix = vec![P::identity(); n + 1];
         for k in (0..n).rev() {
-            suffix[k] = chain.top_from_base(k, code.state(k)).compose(&suffix[k + 1]);
+            suffix[k] = chain
+                .top_from_base(k, code.state(k))
+                .compose(&suffix[k + 1]);
         }
         Self { prefix, suffix }
     }

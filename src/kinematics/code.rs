@@ -13,7 +13,9 @@ pub const STATES_PER_MODULE: usize = 8;
 pub enum CodeError {
     #[error("configuration code is empty; expected one digit 1..8 per module")]
     Empty,
-    #[error("configuration code {code:?}: character {found:?} at position {position} is not a digit 1..8")]
+    #[error(
+        "configuration code {code:?}: character {found:?} at position {position} is not a digit 1..8"
+    )]
     BadDigit {
         code: String,
         position: usize,
@@ -170,13 +172,24 @@ mod tests {
     fn rejects_bad_digits_and_lengths() {
         assert!(matches!(
             "1290".parse::<Code>(),
-            Err(CodeError::BadDigit { position: 3, found: '9', .. })
+            Err(CodeError::BadDigit {
+                position: 3,
+                found: '9',
+                ..
+            })
         ));
-        assert!(matches!("0".parse::<Code>(), Err(CodeError::BadDigit { .. })));
+        assert!(matches!(
+            "0".parse::<Code>(),
+            Err(CodeError::BadDigit { .. })
+        ));
         assert!(matches!("".parse::<Code>(), Err(CodeError::Empty)));
         assert!(matches!(
             Code::parse_for("333", 4),
-            Err(CodeError::WrongLength { found: 3, expected: 4, .. })
+            Err(CodeError::WrongLength {
+                found: 3,
+                expected: 4,
+                ..
+            })
         ));
     }
 }

@@ -10,8 +10,8 @@ pub mod rps;
 pub mod vgt;
 
 pub use chain::{Chain, ChainCache, StateInfo};
-pub use code::{actuator_bits, Code, CodeError, STATES_PER_MODULE};
-pub use module::{enclosing_ball, Body, Capsule, EnclosingBall, KinematicsError, Module, Plate};
-pub use pose::{Pose, DEFAULT_W_ROT_M_PER_RAD};
+pub use code::{Code, CodeError, STATES_PER_MODULE, actuator_bits};
+pub use module::{Body, Capsule, EnclosingBall, KinematicsError, Module, Plate, enclosing_ball};
+pub use pose::{DEFAULT_W_ROT_M_PER_RAD, Pose};
 pub use rps::RpsModule;
 pub use vgt::VgtModule;

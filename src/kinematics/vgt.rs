@@ -43,10 +43,12 @@ impl VgtModule {
             reason,
         };
         // C: circles (A, AC) and (B, BC), the intersection with larger y.
-        let (c1, c2) = circle_intersections(a, ac, b, bc).ok_or_else(|| fail("AC, BC, AB do not close"))?;
+        let (c1, c2) =
+            circle_intersections(a, ac, b, bc).ok_or_else(|| fail("AC, BC, AB do not close"))?;
         let c = if c1.y >= c2.y { c1 } else { c2 };
         // D: circles (A, AD) and (C, w), left of the directed line A->C.
-        let (d1, d2) = circle_intersections(a, ad, c, w).ok_or_else(|| fail("AD, CD, AC do not close"))?;
+        let (d1, d2) =
+            circle_intersections(a, ad, c, w).ok_or_else(|| fail("AD, CD, AC do not close"))?;
         let left = |d: Vector2<f64>| cross(c - a, d - a);
         let d = if left(d1) >= left(d2) { d1 } else { d2 };
         Ok([a, b, c, d])
@@ -141,7 +143,11 @@ mod tests {
             let t = top.translation.vector;
             assert!((t.x - x).abs() < 1e-9, "digit {}: x {}", state + 1, t.x);
             assert!((t.y - y).abs() < 1e-9, "digit {}: y {}", state + 1, t.y);
-            assert!((planar_theta_rad(&top) - th).abs() < 1e-9, "digit {}", state + 1);
+            assert!(
+                (planar_theta_rad(&top) - th).abs() < 1e-9,
+                "digit {}",
+                state + 1
+            );
         }
     }
 

@@ -127,20 +127,34 @@ fn write_actuator(
         Some(c) => (0.5 * c.rod_m, radius_m - 0.5 * c.bore_m),
         None => (0.4 * radius_m, 0.25 * radius_m),
     };
-    let barrel = tube_inertial(ALUMINIUM_KG_PER_M3, radius_m, radius_m - wall.max(1e-4), barrel_len, 0.0);
+    let barrel = tube_inertial(
+        ALUMINIUM_KG_PER_M3,
+        radius_m,
+        radius_m - wall.max(1e-4),
+        barrel_len,
+        0.0,
+    );
     let rod = tube_inertial(STEEL_KG_PER_M3, rod_r, 0.0, rod_len, -rod_len);
     let _ = writeln!(out, "  <link name=\"{prefix}_barrel\">");
     write_inertial(out, &barrel);
     write_shape(
         out,
-        &format!("<cylinder radius=\"{}\" length=\"{}\"/>", f(radius_m), f(barrel_len)),
+        &format!(
+            "<cylinder radius=\"{}\" length=\"{}\"/>",
+            f(radius_m),
+            f(barrel_len)
+        ),
         0.5 * barrel_len,
     );
     let _ = writeln!(out, "  </link>\n  <link name=\"{prefix}_rod\">");
     write_inertial(out, &rod);
     write_shape(
         out,
-        &format!("<cylinder radius=\"{}\" length=\"{}\"/>", f(rod_r), f(rod_len)),
+        &format!(
+            "<cylinder radius=\"{}\" length=\"{}\"/>",
+            f(rod_r),
+            f(rod_len)
+        ),
         -0.5 * rod_len,
     );
     let _ = writeln!(out, "  </link>");
@@ -185,7 +199,9 @@ pub fn urdf_text(spec: &ModelSpec) -> String {
     let mut joints = String::new();
     let mut closures = String::new();
     let (name, modules) = match spec {
-        ModelSpec::Vgt { name, modules, .. } | ModelSpec::Rps { name, modules, .. } => (name, *modules),
+        ModelSpec::Vgt { name, modules, .. } | ModelSpec::Rps { name, modules, .. } => {
+            (name, *modules)
+        }
     };
     let _ = writeln!(
         out,
@@ -193,7 +209,11 @@ pub fn urdf_text(spec: &ModelSpec) -> String {
     );
     let _ = writeln!(out, "  <link name=\"base\"/>");
     for k in 1..=modules {
-        let base_link = if k == 1 { "base".to_string() } else { format!("m{}_top", k - 1) };
+        let base_link = if k == 1 {
+            "base".to_string()
+        } else {
+            format!("m{}_top", k - 1)
+        };
         let top = format!("m{k}_top");
         match spec {
             ModelSpec::Vgt { module, .. } => {
@@ -203,14 +223,30 @@ pub fn urdf_text(spec: &ModelSpec) -> String {
                 let mass = ALUMINIUM_KG_PER_M3 * w * t * depth;
                 let _ = writeln!(out, "  <link name=\"{top}\">");
                 write_inertial(&mut out, &plate_inertial(mass, 0.5 * w, t));
-                write_shape(&mut out, &format!("<box size=\"{} {} {}\"/>", f(w), f(depth), f(t)), 0.0);
+                write_shape(
+                    &mut out,
+                    &format!("<box size=\"{} {} {}\"/>", f(w), f(depth), f(t)),
+                    0.0,
+                );
                 let _ = writeln!(out, "  </link>");
                 let ends = module.actuator_ends_m;
                 let a = [-0.5 * w, 0.0, 0.0];
                 let b = [0.5 * w, 0.0, 0.0];
-                for (act, node, idx, top_node) in [("ac", a, 0, b), ("ad", a, 1, a), ("bc", b, 2, b)] {
+                for (act, node, idx, top_node) in
+                    [("ac", a, 0, b), ("ad", a, 1, a), ("bc", b, 2, b)]
+                {
                     let prefix = format!("m{k}_{act}");
-                    write_actuator(&mut out, &mut joints, &base_link, &prefix, node, 0.0, ends[idx], module.actuator_radius_m, None);
+                    write_actuator(
+                        &mut out,
+                        &mut joints,
+                        &base_link,
+                        &prefix,
+                        node,
+                        0.0,
+                        ends[idx],
+                        module.actuator_radius_m,
+                        None,
+                    );
                     write_ball(&mut closures, &format!("{prefix}_rod"), &top, top_node);
                 }
                 // Initial guess for the floating top: the all-retracted pose (planar -> xz).
@@ -221,14 +257,23 @@ pub fn urdf_text(spec: &ModelSpec) -> String {
                 });
                 write_float(&mut joints, &base_link, &top, o, [0.0, -th, 0.0]);
             }
-            ModelSpec::Rps { module, plate_margin_m, cylinder, .. } => {
+            ModelSpec::Rps {
+                module,
+                plate_margin_m,
+                cylinder,
+                ..
+            } => {
                 let r_plate = module.top_radius_b_m + plate_margin_m;
                 let t = module.plate_thickness_m;
                 let area = 3.0 * 3f64.sqrt() / 4.0 * r_plate * r_plate;
                 let mass = ALUMINIUM_KG_PER_M3 * area * t;
                 let _ = writeln!(out, "  <link name=\"{top}\">");
                 write_inertial(&mut out, &plate_inertial(mass, r_plate, t));
-                write_shape(&mut out, &format!("<cylinder radius=\"{}\" length=\"{}\"/>", f(r_plate), f(t)), 0.0);
+                write_shape(
+                    &mut out,
+                    &format!("<cylinder radius=\"{}\" length=\"{}\"/>", f(r_plate), f(t)),
+                    0.0,
+                );
                 let _ = writeln!(out, "  </link>");
                 for i in 0..3 {
                     let alpha = 2.0 * PI * i as f64 / 3.0;
@@ -236,8 +281,23 @@ pub fn urdf_text(spec: &ModelSpec) -> String {
                     let prefix = format!("m{k}_leg{}", i + 1);
                     let a = module.base_radius_a_m;
                     let b = module.top_radius_b_m;
-                    write_actuator(&mut out, &mut joints, &base_link, &prefix, [a * c, a * s, 0.0], alpha, module.leg_ends_m[i], module.leg_radius_m, cylinder.as_ref());
-                    write_ball(&mut closures, &format!("{prefix}_rod"), &top, [b * c, b * s, 0.0]);
+                    write_actuator(
+                        &mut out,
+                        &mut joints,
+                        &base_link,
+                        &prefix,
+                        [a * c, a * s, 0.0],
+                        alpha,
+                        module.leg_ends_m[i],
+                        module.leg_radius_m,
+                        cylinder.as_ref(),
+                    );
+                    write_ball(
+                        &mut closures,
+                        &format!("{prefix}_rod"),
+                        &top,
+                        [b * c, b * s, 0.0],
+                    );
                     if let Some(cyl) = cylinder {
                         let _ = writeln!(
                             closures,
@@ -249,7 +309,13 @@ pub fn urdf_text(spec: &ModelSpec) -> String {
                     }
                 }
                 let rest_z = module.leg_ends_m[0][0];
-                write_float(&mut joints, &base_link, &top, [0.0, 0.0, rest_z], [0.0, 0.0, 0.0]);
+                write_float(
+                    &mut joints,
+                    &base_link,
+                    &top,
+                    [0.0, 0.0, rest_z],
+                    [0.0, 0.0, 0.0],
+                );
             }
         }
     }

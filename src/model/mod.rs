@@ -4,5 +4,5 @@
 pub mod generate;
 pub mod urdf;
 
-pub use generate::{urdf_text, CylinderSpec, ModelSpec};
-pub use urdf::{load, Arm, BallConstraint, Model, ModelError, ModelErrorKind};
+pub use generate::{CylinderSpec, ModelSpec, urdf_text};
+pub use urdf::{Arm, BallConstraint, Model, ModelError, ModelErrorKind, load};

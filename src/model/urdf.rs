@@ -33,7 +33,9 @@ pub enum ModelErrorKind {
     Urdf(String),
     #[error("not valid XML: {0}")]
     Xml(String),
-    #[error("no modules found: expected joints named m1_ac/m1_ad/m1_bc (VGT) or m1_leg1..3 (3-RPS)")]
+    #[error(
+        "no modules found: expected joints named m1_ac/m1_ad/m1_bc (VGT) or m1_leg1..3 (3-RPS)"
+    )]
     NoModules,
     #[error("joint {joint:?}: {problem}")]
     Joint { joint: String, problem: String },
@@ -124,10 +126,13 @@ pub fn load(path: &Path) -> Result<Model, ModelError> {
 
 /// Parse model text; `path` only names the model.
 pub fn parse(text: &str, path: &Path) -> Result<Model, ModelErrorKind> {
-    let robot = urdf_rs::read_from_string(text).map_err(|e| ModelErrorKind::Urdf(one_line(&e.to_string())))?;
+    let robot = urdf_rs::read_from_string(text)
+        .map_err(|e| ModelErrorKind::Urdf(one_line(&e.to_string())))?;
     let (ball_constraints, cylinders) = read_extensions(text)?;
-    let joints: HashMap<&str, &urdf_rs::Joint> = robot.joints.iter().map(|j| (j.name.as_str(), j)).collect();
-    let links: HashMap<&str, &urdf_rs::Link> = robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+    let joints: HashMap<&str, &urdf_rs::Joint> =
+        robot.joints.iter().map(|j| (j.name.as_str(), j)).collect();
+    let links: HashMap<&str, &urdf_rs::Link> =
+        robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
     let ctx = Ctx {
         joints: &joints,
         links: &links,
@@ -153,7 +158,9 @@ pub fn parse(text: &str, path: &Path) -> Result<Model, ModelErrorKind> {
         (true, true) => {
             return Err(ModelErrorKind::Module {
                 module: 1,
-                problem: "has both VGT (m1_ac) and 3-RPS (m1_leg1) joints; mixed arms are not supported".into(),
+                problem:
+                    "has both VGT (m1_ac) and 3-RPS (m1_leg1) joints; mixed arms are not supported"
+                        .into(),
             });
         }
         (false, false) => return Err(ModelErrorKind::NoModules),
@@ -204,12 +211,15 @@ fn read_extensions(text: &str) -> Result<Extensions, ModelErrorKind> {
                 body: body_a.clone(),
                 problem: p,
             };
-            let body_b = child("ball_constraint_body_B", "name").ok_or_else(|| problem("missing ball_constraint_body_B name".into()))?;
+            let body_b = child("ball_constraint_body_B", "name")
+                .ok_or_else(|| problem("missing ball_constraint_body_B name".into()))?;
             if body_a.is_empty() {
                 return Err(problem("missing ball_constraint_body_A name".into()));
             }
-            let p_ap = child("ball_constraint_p_AP", "value").ok_or_else(|| problem("missing ball_constraint_p_AP value".into()))?;
-            let p_bq = child("ball_constraint_p_BQ", "value").ok_or_else(|| problem("missing ball_constraint_p_BQ value".into()))?;
+            let p_ap = child("ball_constraint_p_AP", "value")
+                .ok_or_else(|| problem("missing ball_constraint_p_AP value".into()))?;
+            let p_bq = child("ball_constraint_p_BQ", "value")
+                .ok_or_else(|| problem("missing ball_constraint_p_BQ value".into()))?;
             balls.push(BallConstraint {
                 p_ap_m: parse_vec3(&p_ap, "p_AP").map_err(problem)?,
                 p_bq_m: parse_vec3(&p_bq, "p_BQ").map_err(problem)?,
@@ -224,7 +234,9 @@ fn read_extensions(text: &str) -> Result<Extensions, ModelErrorKind> {
                     .filter(|v| v.is_finite() && *v > 0.0)
                     .ok_or_else(|| ModelErrorKind::Joint {
                         joint: joint.clone(),
-                        problem: format!("dahm:cylinder attribute {attr} must be a positive number (metres)"),
+                        problem: format!(
+                            "dahm:cylinder attribute {attr} must be a positive number (metres)"
+                        ),
                     })
             };
             let spec = CylinderSpec {
@@ -252,42 +264,71 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn joint(&self, name: &str) -> Result<&urdf_rs::Joint, ModelErrorKind> {
-        self.joints.get(name).copied().ok_or_else(|| ModelErrorKind::Joint {
-            joint: name.to_owned(),
-            problem: "missing".into(),
-        })
+        self.joints
+            .get(name)
+            .copied()
+            .ok_or_else(|| ModelErrorKind::Joint {
+                joint: name.to_owned(),
+                problem: "missing".into(),
+            })
     }
 
     fn base_link(k: usize) -> String {
-        if k == 1 { "base".into() } else { format!("m{}_top", k - 1) }
+        if k == 1 {
+            "base".into()
+        } else {
+            format!("m{}_top", k - 1)
+        }
     }
 
     /// Base attachment point of actuator `prefix` (its revolute joint origin) and the
     /// prismatic limits `[lower, upper]`.
-    fn actuator(&self, k: usize, prefix: &str) -> Result<(Vector3<f64>, [f64; 2], f64), ModelErrorKind> {
+    fn actuator(
+        &self,
+        k: usize,
+        prefix: &str,
+    ) -> Result<(Vector3<f64>, [f64; 2], f64), ModelErrorKind> {
         let revolute = self.joint(&format!("{prefix}_base"))?;
         let jerr = |joint: &urdf_rs::Joint, problem: String| ModelErrorKind::Joint {
             joint: joint.name.clone(),
             problem,
         };
-        if !matches!(revolute.joint_type, urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous) {
+        if !matches!(
+            revolute.joint_type,
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous
+        ) {
             return Err(jerr(revolute, "must be revolute".into()));
         }
         if revolute.parent.link != Self::base_link(k) {
-            return Err(jerr(revolute, format!("parent must be {:?}, found {:?}", Self::base_link(k), revolute.parent.link)));
+            return Err(jerr(
+                revolute,
+                format!(
+                    "parent must be {:?}, found {:?}",
+                    Self::base_link(k),
+                    revolute.parent.link
+                ),
+            ));
         }
         let prismatic = self.joint(prefix)?;
         if !matches!(prismatic.joint_type, urdf_rs::JointType::Prismatic) {
             return Err(jerr(prismatic, "must be prismatic".into()));
         }
         if prismatic.parent.link != revolute.child.link {
-            return Err(jerr(prismatic, format!("parent must be {:?} (child of {})", revolute.child.link, revolute.name)));
+            return Err(jerr(
+                prismatic,
+                format!(
+                    "parent must be {:?} (child of {})",
+                    revolute.child.link, revolute.name
+                ),
+            ));
         }
         let (lo, hi) = (prismatic.limit.lower, prismatic.limit.upper);
         if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
             return Err(jerr(
                 prismatic,
-                format!("<limit lower upper> must be the retracted and extended lengths, 0 < lower < upper (metres); found lower={lo} upper={hi}"),
+                format!(
+                    "<limit lower upper> must be the retracted and extended lengths, 0 < lower < upper (metres); found lower={lo} upper={hi}"
+                ),
             ));
         }
         let o = revolute.origin.xyz.0;
@@ -307,12 +348,18 @@ impl Ctx<'_> {
         l.collision
             .iter()
             .find_map(|c| match c.geometry {
-                urdf_rs::Geometry::Cylinder { radius, .. } if radius.is_finite() && radius > 0.0 => Some(radius),
+                urdf_rs::Geometry::Cylinder { radius, .. }
+                    if radius.is_finite() && radius > 0.0 =>
+                {
+                    Some(radius)
+                }
                 _ => None,
             })
             .ok_or_else(|| ModelErrorKind::Link {
                 link: link.to_owned(),
-                problem: "needs a <collision> cylinder with positive radius (the actuator's thickness)".into(),
+                problem:
+                    "needs a <collision> cylinder with positive radius (the actuator's thickness)"
+                        .into(),
             })
     }
 
@@ -339,10 +386,13 @@ impl Ctx<'_> {
 
     fn top_thickness(&self, k: usize) -> Result<f64, ModelErrorKind> {
         let top = format!("m{k}_top");
-        let l = self.links.get(top.as_str()).ok_or_else(|| ModelErrorKind::Link {
-            link: top.clone(),
-            problem: "missing".into(),
-        })?;
+        let l = self
+            .links
+            .get(top.as_str())
+            .ok_or_else(|| ModelErrorKind::Link {
+                link: top.clone(),
+                problem: "missing".into(),
+            })?;
         l.collision
             .iter()
             .find_map(|c| match &c.geometry {
@@ -353,7 +403,9 @@ impl Ctx<'_> {
             .filter(|t| t.is_finite() && *t > 0.0)
             .ok_or_else(|| ModelErrorKind::Link {
                 link: top,
-                problem: "needs a <collision> box or cylinder whose z size is the plate thickness (> 0)".into(),
+                problem:
+                    "needs a <collision> box or cylinder whose z size is the plate thickness (> 0)"
+                        .into(),
             })
     }
 

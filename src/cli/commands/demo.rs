@@ -2,8 +2,8 @@
 //! 333 (fully bent) and 666 (its opposite), written as JSON.
 
 use super::{fk, load_model, shipped_model, write_atomic};
-use crate::cli::args::DemoArgs;
 use crate::cli::Failure;
+use crate::cli::args::DemoArgs;
 use crate::kinematics::Code;
 
 pub fn run(args: &DemoArgs) -> Result<(), Failure> {
@@ -16,7 +16,12 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
         reports.push(r);
     }
     let path = args.out.join("prototype_fk.json");
-    write_atomic(&path, serde_json::to_string_pretty(&reports).map_err(Failure::run)?.as_bytes())?;
+    write_atomic(
+        &path,
+        serde_json::to_string_pretty(&reports)
+            .map_err(Failure::run)?
+            .as_bytes(),
+    )?;
     println!("\noutputs: {}", path.display());
     Ok(())
 }

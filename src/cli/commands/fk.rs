@@ -3,10 +3,10 @@
 use serde::Serialize;
 
 use super::{load_model, parse_code};
-use crate::cli::args::FkArgs;
 use crate::cli::Failure;
-use crate::kinematics::pose::rotation_rows;
+use crate::cli::args::FkArgs;
 use crate::kinematics::Code;
+use crate::kinematics::pose::rotation_rows;
 use crate::model::Arm;
 
 #[derive(Debug, Serialize)]
@@ -45,7 +45,10 @@ pub fn report(arm: &Arm, code: &Code) -> FkReport {
 
 pub fn print_table(r: &FkReport) {
     println!("model {}  config {}", r.model, r.config);
-    println!("{:>6} {:>12} {:>12} {:>12}   {:>9} {:>9} {:>9}", "module", "x [m]", "y [m]", "z [m]", "z-axis x", "z-axis y", "z-axis z");
+    println!(
+        "{:>6} {:>12} {:>12} {:>12}   {:>9} {:>9} {:>9}",
+        "module", "x [m]", "y [m]", "z [m]", "z-axis x", "z-axis y", "z-axis z"
+    );
     for f in &r.frames {
         let z = [f.rotation[0][2], f.rotation[1][2], f.rotation[2][2]];
         println!(
@@ -60,7 +63,10 @@ pub fn run(args: &FkArgs) -> Result<(), Failure> {
     let code = parse_code(&model.arm, "--config", &args.config)?;
     let r = report(&model.arm, &code);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r).map_err(Failure::run)?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(Failure::run)?
+        );
     } else {
         print_table(&r);
     }

@@ -6,8 +6,8 @@ mod model;
 
 use std::path::{Path, PathBuf};
 
-use super::args::{Cli, Command, ModelCommand};
 use super::Failure;
+use super::args::{Cli, Command, ModelCommand};
 use crate::model::{Arm, Model};
 
 pub fn dispatch(cli: Cli) -> Result<(), Failure> {
@@ -28,7 +28,11 @@ pub(crate) fn load_model(path: &Path) -> Result<Model, Failure> {
 }
 
 /// Parse a code for an arm; a bad code is bad input naming the flag.
-pub(crate) fn parse_code(arm: &Arm, flag: &str, text: &str) -> Result<crate::kinematics::Code, Failure> {
+pub(crate) fn parse_code(
+    arm: &Arm,
+    flag: &str,
+    text: &str,
+) -> Result<crate::kinematics::Code, Failure> {
     crate::kinematics::Code::parse_for(text, arm.module_count())
         .map_err(|e| Failure::bad(format!("{flag}: {e} ({})", arm.name())))
 }
@@ -37,13 +41,16 @@ pub(crate) fn parse_code(arm: &Arm, flag: &str, text: &str) -> Result<crate::kin
 /// never leaves a half-written output in place of a good one.
 pub(crate) fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), Failure> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Failure::run(format!("{}: cannot create folder: {e}", dir.display())))?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Failure::run(format!("{}: cannot create folder: {e}", dir.display())))?;
     }
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, contents).map_err(|e| Failure::run(format!("{}: cannot write: {e}", tmp.display())))?;
-    std::fs::rename(&tmp, path).map_err(|e| Failure::run(format!("{}: cannot rename into place: {e}", path.display())))
+    std::fs::write(&tmp, contents)
+        .map_err(|e| Failure::run(format!("{}: cannot write: {e}", tmp.display())))?;
+    std::fs::rename(&tmp, path)
+        .map_err(|e| Failure::run(format!("{}: cannot rename into place: {e}", path.display())))
 }
 
 /// A model file shipped with dahm: relative to the working directory when present,
@@ -53,6 +60,8 @@ pub(crate) fn shipped_model(name: &str) -> PathBuf {
     if local.exists() {
         local
     } else {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(name)
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join(name)
     }
 }

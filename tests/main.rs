@@ -1,0 +1,13 @@
+//! One integration test binary (one link of rapier + rerun): kinematics properties,
+//! URDF models, collision checkers and the CLI contract.
+
+mod cli;
+mod collision;
+mod kinematics;
+mod models;
+
+use std::path::PathBuf;
+
+pub fn repo(path: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(path)
+}
