@@ -8,3 +8,4 @@ pub mod cli;
 pub mod collision;
 pub mod kinematics;
 pub mod model;
+pub mod planner;

@@ -22,6 +22,42 @@ pub enum Command {
     Model(ModelCommand),
     /// Run the default demo (also what `dahm` alone does).
     Demo(DemoArgs),
+    /// Cross-checks of the approximations against exact geometry.
+    #[command(subcommand)]
+    Check(CheckCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum CheckCommand {
+    /// Judge random changes by the grid checker (paper and certified mode) and the
+    /// exact continuous checker; print true/false positives/negatives per mode.
+    Collision(CheckCollisionArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CheckCollisionArgs {
+    /// URDF model file.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Obstacles: `crosses` (the paper's field), `none`, or a TOML box list
+    /// (`[[box]]` tables with centre_m, half_extents_m and optional rpy_rad).
+    #[arg(long, default_value = "crosses")]
+    pub obstacles: String,
+    /// Number of random changes (half fully random, half changing 1-3 modules).
+    #[arg(long, default_value_t = 10_000)]
+    pub transitions: usize,
+    /// Seed of the change generator.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Grid cells per axis (default: 4 x modules).
+    #[arg(long)]
+    pub cells: Option<usize>,
+    /// Straight segments per change in paper mode (the paper: 2).
+    #[arg(long, default_value_t = 2)]
+    pub steps: usize,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]

@@ -21,7 +21,7 @@ use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose as _};
 /// Default contact tolerance, metres.
 pub const DEFAULT_TOLERANCE_M: f64 = 1e-5;
 /// Distances are only resolved up to this lookahead; farther counts as "this far".
-const LOOKAHEAD_M: f64 = 0.05;
+const LOOKAHEAD_M: f64 = 0.15;
 
 fn pose_f32(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
@@ -175,22 +175,28 @@ impl<M: Module + PartialEq> ExactChecker<M> {
             let top_from_base = m.top_from_base(lengths[k])?;
             let top = base.compose(&top_from_base);
             let world = |v: &Vector3<f64>| base.transform_point3(v);
-            let mut parts: Vec<(Pose, Box<dyn Shape>, Vector3<f64>, Vector3<f64>)> = Vec::new();
-            for c in &body.capsules {
-                let (a, b) = (world(&c.a), world(&c.b));
-                let r = Vector3::repeat(c.radius_m);
-                parts.push((
-                    Pose::IDENTITY,
-                    Box::new(Capsule::new(v32(&a), v32(&b), c.radius_m as f32)),
-                    a.inf(&b) - r,
-                    a.sup(&b) + r,
-                ));
-            }
+            let capsules: Vec<(Capsule, Vector3<f64>, Vector3<f64>)> = body
+                .capsules
+                .iter()
+                .map(|c| {
+                    let (a, b) = (world(&c.a), world(&c.b));
+                    let r = Vector3::repeat(c.radius_m);
+                    (
+                        Capsule::new(v32(&a), v32(&b), c.radius_m as f32),
+                        a.inf(&b) - r,
+                        a.sup(&b) + r,
+                    )
+                })
+                .collect();
+            let mut parts: Vec<(Pose, &dyn Shape, Vector3<f64>, Vector3<f64>)> = capsules
+                .iter()
+                .map(|(c, lo, hi)| (Pose::IDENTITY, c as &dyn Shape, *lo, *hi))
+                .collect();
             let top_pose = pose_f32(&top.to_iso3());
             for p in &self.plates[k] {
-                let (pose, shape): (Pose, Box<dyn Shape>) = match p {
-                    PlateShape::Prism(h) => (top_pose, Box::new(h.clone())),
-                    PlateShape::Bar(c, local) => (top_pose * *local, Box::new(*c)),
+                let (pose, shape): (Pose, &dyn Shape) = match p {
+                    PlateShape::Prism(h) => (top_pose, h),
+                    PlateShape::Bar(c, local) => (top_pose * *local, c),
                 };
                 let aabb = shape.compute_aabb(&pose);
                 let lo = Vector3::new(aabb.mins.x as f64, aabb.mins.y as f64, aabb.mins.z as f64);
@@ -206,18 +212,13 @@ impl<M: Module + PartialEq> ExactChecker<M> {
                     }
                     queries += 1;
                     let d = if signed {
-                        match parry3d::query::contact(
-                            pose,
-                            shape.as_ref(),
-                            &o.pose,
-                            &o.shape,
-                            d_min as f32,
-                        ) {
+                        match parry3d::query::contact(pose, *shape, &o.pose, &o.shape, d_min as f32)
+                        {
                             Ok(Some(c)) => c.dist as f64,
                             _ => d_min,
                         }
                     } else {
-                        parry3d::query::distance(pose, shape.as_ref(), &o.pose, &o.shape)
+                        parry3d::query::distance(pose, *shape, &o.pose, &o.shape)
                             .map_or(0.0, |s| s.distance as f64)
                     };
                     d_min = d_min.min(d);

@@ -106,7 +106,7 @@ pub fn enclosing_ball(balls: &[(Vector3<f64>, f64)]) -> EnclosingBall {
     };
     let reach = |c: &Vector3<f64>, (p, r): &(Vector3<f64>, f64)| (p - c).norm() + r;
     let mut centre = first.0;
-    for k in 1..2000 {
+    for k in 1..500 {
         let far = balls
             .iter()
             .max_by(|x, y| reach(&centre, x).total_cmp(&reach(&centre, y)))

@@ -1,5 +1,6 @@
 //! One function per command; each validates its inputs into library types first.
 
+mod check;
 mod demo;
 mod fk;
 mod model;
@@ -7,7 +8,7 @@ mod model;
 use std::path::{Path, PathBuf};
 
 use super::Failure;
-use super::args::{Cli, Command, ModelCommand};
+use super::args::{CheckCommand, Cli, Command, ModelCommand};
 use crate::model::{Arm, Model};
 
 pub fn dispatch(cli: Cli) -> Result<(), Failure> {
@@ -19,6 +20,7 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Fk(args)) => fk::run(&args),
         Some(Command::Model(ModelCommand::Generate(args))) => model::generate(&args),
         Some(Command::Model(ModelCommand::Check { file })) => model::check(&file),
+        Some(Command::Check(CheckCommand::Collision(args))) => check::collision(&args),
     }
 }
 
@@ -63,5 +65,15 @@ pub(crate) fn shipped_model(name: &str) -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("models")
             .join(name)
+    }
+}
+
+/// `crosses`, `none` or a box-list file.
+pub(crate) fn parse_obstacles(text: &str) -> Result<crate::collision::ObstacleField, Failure> {
+    match text {
+        "crosses" => Ok(crate::collision::ObstacleField::paper_crosses()),
+        "none" => Ok(crate::collision::ObstacleField::None),
+        path => crate::collision::obstacles::read_box_file(Path::new(path))
+            .map_err(|e| Failure::bad(format!("--obstacles: {e}"))),
     }
 }

@@ -1,0 +1,235 @@
+//! Motion planning (paper, appendix): precision frames P_1..P_Npf on the trajectory;
+//! sub-problem i reaches P_i through sub-sub-problems that allow 2, 2 + ramp,
+//! 2 + 2 ramp, ... changeable modules (the end modules) until the distance is within
+//! the allowable error. A sub-sub-solver (RFC or GA) proposes each new configuration;
+//! every accepted one is a collision-free change from the previous and is commanded.
+
+use std::cell::Cell;
+
+use rand::RngCore;
+
+use super::metrics::{DistanceParts, ErrorSampling, PlanErrors, plan_errors};
+use super::problem::Problem;
+use super::tbt::TbtOptions;
+use crate::collision::{GridChecker, Verdict};
+use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose};
+
+/// Planner settings shared by RFC and GA.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlannerOptions {
+    /// Number of precision frames including both ends (default: 2).
+    pub precision_frames: usize,
+    /// Increment of the changeable-module count per sub-sub-problem (default: 2).
+    pub ramp: usize,
+    /// Allowable error epsilon in the frame metric (default: 0.005).
+    pub allowable_error: f64,
+    /// Weight W of a collision in the costs E = D + W C and F = D + W C (default: 10).
+    pub collision_weight: f64,
+    pub tbt: TbtOptions,
+    pub sampling: ErrorSampling,
+}
+
+impl Default for PlannerOptions {
+    fn default() -> Self {
+        Self {
+            precision_frames: 2,
+            ramp: 2,
+            allowable_error: 0.005,
+            collision_weight: 10.0,
+            tbt: TbtOptions::default(),
+            sampling: ErrorSampling::default(),
+        }
+    }
+}
+
+/// What happened, in OMPL's sense.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanStatus {
+    /// Every precision frame reached within the allowable error.
+    Exact,
+    /// A collision-free plan whose best distance to some precision frame exceeds it.
+    Approximate,
+    /// The start configuration itself collides.
+    InvalidStart,
+    /// No collision-free change was found at all although the target is farther than
+    /// the allowable error.
+    Infeasible,
+}
+
+/// One sub-problem's outcome.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SubProblemReport {
+    /// 1-based index of the precision frame reached for (2..=Npf).
+    pub precision_frame: usize,
+    pub error: DistanceParts,
+    /// Changeable modules allowed in the last sub-sub-problem tried.
+    pub changeable_modules: usize,
+    pub collision_checks: usize,
+    /// Configurations commanded in this sub-problem, in order.
+    pub commanded: Vec<String>,
+    pub within_allowable_error: bool,
+}
+
+/// A plan: the configurations to command, one after the other.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan<P> {
+    pub status: PlanStatus,
+    /// Start first, then every commanded configuration.
+    pub sequence: Vec<Code>,
+    pub precision_frames: Vec<P>,
+    pub sub_problems: Vec<SubProblemReport>,
+    pub collision_checks: usize,
+    pub errors: PlanErrors,
+}
+
+/// Context a sub-sub-solver works in: the chain, the motion validator (counting its
+/// checks) and the options.
+pub struct PlanContext<'a, M: Module> {
+    pub chain: &'a Chain<M>,
+    pub checker: &'a GridChecker<M::Pose>,
+    pub opts: &'a PlannerOptions,
+    checks: Cell<usize>,
+}
+
+impl<M: Module> std::fmt::Debug for PlanContext<'_, M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "PlanContext({} checks)", self.checks.get())
+    }
+}
+
+impl<'a, M: Module> PlanContext<'a, M> {
+    pub fn new(
+        chain: &'a Chain<M>,
+        checker: &'a GridChecker<M::Pose>,
+        opts: &'a PlannerOptions,
+    ) -> Self {
+        Self {
+            chain,
+            checker,
+            opts,
+            checks: Cell::new(0),
+        }
+    }
+
+    /// `ColDet(from, to)`, counted.
+    pub fn check(&self, from: &Code, to: &Code) -> Verdict {
+        self.checks.set(self.checks.get() + 1);
+        self.checker.check(from, to)
+    }
+
+    pub fn checks(&self) -> usize {
+        self.checks.get()
+    }
+
+    pub fn distance(&self, code: &Code, target: &M::Pose) -> f64 {
+        self.chain
+            .tip(code)
+            .distance(target, self.opts.tbt.w_rot_m_per_rad)
+    }
+}
+
+/// Proposes a collision-free configuration for one sub-sub-problem.
+pub trait SubSubSolver<M: Module> {
+    /// From `current`, changing only `changeable` (sorted, 0-based), approach `target`;
+    /// `None` when no collision-free configuration was found.
+    fn solve(
+        &mut self,
+        ctx: &PlanContext<'_, M>,
+        current: &Code,
+        target: &M::Pose,
+        changeable: &[usize],
+        rng: &mut dyn RngCore,
+    ) -> Option<Code>;
+}
+
+/// Plan a problem with a sub-sub-solver.
+pub fn plan<M: Module, S: SubSubSolver<M>>(
+    chain: &Chain<M>,
+    checker: &GridChecker<M::Pose>,
+    problem: &Problem<M::Pose>,
+    opts: &PlannerOptions,
+    solver: &mut S,
+    rng: &mut dyn RngCore,
+) -> Result<Plan<M::Pose>, KinematicsError> {
+    let ctx = PlanContext::new(chain, checker, opts);
+    let n = chain.module_count();
+    let start_frame = chain.tip(&problem.start);
+    let precision = problem.precision_frames(&start_frame, opts.precision_frames);
+    let w = opts.tbt.w_rot_m_per_rad;
+    let mut sequence = vec![problem.start.clone()];
+    if ctx.check(&problem.start, &problem.start).is_collision() {
+        return Ok(Plan {
+            status: PlanStatus::InvalidStart,
+            sequence,
+            precision_frames: precision,
+            sub_problems: Vec::new(),
+            collision_checks: ctx.checks(),
+            errors: PlanErrors::default(),
+        });
+    }
+    let ramp = opts.ramp.max(1);
+    let mut current = problem.start.clone();
+    let mut subs = Vec::new();
+    let mut befores = Vec::new();
+    let mut commanded_all = Vec::new();
+    for (idx, target) in precision.iter().enumerate().skip(1) {
+        let checks_before = ctx.checks();
+        let before = current.clone();
+        let mut commanded = Vec::new();
+        let mut changeable_count = 2.min(n);
+        let mut last_tried = changeable_count;
+        loop {
+            if ctx.distance(&current, target) <= opts.allowable_error {
+                break;
+            }
+            last_tried = changeable_count;
+            let changeable: Vec<usize> = (n - changeable_count..n).collect();
+            if let Some(next) = solver.solve(&ctx, &current, target, &changeable, rng) {
+                if next != current {
+                    commanded.push(next.clone());
+                    current = next;
+                }
+            }
+            if changeable_count >= n || changeable_count + ramp > n {
+                break;
+            }
+            changeable_count += ramp;
+        }
+        let error = DistanceParts::between(&chain.tip(&current), target, w);
+        subs.push(SubProblemReport {
+            precision_frame: idx + 1,
+            error,
+            changeable_modules: last_tried,
+            collision_checks: ctx.checks() - checks_before,
+            commanded: commanded.iter().map(Code::to_string).collect(),
+            within_allowable_error: error.distance <= opts.allowable_error,
+        });
+        sequence.extend(commanded.iter().cloned());
+        befores.push(before);
+        commanded_all.push(commanded);
+    }
+    let errors = plan_errors(
+        chain,
+        &precision,
+        &befores,
+        &commanded_all,
+        w,
+        &opts.sampling,
+    )?;
+    let status = if subs.iter().all(|s| s.within_allowable_error) {
+        PlanStatus::Exact
+    } else if sequence.len() == 1 {
+        PlanStatus::Infeasible
+    } else {
+        PlanStatus::Approximate
+    };
+    Ok(Plan {
+        status,
+        sequence,
+        precision_frames: precision,
+        sub_problems: subs,
+        collision_checks: ctx.checks(),
+        errors,
+    })
+}

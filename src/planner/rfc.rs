@@ -1,0 +1,116 @@
+//! RFC, removing the first collision (paper, section 3.1, Figs. 3-4 and appendix), as a
+//! sub-sub-problem solver: (1) two-by-two IK without obstacles; (2) find the
+//! first-collision module m_f of the change; (3) remove it by searching the states of the
+//! posterior module m_f - 1 with cost E = distance + W collision, going further back
+//! when no state removes it; (4) reconfigure the anterior modules (above m_f) by
+//! two-by-two IK; repeat (2)-(4) until the change is collision-free.
+//!
+//! "Removed" means the change's first collision now lies above m_f (section 3.1: "there
+//! will be probably a collision in the anterior modules; therefore, the collision
+//! detection ... should be performed again"). Step 4 only moves modules above m_f, so
+//! the first-collision index strictly increases each round: RFC ends within one round
+//! per module. When the first-collision module is itself the lowest changeable module,
+//! its own states are searched (the paper's posterior would not be changeable).
+
+use rand::RngCore;
+
+use super::motion::{PlanContext, SubSubSolver};
+use super::tbt::two_by_two;
+use crate::collision::Verdict;
+use crate::kinematics::{Code, Module, STATES_PER_MODULE};
+
+/// The RFC sub-sub-solver.
+#[derive(Debug, Clone, Default)]
+pub struct Rfc {
+    /// Rounds of steps 2-4 in the last solve (for reports and tests).
+    pub last_rounds: usize,
+}
+
+/// Does `verdict` still collide at or below module `m_f`?
+fn collides_up_to(verdict: Verdict, m_f: usize) -> bool {
+    matches!(verdict, Verdict::Collision { first_module } if first_module <= m_f)
+}
+
+impl Rfc {
+    /// Step 3: the state of a posterior module minimising E = D + W C, or `None` when no
+    /// module from `m_f - 1` down to the lowest changeable one removes the collision.
+    pub fn remove_first_collision<M: Module>(
+        ctx: &PlanContext<'_, M>,
+        current: &Code,
+        candidate: &Code,
+        target: &M::Pose,
+        m_f: usize,
+        lowest_changeable: usize,
+    ) -> Option<Code> {
+        let posteriors: Vec<usize> = if m_f > lowest_changeable {
+            (lowest_changeable..m_f).rev().collect()
+        } else {
+            vec![m_f]
+        };
+        let w = ctx.opts.collision_weight;
+        for m_p in posteriors {
+            let mut best: Option<(f64, bool, Code)> = None;
+            for r in 0..STATES_PER_MODULE as u8 {
+                let mut test = candidate.clone();
+                test.set_state(m_p, r);
+                let col = collides_up_to(ctx.check(current, &test), m_f);
+                let e = ctx.distance(&test, target) + if col { w } else { 0.0 };
+                if best.as_ref().is_none_or(|(be, _, _)| e < *be) {
+                    best = Some((e, col, test));
+                }
+            }
+            if let Some((_, false, test)) = best {
+                return Some(test);
+            }
+        }
+        None
+    }
+}
+
+impl<M: Module> SubSubSolver<M> for Rfc {
+    fn solve(
+        &mut self,
+        ctx: &PlanContext<'_, M>,
+        current: &Code,
+        target: &M::Pose,
+        changeable: &[usize],
+        rng: &mut dyn RngCore,
+    ) -> Option<Code> {
+        let Some(&lowest) = changeable.first() else {
+            return None;
+        };
+        let tbt = &ctx.opts.tbt;
+        let mut candidate = two_by_two(ctx.chain, current, target, changeable, tbt, rng).code;
+        self.last_rounds = 0;
+        for _ in 0..=ctx.chain.module_count() {
+            self.last_rounds += 1;
+            let m_f = match ctx.check(current, &candidate) {
+                Verdict::Free => return Some(candidate),
+                Verdict::Collision { first_module } => first_module,
+            };
+            if m_f < lowest {
+                // Only unchangeable modules below collide: their motion is fixed.
+                return None;
+            }
+            candidate =
+                Self::remove_first_collision(ctx, current, &candidate, target, m_f, lowest)?;
+            let anterior: Vec<usize> = changeable.iter().copied().filter(|&k| k > m_f).collect();
+            if !anterior.is_empty() {
+                candidate = two_by_two(ctx.chain, &candidate, target, &anterior, tbt, rng).code;
+            }
+        }
+        None
+    }
+}
+
+/// RFC for the obstacle-avoidance problem itself: reach one frame from a start with all
+/// modules changeable, the result being a collision-free change from the start.
+pub fn rfc_reach<M: Module>(
+    ctx: &PlanContext<'_, M>,
+    start: &Code,
+    target: &M::Pose,
+    rng: &mut dyn RngCore,
+) -> Option<Code> {
+    let all: Vec<usize> = (0..ctx.chain.module_count()).collect();
+    Rfc::default().solve(ctx, start, target, &all, rng)
+}

@@ -1,0 +1,166 @@
+//! Two-by-two searching inverse kinematics (paper, section 3.2; Motahari et al. 2013):
+//! repeatedly pick a random non-adjacent pair of changeable modules, try all 8 x 8
+//! state combinations with the prefix/suffix products (a few compositions each), keep
+//! the best by frame distance. The current states are among the combinations, so an
+//! iteration never worsens the distance.
+
+use rand::Rng;
+
+use crate::kinematics::{Chain, ChainCache, Code, Module, Pose, STATES_PER_MODULE};
+
+/// Settings of the two-by-two search.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TbtOptions {
+    /// Iterations per changeable module (paper: 2, i.e. 2 x changeable modules).
+    pub iterations_per_module: usize,
+    /// Weight of the angle in the frame distance, m/rad (default: 1/20).
+    pub w_rot_m_per_rad: f64,
+}
+
+impl Default for TbtOptions {
+    fn default() -> Self {
+        Self {
+            iterations_per_module: 2,
+            w_rot_m_per_rad: crate::kinematics::DEFAULT_W_ROT_M_PER_RAD,
+        }
+    }
+}
+
+/// Result of a search: the configuration and its end-frame distance to the target.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TbtResult {
+    pub code: Code,
+    pub distance: f64,
+    /// Pair evaluations made (64 per iteration).
+    pub evaluations: usize,
+}
+
+/// Two-by-two search from `start`, changing only modules in `changeable` (sorted,
+/// 0-based indices).
+pub fn two_by_two<M: Module, R: Rng + ?Sized>(
+    chain: &Chain<M>,
+    start: &Code,
+    target: &M::Pose,
+    changeable: &[usize],
+    opts: &TbtOptions,
+    rng: &mut R,
+) -> TbtResult {
+    let w = opts.w_rot_m_per_rad;
+    let mut code = start.clone();
+    let mut cache = ChainCache::new(chain, &code);
+    let mut distance = cache.tip().distance(target, w);
+    let mut evaluations = 0;
+    let iterations = opts.iterations_per_module * changeable.len();
+    let n_states = STATES_PER_MODULE as u8;
+    for _ in 0..iterations {
+        if changeable.is_empty() {
+            break;
+        }
+        if changeable.len() == 1 {
+            let i = changeable[0];
+            let mut best = (distance, code.state(i));
+            for s in 0..n_states {
+                let d = cache.tip_with_one(chain, i, s).distance(target, w);
+                evaluations += 1;
+                if d < best.0 {
+                    best = (d, s);
+                }
+            }
+            if best.1 != code.state(i) {
+                code.set_state(i, best.1);
+                cache = ChainCache::new(chain, &code);
+                distance = best.0;
+            }
+            continue;
+        }
+        let (i, j) = pick_pair(changeable, rng);
+        // tip = prefix[i] * M_i(si) * middle * M_j(sj) * suffix[j+1]
+        let left = cache.prefix[i];
+        let middle = if j == i + 1 {
+            M::Pose::identity()
+        } else {
+            cache.middle(i, j)
+        };
+        let right = cache.suffix[j + 1];
+        let ys: [M::Pose; STATES_PER_MODULE] =
+            std::array::from_fn(|sj| chain.top_from_base(j, sj as u8).compose(&right));
+        let mut best = (distance, code.state(i), code.state(j));
+        for si in 0..n_states {
+            let x = left.compose(chain.top_from_base(i, si)).compose(&middle);
+            for (sj, y) in ys.iter().enumerate() {
+                let d = x.compose(y).distance(target, w);
+                evaluations += 1;
+                if d < best.0 {
+                    best = (d, si, sj as u8);
+                }
+            }
+        }
+        if (best.1, best.2) != (code.state(i), code.state(j)) {
+            code.set_state(i, best.1);
+            code.set_state(j, best.2);
+            cache = ChainCache::new(chain, &code);
+            distance = best.0;
+        }
+    }
+    TbtResult {
+        code,
+        distance,
+        evaluations,
+    }
+}
+
+/// A random pair `i < j` of changeable modules, non-adjacent whenever the set allows.
+fn pick_pair<R: Rng + ?Sized>(changeable: &[usize], rng: &mut R) -> (usize, usize) {
+    let n = changeable.len();
+    let has_non_adjacent = changeable.windows(2).any(|w| w[1] > w[0] + 1) || n >= 3;
+    loop {
+        let a = changeable[rng.random_range(0..n)];
+        let b = changeable[rng.random_range(0..n)];
+        if a == b {
+            continue;
+        }
+        let (i, j) = (a.min(b), a.max(b));
+        if j == i + 1 && has_non_adjacent {
+            continue;
+        }
+        return (i, j);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::VgtModule;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn pairs_are_non_adjacent_when_possible() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..1000 {
+            let (i, j) = pick_pair(&[16, 17, 18, 19], &mut rng);
+            assert!(j > i + 1);
+        }
+        assert_eq!(pick_pair(&[18, 19], &mut rng), (18, 19));
+    }
+
+    #[test]
+    fn reaches_a_reachable_target_closely() {
+        let chain = Chain::new("v", vec![VgtModule::case_study(); 20]).unwrap();
+        let goal: Code = "48361527483615274836".parse().unwrap();
+        let target = chain.tip(&goal);
+        let all: Vec<usize> = (0..20).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let r = two_by_two(
+            &chain,
+            &Code::uniform(20, 7),
+            &target,
+            &all,
+            &TbtOptions::default(),
+            &mut rng,
+        );
+        // 40 iterations of two-by-two get within a few millimetres of a reachable frame.
+        assert!(r.distance < 0.02, "distance {}", r.distance);
+        assert_eq!(r.evaluations, 40 * 64);
+    }
+}
