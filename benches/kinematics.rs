@@ -1,8 +1,11 @@
 //! Forward kinematics of a 20-module arm and one pair re-evaluation from the
 //! prefix/suffix cache, for both module kinds (issue 2's benchmark).
 
-use criterion::{Criterion, black_box, criterion_group, criterion_main};
+#![allow(clippy::expect_used, reason = "a benchmark aborts on a broken fixture")]
+
+use criterion::{Criterion, criterion_group, criterion_main};
 use dahm::kinematics::{Chain, ChainCache, Code, Module, Pose, RpsModule, VgtModule};
+use std::hint::black_box;
 
 fn bench_kind<M: Module>(c: &mut Criterion, name: &str, module: M) {
     let chain = Chain::new(name, vec![module; 20]).expect("case-study chain");

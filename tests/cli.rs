@@ -78,3 +78,116 @@ fn bad_input_exits_2_with_one_line() {
         assert!(!err.contains("panicked"));
     }
 }
+
+#[test]
+fn check_collision_bad_input_exits_2() {
+    let dir = std::env::temp_dir().join(format!("dahm-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let outside = dir.join("outside.toml");
+    std::fs::write(
+        &outside,
+        "[[box]]\ncentre_m = [5.0, 0.0, 0.0]\nhalf_extents_m = [0.1, 0.1, 0.1]\n",
+    )
+    .unwrap();
+    let not_boxes = dir.join("not_boxes.toml");
+    std::fs::write(&not_boxes, "title = \"hello\"\n").unwrap();
+    let (o, n) = (
+        outside.to_string_lossy().into_owned(),
+        not_boxes.to_string_lossy().into_owned(),
+    );
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec![
+                "check",
+                "collision",
+                "--model",
+                "models/vgt20.urdf",
+                "--obstacles",
+                &o,
+                "--transitions",
+                "5",
+            ],
+            "outside the case space",
+        ),
+        (
+            vec![
+                "check",
+                "collision",
+                "--model",
+                "models/vgt20.urdf",
+                "--obstacles",
+                &n,
+                "--transitions",
+                "5",
+            ],
+            "not a box list",
+        ),
+        (
+            vec![
+                "check",
+                "collision",
+                "--model",
+                "models/vgt20.urdf",
+                "--cells",
+                "0",
+                "--transitions",
+                "5",
+            ],
+            "at least 1",
+        ),
+        (
+            vec![
+                "check",
+                "collision",
+                "--model",
+                "models/vgt20.urdf",
+                "--transitions",
+                "0",
+            ],
+            "--transitions",
+        ),
+    ];
+    for (args, needle) in cases {
+        let out = dahm(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(
+            err.contains(needle),
+            "{args:?}: {err} should contain {needle}"
+        );
+    }
+}
+
+#[test]
+fn check_collision_json_has_the_documented_keys() {
+    let out = dahm(&[
+        "check",
+        "collision",
+        "--model",
+        "models/vgt20.urdf",
+        "--transitions",
+        "40",
+        "--seed",
+        "3",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for mode in ["paper", "certified"] {
+        for key in ["tp", "fp", "tn", "fn", "seconds_per_check"] {
+            assert!(v["modes"][mode][key].is_number(), "modes.{mode}.{key}");
+        }
+    }
+    assert!(v["exact"]["seconds_per_check"].as_f64().unwrap() > 0.0);
+    let total: u64 = ["tp", "fp", "tn", "fn"]
+        .iter()
+        .map(|k| v["modes"]["paper"][k].as_u64().unwrap())
+        .sum();
+    assert_eq!(total, 40);
+    assert_eq!(v["modes"]["certified"]["fn"], 0);
+}

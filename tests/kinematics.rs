@@ -61,15 +61,15 @@ proptest! {
         let mut changed = code.clone();
         changed.set_state(i, si);
         changed.set_state(j, sj);
-        let cv = ChainCache::new(&vgt, &code);
-        let cr = ChainCache::new(&rps, &code);
+        let cv = ChainCache::new(vgt, &code);
+        let cr = ChainCache::new(rps, &code);
         let (fv, fr) = (vgt.tip(&changed), rps.tip(&changed));
-        let (pv, pr) = (cv.tip_with_pair(&vgt, (i, si), (j, sj)), cr.tip_with_pair(&rps, (i, si), (j, sj)));
+        let (pv, pr) = (cv.tip_with_pair(vgt, (i, si), (j, sj)), cr.tip_with_pair(rps, (i, si), (j, sj)));
         prop_assert!(fv.position_distance_m(&pv) < 1e-12 && fv.angle_to_rad(&pv) < 1e-12);
         prop_assert!(fr.position_distance_m(&pr) < 1e-12 && fr.angle_to_rad(&pr) < 1e-12);
         let mut one = code.clone();
         one.set_state(i, si);
-        let ov = cv.tip_with_one(&vgt, i, si);
+        let ov = cv.tip_with_one(vgt, i, si);
         prop_assert!(vgt.tip(&one).position_distance_m(&ov) < 1e-12);
         // The cache of the code itself is the full FK bit for bit.
         prop_assert_eq!(cv.tip(), vgt.tip(&code));

@@ -1,6 +1,12 @@
 //! One integration test binary (one link of rapier + rerun): kinematics properties,
 //! URDF models, collision checkers and the CLI contract.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test fixtures fail loudly"
+)]
+
 mod cli;
 mod collision;
 mod kinematics;

@@ -37,6 +37,9 @@ fn v32(v: &Vector3<f64>) -> Vector {
     Vector::new(v.x as f32, v.y as f32, v.z as f32)
 }
 
+/// A body part at one time: pose, shape, world AABB (lo, hi).
+type Part<'a> = (Pose, &'a dyn Shape, Vector3<f64>, Vector3<f64>);
+
 struct Obstacle {
     pose: Pose,
     shape: Cuboid,
@@ -188,7 +191,7 @@ impl<M: Module + PartialEq> ExactChecker<M> {
                     )
                 })
                 .collect();
-            let mut parts: Vec<(Pose, &dyn Shape, Vector3<f64>, Vector3<f64>)> = capsules
+            let mut parts: Vec<Part<'_>> = capsules
                 .iter()
                 .map(|(c, lo, hi)| (Pose::IDENTITY, c as &dyn Shape, *lo, *hi))
                 .collect();

@@ -28,6 +28,9 @@ pub struct SpeedBound {
     pub body_m: f64,
 }
 
+/// Top frame and body balls at one sample, for difference quotients.
+type BodySample<P> = (P, Vec<(Vector3<f64>, f64)>);
+
 /// One sample of a module motion.
 #[derive(Debug, Clone, Copy)]
 pub struct MotionSample<P> {
@@ -110,7 +113,7 @@ impl<P: Pose> MotionTable<P> {
                 samples.push(row);
                 // Speed bounds from fine difference quotients.
                 let mut bound = SpeedBound::default();
-                let mut prev: Option<(P, Vec<(Vector3<f64>, f64)>)> = None;
+                let mut prev: Option<BodySample<P>> = None;
                 let count = if from == to { 1 } else { SPEED_SAMPLES };
                 for i in 0..=count {
                     let t = i as f64 / count as f64;

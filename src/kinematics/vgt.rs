@@ -68,7 +68,7 @@ fn circle_intersections(
 ) -> Option<(Vector2<f64>, Vector2<f64>)> {
     let d_vec = p1 - p0;
     let d = d_vec.norm();
-    if !(d > 0.0) || d > r0 + r1 || d < (r0 - r1).abs() {
+    if d.is_nan() || d <= 0.0 || d > r0 + r1 || d < (r0 - r1).abs() {
         return None;
     }
     let along = (r0 * r0 - r1 * r1 + d * d) / (2.0 * d);

@@ -1,6 +1,7 @@
 //! Planners: two-by-two IK, RFC and the GA baseline inside the paper's precision-frame
 //! decomposition, error measures, random problems and the benchmark harness.
 
+pub mod bench;
 pub mod ga;
 pub mod metrics;
 pub mod motion;

@@ -185,11 +185,11 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
             }
             last_tried = changeable_count;
             let changeable: Vec<usize> = (n - changeable_count..n).collect();
-            if let Some(next) = solver.solve(&ctx, &current, target, &changeable, rng) {
-                if next != current {
-                    commanded.push(next.clone());
-                    current = next;
-                }
+            if let Some(next) = solver.solve(&ctx, &current, target, &changeable, rng)
+                && next != current
+            {
+                commanded.push(next.clone());
+                current = next;
             }
             if changeable_count >= n || changeable_count + ramp > n {
                 break;

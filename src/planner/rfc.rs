@@ -76,9 +76,7 @@ impl<M: Module> SubSubSolver<M> for Rfc {
         changeable: &[usize],
         rng: &mut dyn RngCore,
     ) -> Option<Code> {
-        let Some(&lowest) = changeable.first() else {
-            return None;
-        };
+        let &lowest = changeable.first()?;
         let tbt = &ctx.opts.tbt;
         let mut candidate = two_by_two(ctx.chain, current, target, changeable, tbt, rng).code;
         self.last_rounds = 0;

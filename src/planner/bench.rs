@@ -1,0 +1,287 @@
+//! The paper's experiments as library code (OMPL: benchmarking belongs to the library):
+//! Table I (RFC vs GA on random real problems), Fig. 8 (precision frames), Fig. 9
+//! (ramp) and the two-by-two optimality gap. Problems run in parallel with one seeded
+//! generator each, so results do not depend on the thread count.
+
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use super::ga::{Ga, GaOptions};
+use super::motion::{Plan, PlanStatus, PlannerOptions, plan};
+use super::problem::random_real_problem;
+use super::rfc::Rfc;
+use super::tbt::{TbtOptions, two_by_two};
+use crate::collision::{ExactChecker, GridChecker};
+use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose, STATES_PER_MODULE};
+
+/// Which planner.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    Rfc,
+    Ga,
+}
+
+/// One planned problem, with what anyone needs to re-check it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ProblemRecord {
+    pub index: usize,
+    pub start: String,
+    /// The configuration whose end-frame is the target.
+    pub target_config: String,
+    pub status: PlanStatus,
+    pub sequence: Vec<String>,
+    pub error1: f64,
+    pub error2: f64,
+    pub seconds: f64,
+    pub collision_checks: usize,
+    /// Every commanded change collision-free by the exact checker (when audited).
+    pub exact_collision_free: Option<bool>,
+}
+
+/// Aggregates of one method on one problem set.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct MethodSummary {
+    pub error1: f64,
+    pub error2: f64,
+    pub median_seconds: f64,
+    pub mean_seconds: f64,
+    /// Plans whose status is exact (every precision frame within the allowable error).
+    pub success_rate: f64,
+    /// Plans whose every change the exact checker finds collision-free (if audited).
+    pub collision_free_rate: Option<f64>,
+    pub mean_collision_checks: f64,
+    pub mean_commanded: f64,
+}
+
+pub fn summarise(records: &[ProblemRecord]) -> MethodSummary {
+    let n = records.len().max(1) as f64;
+    let mut secs: Vec<f64> = records.iter().map(|r| r.seconds).collect();
+    secs.sort_by(f64::total_cmp);
+    let median = if secs.is_empty() {
+        0.0
+    } else if secs.len() % 2 == 1 {
+        secs[secs.len() / 2]
+    } else {
+        0.5 * (secs[secs.len() / 2 - 1] + secs[secs.len() / 2])
+    };
+    let audited: Vec<bool> = records
+        .iter()
+        .filter_map(|r| r.exact_collision_free)
+        .collect();
+    MethodSummary {
+        error1: records.iter().map(|r| r.error1).sum::<f64>() / n,
+        error2: records.iter().map(|r| r.error2).sum::<f64>() / n,
+        median_seconds: median,
+        mean_seconds: secs.iter().sum::<f64>() / n,
+        success_rate: records
+            .iter()
+            .filter(|r| r.status == PlanStatus::Exact)
+            .count() as f64
+            / n,
+        collision_free_rate: (!audited.is_empty())
+            .then(|| audited.iter().filter(|b| **b).count() as f64 / audited.len() as f64),
+        mean_collision_checks: records
+            .iter()
+            .map(|r| r.collision_checks as f64)
+            .sum::<f64>()
+            / n,
+        mean_commanded: records
+            .iter()
+            .map(|r| (r.sequence.len() - 1) as f64)
+            .sum::<f64>()
+            / n,
+    }
+}
+
+/// Seed of problem `i` of a set (shared by both methods), and of a method's planner.
+fn problem_seed(seed: u64, i: usize) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(i as u64)
+}
+
+fn planner_seed(seed: u64, i: usize, method: Method) -> u64 {
+    problem_seed(seed, i)
+        ^ match method {
+            Method::Rfc => 0x5F3A_0001,
+            Method::Ga => 0x6A09_0002,
+        }
+}
+
+/// Plan one problem with one method.
+pub fn plan_with<M: Module>(
+    chain: &Chain<M>,
+    checker: &GridChecker<M::Pose>,
+    problem: &super::problem::Problem<M::Pose>,
+    opts: &PlannerOptions,
+    method: Method,
+    ga: &GaOptions,
+    seed: u64,
+) -> Result<Plan<M::Pose>, KinematicsError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    match method {
+        Method::Rfc => plan(chain, checker, problem, opts, &mut Rfc::default(), &mut rng),
+        Method::Ga => plan(
+            chain,
+            checker,
+            problem,
+            opts,
+            &mut Ga {
+                opts: *ga,
+                ..Ga::default()
+            },
+            &mut rng,
+        ),
+    }
+}
+
+/// Plan `count` random real problems of `seed` with `method`.
+#[allow(clippy::too_many_arguments)]
+pub fn run_problem_set<M: Module + PartialEq>(
+    chain: &Chain<M>,
+    checker: &GridChecker<M::Pose>,
+    exact: Option<&ExactChecker<M>>,
+    opts: &PlannerOptions,
+    ga: &GaOptions,
+    method: Method,
+    count: usize,
+    seed: u64,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<ProblemRecord>, KinematicsError> {
+    (0..count)
+        .into_par_iter()
+        .map(|i| {
+            let (problem, goal) = random_real_problem(chain, checker, problem_seed(seed, i));
+            let t0 = Instant::now();
+            let p = plan_with(
+                chain,
+                checker,
+                &problem,
+                opts,
+                method,
+                ga,
+                planner_seed(seed, i, method),
+            )?;
+            let seconds = t0.elapsed().as_secs_f64();
+            let exact_collision_free = match exact {
+                Some(e) => {
+                    let mut free = true;
+                    for w in p.sequence.windows(2) {
+                        if e.check(&w[0], &w[1])?.is_collision() {
+                            free = false;
+                            break;
+                        }
+                    }
+                    Some(free)
+                }
+                None => None,
+            };
+            progress();
+            Ok(ProblemRecord {
+                index: i,
+                start: problem.start.to_string(),
+                target_config: goal.to_string(),
+                status: p.status,
+                sequence: p.sequence.iter().map(Code::to_string).collect(),
+                error1: p.errors.error1.distance,
+                error2: p.errors.error2.distance,
+                seconds,
+                collision_checks: p.collision_checks,
+                exact_collision_free,
+            })
+        })
+        .collect()
+}
+
+/// Optimality gap of two-by-two on one arm: mean and 95th percentile of
+/// `d_tbt - d_opt` over `targets` random frames (the end-frame of a random configuration
+/// moved by up to 1 cm and 0.1 rad, so the optimum is rarely exact).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct IkGap {
+    pub modules: usize,
+    pub kind: String,
+    pub targets: usize,
+    pub mean_gap: f64,
+    pub p95_gap: f64,
+    pub mean_optimum: f64,
+    pub mean_tbt: f64,
+    pub optimal_fraction: f64,
+}
+
+pub fn ik_gap<M: Module>(
+    chain: &Chain<M>,
+    targets: usize,
+    seed: u64,
+    tbt: &TbtOptions,
+    perturb: impl Fn(&M::Pose, &mut ChaCha8Rng) -> M::Pose + Sync,
+) -> IkGap {
+    let n = chain.module_count();
+    let w = tbt.w_rot_m_per_rad;
+    let rows: Vec<(f64, f64)> = (0..targets)
+        .into_par_iter()
+        .map(|i| {
+            let mut rng = ChaCha8Rng::seed_from_u64(problem_seed(seed, i));
+            let states: Vec<u8> = (0..n)
+                .map(|_| rng.random_range(0..STATES_PER_MODULE as u8))
+                .collect();
+            let goal = Code::from_states(states).unwrap_or_else(|| Code::uniform(n, 7));
+            let target = perturb(&chain.tip(&goal), &mut rng);
+            let all: Vec<usize> = (0..n).collect();
+            let start = Code::uniform(n, 7);
+            let tbt_d = two_by_two(chain, &start, &target, &all, tbt, &mut rng).distance;
+            (tbt_d, exhaustive_best(chain, &target, w))
+        })
+        .collect();
+    let mut gaps: Vec<f64> = rows.iter().map(|(t, o)| (t - o).max(0.0)).collect();
+    gaps.sort_by(f64::total_cmp);
+    let m = rows.len().max(1) as f64;
+    IkGap {
+        modules: n,
+        kind: M::KIND.to_owned(),
+        targets: rows.len(),
+        mean_gap: gaps.iter().sum::<f64>() / m,
+        p95_gap: gaps
+            .get(((gaps.len() as f64 * 0.95).ceil() as usize).saturating_sub(1))
+            .copied()
+            .unwrap_or(0.0),
+        mean_optimum: rows.iter().map(|r| r.1).sum::<f64>() / m,
+        mean_tbt: rows.iter().map(|r| r.0).sum::<f64>() / m,
+        optimal_fraction: gaps.iter().filter(|g| **g <= 1e-12).count() as f64 / m,
+    }
+}
+
+/// The true nearest configuration's distance, by exhaustive search over 8^n codes with
+/// prefix products (depth-first).
+pub fn exhaustive_best<M: Module>(chain: &Chain<M>, target: &M::Pose, w_rot: f64) -> f64 {
+    fn recurse<M: Module>(
+        chain: &Chain<M>,
+        k: usize,
+        base: &M::Pose,
+        target: &M::Pose,
+        w: f64,
+        best: &mut f64,
+    ) {
+        let n = chain.module_count();
+        for s in 0..STATES_PER_MODULE as u8 {
+            let next = base.compose(chain.top_from_base(k, s));
+            if k + 1 == n {
+                let d = next.distance(target, w);
+                if d < *best {
+                    *best = d;
+                }
+            } else {
+                recurse(chain, k + 1, &next, target, w, best);
+            }
+        }
+    }
+    let mut best = f64::INFINITY;
+    if chain.module_count() > 0 {
+        recurse(chain, 0, &M::Pose::identity(), target, w_rot, &mut best);
+    }
+    best
+}
