@@ -25,6 +25,137 @@ pub enum Command {
     /// Cross-checks of the approximations against exact geometry.
     #[command(subcommand)]
     Check(CheckCommand),
+    /// Plan one motion: from a start configuration along the straight trajectory to a
+    /// target (the end-frame of a target configuration).
+    Plan(PlanArgs),
+    /// The paper's experiments: Table I, Fig. 8, Fig. 9, and the two-by-two optimality gap.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+/// Planner settings shared by `plan` and the benchmarks.
+#[derive(Debug, Clone, Args)]
+pub struct PlannerArgs {
+    /// Number of precision frames, both ends included (>= 2).
+    #[arg(long, default_value_t = 2)]
+    pub precision_frames: usize,
+    /// Increment of the changeable-module count per sub-sub-problem (>= 1).
+    #[arg(long, default_value_t = 2)]
+    pub ramp: usize,
+    /// Allowable error epsilon in the frame metric (m + w_rot rad).
+    #[arg(long, default_value_t = 0.005)]
+    pub epsilon: f64,
+    /// Weight of the angle in the frame distance, m/rad.
+    #[arg(long, default_value_t = 0.05)]
+    pub w_rot: f64,
+    /// Collision weight W of the costs E = D + W C and F = D + W C.
+    #[arg(long, default_value_t = 10.0)]
+    pub collision_weight: f64,
+    /// Two-by-two iterations per changeable module.
+    #[arg(long, default_value_t = 2)]
+    pub tbt_iterations: usize,
+    /// Passes of the ramp per sub-problem (1 = the paper; more restart the ramp from the
+    /// improved configuration while a pass gets closer).
+    #[arg(long, default_value_t = 1)]
+    pub passes: usize,
+    /// Extra RFC attempts (two-by-two from a random configuration) when an attempt finds
+    /// no closer collision-free change; 0 = the paper's single attempt.
+    #[arg(long, default_value_t = 2)]
+    pub rfc_restarts: usize,
+    /// Collision checker used by the planner.
+    #[arg(long, value_enum, default_value_t = crate::collision::CheckMode::Paper)]
+    pub collision: crate::collision::CheckMode,
+}
+
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// URDF model file.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Obstacles: `crosses`, `none` or a TOML box list.
+    #[arg(long, default_value = "crosses")]
+    pub obstacles: String,
+    /// Start configuration (default: all extended, 88...8).
+    #[arg(long)]
+    pub start: Option<String>,
+    /// Target configuration: the trajectory ends at its end-frame.
+    #[arg(long)]
+    pub target: String,
+    /// Planner.
+    #[arg(long, value_enum, default_value_t = crate::planner::bench::Method::Rfc)]
+    pub method: crate::planner::bench::Method,
+    /// Seed of the planner's random choices.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub planner: PlannerArgs,
+    /// Print the plan as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Table I: 2D/3D x crosses/free x RFC/GA on the same random real problems.
+    Table1(Table1Args),
+    /// Fig. 8: error II and time against the number of precision frames (crosses).
+    Fig8(FigArgs),
+    /// Fig. 9: error and time against the ramp (crosses).
+    Fig9(FigArgs),
+    /// Two-by-two's error over the exhaustive optimum for 4-, 5- and 6-module arms.
+    IkGap(IkGapArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct Table1Args {
+    /// Random real problems per case.
+    #[arg(long, default_value_t = 100)]
+    pub problems: usize,
+    /// Seed of the problem sets (shared by RFC and GA).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Write the full results (per problem: start, target, commanded codes) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Audit every commanded change with the exact checker.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub audit: bool,
+    #[command(flatten)]
+    pub planner: PlannerArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct FigArgs {
+    /// Random real problems per point (default: 10 for fig8, 100 for fig9).
+    #[arg(long)]
+    pub problems: Option<usize>,
+    /// Seed of the problem set.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder for the table (JSON) and the SVG plot.
+    #[arg(long, default_value = "out/bench")]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    #[command(flatten)]
+    pub planner: PlannerArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct IkGapArgs {
+    /// Random targets per arm.
+    #[arg(long, default_value_t = 200)]
+    pub targets: usize,
+    /// Seed of the targets.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the results as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]

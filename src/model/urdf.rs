@@ -480,3 +480,15 @@ impl Ctx<'_> {
         })
     }
 }
+
+/// Run generic code on an arm's chain: `with_chain!(arm, c => expr)` expands to a match
+/// over the two module kinds with `c` bound to the `Chain`.
+#[macro_export]
+macro_rules! with_chain {
+    ($arm:expr, $c:ident => $body:expr) => {
+        match $arm {
+            $crate::model::Arm::Planar($c) => $body,
+            $crate::model::Arm::Spatial($c) => $body,
+        }
+    };
+}

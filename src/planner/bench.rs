@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::ga::{Ga, GaOptions};
-use super::motion::{Plan, PlanStatus, PlannerOptions, plan};
+use super::motion::{evaluate, Plan, PlanStatus, PlannerOptions, plan};
 use super::problem::random_real_problem;
 use super::rfc::Rfc;
 use super::tbt::{TbtOptions, two_by_two};
@@ -122,10 +122,20 @@ pub fn plan_with<M: Module>(
     method: Method,
     ga: &GaOptions,
     seed: u64,
-) -> Result<Plan<M::Pose>, KinematicsError> {
+) -> Plan<M::Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     match method {
-        Method::Rfc => plan(chain, checker, problem, opts, &mut Rfc::default(), &mut rng),
+        Method::Rfc => plan(
+            chain,
+            checker,
+            problem,
+            opts,
+            &mut Rfc {
+                restarts: opts.rfc_restarts,
+                ..Rfc::default()
+            },
+            &mut rng,
+        ),
         Method::Ga => plan(
             chain,
             checker,
@@ -158,16 +168,9 @@ pub fn run_problem_set<M: Module + PartialEq>(
         .map(|i| {
             let (problem, goal) = random_real_problem(chain, checker, problem_seed(seed, i));
             let t0 = Instant::now();
-            let p = plan_with(
-                chain,
-                checker,
-                &problem,
-                opts,
-                method,
-                ga,
-                planner_seed(seed, i, method),
-            )?;
+            let mut p = plan_with(chain, checker, &problem, opts, method, ga, planner_seed(seed, i, method));
             let seconds = t0.elapsed().as_secs_f64();
+            evaluate(chain, &mut p, opts)?;
             let exact_collision_free = match exact {
                 Some(e) => {
                     let mut free = true;

@@ -27,6 +27,12 @@ pub struct PlannerOptions {
     pub collision_weight: f64,
     pub tbt: TbtOptions,
     pub sampling: ErrorSampling,
+    /// Passes of the ramp per sub-problem (default: 1, the paper's algorithm); a further
+    /// pass runs only while the previous one got closer.
+    pub passes: usize,
+    /// Extra RFC attempts from random configurations when an attempt finds no closer
+    /// collision-free change (default: 2; 0 = the paper).
+    pub rfc_restarts: usize,
 }
 
 impl Default for PlannerOptions {
@@ -38,6 +44,8 @@ impl Default for PlannerOptions {
             collision_weight: 10.0,
             tbt: TbtOptions::default(),
             sampling: ErrorSampling::default(),
+            passes: 1,
+            rfc_restarts: super::rfc::DEFAULT_RFC_RESTARTS,
         }
     }
 }
@@ -80,7 +88,18 @@ pub struct Plan<P> {
     pub precision_frames: Vec<P>,
     pub sub_problems: Vec<SubProblemReport>,
     pub collision_checks: usize,
+    /// Errors I and II; filled by [`evaluate`] (kept out of `plan` so planning time
+    /// measures planning).
     pub errors: PlanErrors,
+    /// Configuration before each sub-problem, and the ones commanded in it.
+    pub before: Vec<Code>,
+    pub commanded: Vec<Vec<Code>>,
+}
+
+/// Errors I and II of a plan (section 4.2), stored in `plan.errors` and returned.
+pub fn evaluate<M: Module>(chain: &Chain<M>, plan: &mut Plan<M::Pose>, opts: &PlannerOptions) -> Result<PlanErrors, KinematicsError> {
+    plan.errors = plan_errors(chain, &plan.precision_frames, &plan.before, &plan.commanded, opts.tbt.w_rot_m_per_rad, &opts.sampling)?;
+    Ok(plan.errors)
 }
 
 /// Context a sub-sub-solver works in: the chain, the motion validator (counting its
@@ -151,7 +170,7 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
     opts: &PlannerOptions,
     solver: &mut S,
     rng: &mut dyn RngCore,
-) -> Result<Plan<M::Pose>, KinematicsError> {
+) -> Plan<M::Pose> {
     let ctx = PlanContext::new(chain, checker, opts);
     let n = chain.module_count();
     let start_frame = chain.tip(&problem.start);
@@ -159,14 +178,16 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
     let w = opts.tbt.w_rot_m_per_rad;
     let mut sequence = vec![problem.start.clone()];
     if ctx.check(&problem.start, &problem.start).is_collision() {
-        return Ok(Plan {
+        return Plan {
             status: PlanStatus::InvalidStart,
             sequence,
             precision_frames: precision,
             sub_problems: Vec::new(),
             collision_checks: ctx.checks(),
             errors: PlanErrors::default(),
-        });
+            before: Vec::new(),
+            commanded: Vec::new(),
+        };
     }
     let ramp = opts.ramp.max(1);
     let mut current = problem.start.clone();
@@ -177,24 +198,37 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
         let checks_before = ctx.checks();
         let before = current.clone();
         let mut commanded = Vec::new();
-        let mut changeable_count = 2.min(n);
-        let mut last_tried = changeable_count;
-        loop {
-            if ctx.distance(&current, target) <= opts.allowable_error {
+        let mut last_tried = 2.min(n);
+        // One pass is the paper's sub-problem: 2, 2 + ramp, ... changeable modules. Further
+        // passes (option, default 1) restart the ramp from the improved configuration
+        // while the previous pass improved it.
+        for _pass in 0..opts.passes.max(1) {
+            let pass_start = ctx.distance(&current, target);
+            let mut changeable_count = 2.min(n);
+            loop {
+                if ctx.distance(&current, target) <= opts.allowable_error {
+                    break;
+                }
+                last_tried = changeable_count;
+                let changeable: Vec<usize> = (n - changeable_count..n).collect();
+                // A sub-sub-problem's answer "gets the end of the manipulator close to the
+                // precision frame" (section 3.1): commanded only when it is closer.
+                if let Some(next) = solver.solve(&ctx, &current, target, &changeable, rng)
+                    && next != current
+                    && ctx.distance(&next, target) < ctx.distance(&current, target)
+                {
+                    commanded.push(next.clone());
+                    current = next;
+                }
+                if changeable_count >= n || changeable_count + ramp > n {
+                    break;
+                }
+                changeable_count += ramp;
+            }
+            let now = ctx.distance(&current, target);
+            if now <= opts.allowable_error || now >= pass_start {
                 break;
             }
-            last_tried = changeable_count;
-            let changeable: Vec<usize> = (n - changeable_count..n).collect();
-            if let Some(next) = solver.solve(&ctx, &current, target, &changeable, rng)
-                && next != current
-            {
-                commanded.push(next.clone());
-                current = next;
-            }
-            if changeable_count >= n || changeable_count + ramp > n {
-                break;
-            }
-            changeable_count += ramp;
         }
         let error = DistanceParts::between(&chain.tip(&current), target, w);
         subs.push(SubProblemReport {
@@ -209,14 +243,6 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
         befores.push(before);
         commanded_all.push(commanded);
     }
-    let errors = plan_errors(
-        chain,
-        &precision,
-        &befores,
-        &commanded_all,
-        w,
-        &opts.sampling,
-    )?;
     let status = if subs.iter().all(|s| s.within_allowable_error) {
         PlanStatus::Exact
     } else if sequence.len() == 1 {
@@ -224,12 +250,14 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
     } else {
         PlanStatus::Approximate
     };
-    Ok(Plan {
+    Plan {
         status,
         sequence,
         precision_frames: precision,
         sub_problems: subs,
         collision_checks: ctx.checks(),
-        errors,
-    })
+        errors: PlanErrors::default(),
+        before: befores,
+        commanded: commanded_all,
+    }
 }

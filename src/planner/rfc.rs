@@ -12,7 +12,7 @@
 //! per module. When the first-collision module is itself the lowest changeable module,
 //! its own states are searched (the paper's posterior would not be changeable).
 
-use rand::RngCore;
+use rand::{Rng, RngCore};
 
 use super::motion::{PlanContext, SubSubSolver};
 use super::tbt::two_by_two;
@@ -22,8 +22,22 @@ use crate::kinematics::{Code, Module, STATES_PER_MODULE};
 /// The RFC sub-sub-solver.
 #[derive(Debug, Clone, Default)]
 pub struct Rfc {
-    /// Rounds of steps 2-4 in the last solve (for reports and tests).
+    /// Extra attempts when an attempt finds no closer collision-free configuration: step 1
+    /// then starts two-by-two from a random configuration of the changeable modules (as
+    /// the two-by-two method itself does, section 3.2). 0 = the paper's single attempt.
+    pub restarts: usize,
+    /// Rounds of steps 2-4 in the last attempt (for reports and tests).
     pub last_rounds: usize,
+}
+
+/// Default extra attempts of [`Rfc`].
+pub const DEFAULT_RFC_RESTARTS: usize = 2;
+
+/// Keep the closest fully collision-free configuration seen.
+fn remember(best: &mut Option<(f64, Code)>, d: f64, code: &Code) {
+    if best.as_ref().is_none_or(|(bd, _)| d < *bd) {
+        *best = Some((d, code.clone()));
+    }
 }
 
 /// Does `verdict` still collide at or below module `m_f`?
@@ -41,6 +55,7 @@ impl Rfc {
         target: &M::Pose,
         m_f: usize,
         lowest_changeable: usize,
+        best_free: &mut Option<(f64, Code)>,
     ) -> Option<Code> {
         let posteriors: Vec<usize> = if m_f > lowest_changeable {
             (lowest_changeable..m_f).rev().collect()
@@ -53,8 +68,13 @@ impl Rfc {
             for r in 0..STATES_PER_MODULE as u8 {
                 let mut test = candidate.clone();
                 test.set_state(m_p, r);
-                let col = collides_up_to(ctx.check(current, &test), m_f);
-                let e = ctx.distance(&test, target) + if col { w } else { 0.0 };
+                let verdict = ctx.check(current, &test);
+                let col = collides_up_to(verdict, m_f);
+                let d = ctx.distance(&test, target);
+                if verdict == Verdict::Free {
+                    remember(best_free, d, &test);
+                }
+                let e = d + if col { w } else { 0.0 };
                 if best.as_ref().is_none_or(|(be, _, _)| e < *be) {
                     best = Some((e, col, test));
                 }
@@ -67,6 +87,49 @@ impl Rfc {
     }
 }
 
+impl Rfc {
+    /// One attempt of steps 1-4 from `seed` (the configuration step 1 starts from).
+    fn attempt<M: Module>(
+        &mut self,
+        ctx: &PlanContext<'_, M>,
+        current: &Code,
+        seed: &Code,
+        target: &M::Pose,
+        changeable: &[usize],
+        rng: &mut dyn RngCore,
+    ) -> Option<Code> {
+        let &lowest = changeable.first()?;
+        let tbt = &ctx.opts.tbt;
+        let mut candidate = two_by_two(ctx.chain, seed, target, changeable, tbt, rng).code;
+        self.last_rounds = 0;
+        // The closest collision-free change seen on the way: returned when the removal
+        // fails (the paper would report no solution for this sub-sub-problem).
+        let mut best_free: Option<(f64, Code)> = None;
+        for _ in 0..=ctx.chain.module_count() {
+            self.last_rounds += 1;
+            let m_f = match ctx.check(current, &candidate) {
+                Verdict::Free => return Some(candidate),
+                Verdict::Collision { first_module } => first_module,
+            };
+            if m_f < lowest {
+                // Only unchangeable modules below collide: their motion is fixed.
+                break;
+            }
+            let Some(removed) =
+                Self::remove_first_collision(ctx, current, &candidate, target, m_f, lowest, &mut best_free)
+            else {
+                break;
+            };
+            candidate = removed;
+            let anterior: Vec<usize> = changeable.iter().copied().filter(|&k| k > m_f).collect();
+            if !anterior.is_empty() {
+                candidate = two_by_two(ctx.chain, &candidate, target, &anterior, tbt, rng).code;
+            }
+        }
+        best_free.map(|(_, c)| c)
+    }
+}
+
 impl<M: Module> SubSubSolver<M> for Rfc {
     fn solve(
         &mut self,
@@ -76,28 +139,29 @@ impl<M: Module> SubSubSolver<M> for Rfc {
         changeable: &[usize],
         rng: &mut dyn RngCore,
     ) -> Option<Code> {
-        let &lowest = changeable.first()?;
-        let tbt = &ctx.opts.tbt;
-        let mut candidate = two_by_two(ctx.chain, current, target, changeable, tbt, rng).code;
-        self.last_rounds = 0;
-        for _ in 0..=ctx.chain.module_count() {
-            self.last_rounds += 1;
-            let m_f = match ctx.check(current, &candidate) {
-                Verdict::Free => return Some(candidate),
-                Verdict::Collision { first_module } => first_module,
+        let here = ctx.distance(current, target);
+        let mut best: Option<(f64, Code)> = None;
+        for attempt in 0..=self.restarts {
+            let seed = if attempt == 0 {
+                current.clone()
+            } else {
+                let mut s = current.clone();
+                for &k in changeable {
+                    s.set_state(k, rng.random_range(0..STATES_PER_MODULE as u8));
+                }
+                s
             };
-            if m_f < lowest {
-                // Only unchangeable modules below collide: their motion is fixed.
-                return None;
-            }
-            candidate =
-                Self::remove_first_collision(ctx, current, &candidate, target, m_f, lowest)?;
-            let anterior: Vec<usize> = changeable.iter().copied().filter(|&k| k > m_f).collect();
-            if !anterior.is_empty() {
-                candidate = two_by_two(ctx.chain, &candidate, target, &anterior, tbt, rng).code;
+            if let Some(c) = self.attempt(ctx, current, &seed, target, changeable, rng) {
+                let d = ctx.distance(&c, target);
+                if d < here {
+                    return Some(c);
+                }
+                if best.as_ref().is_none_or(|(bd, _)| d < *bd) {
+                    best = Some((d, c));
+                }
             }
         }
-        None
+        best.map(|(_, c)| c)
     }
 }
 

@@ -1,14 +1,16 @@
 //! One function per command; each validates its inputs into library types first.
 
+mod bench;
 mod check;
 mod demo;
 mod fk;
 mod model;
+mod plan;
 
 use std::path::{Path, PathBuf};
 
 use super::Failure;
-use super::args::{CheckCommand, Cli, Command, ModelCommand};
+use super::args::{BenchCommand, CheckCommand, Cli, Command, ModelCommand};
 use crate::model::{Arm, Model};
 
 pub fn dispatch(cli: Cli) -> Result<(), Failure> {
@@ -21,6 +23,11 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Model(ModelCommand::Generate(args))) => model::generate(&args),
         Some(Command::Model(ModelCommand::Check { file })) => model::check(&file),
         Some(Command::Check(CheckCommand::Collision(args))) => check::collision(&args),
+        Some(Command::Plan(args)) => plan::run(&args),
+        Some(Command::Bench(BenchCommand::Table1(args))) => bench::table1(&args),
+        Some(Command::Bench(BenchCommand::Fig8(args))) => bench::figure(&args, false),
+        Some(Command::Bench(BenchCommand::Fig9(args))) => bench::figure(&args, true),
+        Some(Command::Bench(BenchCommand::IkGap(args))) => bench::ik_gap_cmd(&args),
     }
 }
 
