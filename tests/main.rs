@@ -11,6 +11,7 @@ mod cli;
 mod collision;
 mod kinematics;
 mod models;
+mod planner;
 
 use std::path::PathBuf;
 

@@ -38,6 +38,39 @@ pub trait Pose: Copy + std::fmt::Debug + PartialEq + Send + Sync + 'static {
     fn distance(&self, other: &Self, w_rot_m_per_rad: f64) -> f64 {
         self.position_distance_m(other) + w_rot_m_per_rad * self.angle_to_rad(other)
     }
+
+    /// The pair `(a, b)` minimising `distance(xs[a] * ys[b], target)` if it is below
+    /// `incumbent`, with that distance: the inner loop of the two-by-two search. The
+    /// kinds override it with kernels that skip the angle when the position part alone
+    /// already loses.
+    fn best_pair(
+        xs: &[Self],
+        ys: &[Self],
+        target: &Self,
+        w_rot_m_per_rad: f64,
+        incumbent: f64,
+    ) -> Option<(f64, usize, usize)> {
+        let mut best = None;
+        let mut bound = incumbent;
+        for (a, x) in xs.iter().enumerate() {
+            for (b, y) in ys.iter().enumerate() {
+                let d = x.compose(y).distance(target, w_rot_m_per_rad);
+                if d < bound {
+                    bound = d;
+                    best = Some((d, a, b));
+                }
+            }
+        }
+        best
+    }
+}
+
+/// Wrap an angle to `(-pi, pi]`.
+#[inline]
+fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let r = a.rem_euclid(TAU);
+    if r > PI { r - TAU } else { r }
 }
 
 impl Pose for Isometry2<f64> {
@@ -79,6 +112,48 @@ impl Pose for Isometry2<f64> {
     #[inline]
     fn angle_to_rad(&self, other: &Self) -> f64 {
         self.rotation.angle_to(&other.rotation).abs()
+    }
+
+    fn best_pair(
+        xs: &[Self],
+        ys: &[Self],
+        target: &Self,
+        w: f64,
+        incumbent: f64,
+    ) -> Option<(f64, usize, usize)> {
+        let t = target.translation.vector;
+        let theta_t = target.rotation.angle();
+        let ya: Vec<(f64, f64, f64)> = ys
+            .iter()
+            .map(|y| {
+                (
+                    y.translation.vector.x,
+                    y.translation.vector.y,
+                    y.rotation.angle(),
+                )
+            })
+            .collect();
+        let mut best = None;
+        let mut bound = incumbent;
+        for (a, x) in xs.iter().enumerate() {
+            let (c, s) = (x.rotation.re, x.rotation.im);
+            let (px, py) = (x.translation.vector.x - t.x, x.translation.vector.y - t.y);
+            let dtheta = x.rotation.angle() - theta_t;
+            for (b, &(qx, qy, qth)) in ya.iter().enumerate() {
+                let dx = px + c * qx - s * qy;
+                let dy = py + s * qx + c * qy;
+                let pos = (dx * dx + dy * dy).sqrt();
+                if pos >= bound {
+                    continue;
+                }
+                let d = pos + w * wrap_angle(dtheta + qth).abs();
+                if d < bound {
+                    bound = d;
+                    best = Some((d, a, b));
+                }
+            }
+        }
+        best
     }
 
     fn interpolate(&self, other: &Self, t: f64) -> Self {
@@ -123,6 +198,41 @@ impl Pose for Isometry3<f64> {
 
     fn interpolate(&self, other: &Self, t: f64) -> Self {
         self.lerp_slerp(other, t)
+    }
+
+    fn best_pair(
+        xs: &[Self],
+        ys: &[Self],
+        target: &Self,
+        w: f64,
+        incumbent: f64,
+    ) -> Option<(f64, usize, usize)> {
+        let t = target.translation.vector;
+        let qt_inv = target.rotation.inverse();
+        let mut best = None;
+        let mut bound = incumbent;
+        for (a, x) in xs.iter().enumerate() {
+            let r = x.rotation.to_rotation_matrix();
+            let r = r.matrix();
+            let p = x.translation.vector - t;
+            // Relative rotation target^-1 * x, composed with y below.
+            let rel = (qt_inv * x.rotation).into_inner();
+            for (b, y) in ys.iter().enumerate() {
+                let dp = p + r * y.translation.vector;
+                let pos = dp.norm();
+                if pos >= bound {
+                    continue;
+                }
+                let q = rel * y.rotation.into_inner();
+                let angle = 2.0 * q.imag().norm().atan2(q.w.abs());
+                let d = pos + w * angle;
+                if d < bound {
+                    bound = d;
+                    best = Some((d, a, b));
+                }
+            }
+        }
+        best
     }
 }
 

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::ga::{Ga, GaOptions};
-use super::motion::{evaluate, Plan, PlanStatus, PlannerOptions, plan};
+use super::motion::{Plan, PlanStatus, PlannerOptions, evaluate, plan};
 use super::problem::random_real_problem;
 use super::rfc::Rfc;
 use super::tbt::{TbtOptions, two_by_two};
@@ -168,7 +168,15 @@ pub fn run_problem_set<M: Module + PartialEq>(
         .map(|i| {
             let (problem, goal) = random_real_problem(chain, checker, problem_seed(seed, i));
             let t0 = Instant::now();
-            let mut p = plan_with(chain, checker, &problem, opts, method, ga, planner_seed(seed, i, method));
+            let mut p = plan_with(
+                chain,
+                checker,
+                &problem,
+                opts,
+                method,
+                ga,
+                planner_seed(seed, i, method),
+            );
             let seconds = t0.elapsed().as_secs_f64();
             evaluate(chain, &mut p, opts)?;
             let exact_collision_free = match exact {

@@ -51,6 +51,8 @@ pub struct Ga {
     pub last_generation_sizes: Vec<usize>,
     /// Elites carried unchanged into each generation of the last run.
     pub last_elite_counts: Vec<usize>,
+    /// Best fitness of each generation of the last run.
+    pub last_best_fitness: Vec<f64>,
 }
 
 type Bits = Vec<bool>;
@@ -139,6 +141,7 @@ impl<M: Module> SubSubSolver<M> for Ga {
             .collect();
         self.last_generation_sizes.clear();
         self.last_elite_counts.clear();
+        self.last_best_fitness.clear();
         let mut best: (f64, bool, Bits) = (f64::INFINITY, true, Vec::new());
         let mut stall = 0;
         for _ in 0..o.generations {
@@ -147,6 +150,7 @@ impl<M: Module> SubSubSolver<M> for Ga {
             let mut order: Vec<usize> = (0..pop.len()).collect();
             order.sort_by(|&a, &b| scores[a].0.total_cmp(&scores[b].0));
             let top = order[0];
+            self.last_best_fitness.push(scores[top].0);
             if scores[top].0 < best.0 - 1e-6 {
                 stall = 0;
             } else {

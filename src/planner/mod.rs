@@ -12,7 +12,7 @@ pub mod tbt;
 pub use ga::{Ga, GaOptions};
 pub use metrics::{DistanceParts, ErrorSampling, PlanErrors};
 pub use motion::{
-    Plan, PlanContext, PlanStatus, PlannerOptions, SubProblemReport, SubSubSolver, plan,
+    Plan, PlanContext, PlanStatus, PlannerOptions, SubProblemReport, SubSubSolver, evaluate, plan,
 };
 pub use problem::{Problem, random_real_problem};
 pub use rfc::{Rfc, rfc_reach};

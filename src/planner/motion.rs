@@ -33,6 +33,11 @@ pub struct PlannerOptions {
     /// Extra RFC attempts from random configurations when an attempt finds no closer
     /// collision-free change (default: 2; 0 = the paper).
     pub rfc_restarts: usize,
+    /// Re-solves of a sub-problem that ends farther than `retry_error_m` (default: 2).
+    pub sub_problem_retries: usize,
+    /// Distance beyond which a sub-problem counts as lost and is re-solved (default:
+    /// 0.05, one nominal module length).
+    pub retry_error_m: f64,
 }
 
 impl Default for PlannerOptions {
@@ -46,6 +51,8 @@ impl Default for PlannerOptions {
             sampling: ErrorSampling::default(),
             passes: 1,
             rfc_restarts: super::rfc::DEFAULT_RFC_RESTARTS,
+            sub_problem_retries: 2,
+            retry_error_m: 0.05,
         }
     }
 }
@@ -97,8 +104,19 @@ pub struct Plan<P> {
 }
 
 /// Errors I and II of a plan (section 4.2), stored in `plan.errors` and returned.
-pub fn evaluate<M: Module>(chain: &Chain<M>, plan: &mut Plan<M::Pose>, opts: &PlannerOptions) -> Result<PlanErrors, KinematicsError> {
-    plan.errors = plan_errors(chain, &plan.precision_frames, &plan.before, &plan.commanded, opts.tbt.w_rot_m_per_rad, &opts.sampling)?;
+pub fn evaluate<M: Module>(
+    chain: &Chain<M>,
+    plan: &mut Plan<M::Pose>,
+    opts: &PlannerOptions,
+) -> Result<PlanErrors, KinematicsError> {
+    plan.errors = plan_errors(
+        chain,
+        &plan.precision_frames,
+        &plan.before,
+        &plan.commanded,
+        opts.tbt.w_rot_m_per_rad,
+        &opts.sampling,
+    )?;
     Ok(plan.errors)
 }
 
@@ -172,7 +190,6 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
     rng: &mut dyn RngCore,
 ) -> Plan<M::Pose> {
     let ctx = PlanContext::new(chain, checker, opts);
-    let n = chain.module_count();
     let start_frame = chain.tip(&problem.start);
     let precision = problem.precision_frames(&start_frame, opts.precision_frames);
     let w = opts.tbt.w_rot_m_per_rad;
@@ -189,7 +206,6 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
             commanded: Vec::new(),
         };
     }
-    let ramp = opts.ramp.max(1);
     let mut current = problem.start.clone();
     let mut subs = Vec::new();
     let mut befores = Vec::new();
@@ -197,39 +213,22 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
     for (idx, target) in precision.iter().enumerate().skip(1) {
         let checks_before = ctx.checks();
         let before = current.clone();
-        let mut commanded = Vec::new();
-        let mut last_tried = 2.min(n);
-        // One pass is the paper's sub-problem: 2, 2 + ramp, ... changeable modules. Further
-        // passes (option, default 1) restart the ramp from the improved configuration
-        // while the previous pass improved it.
-        for _pass in 0..opts.passes.max(1) {
-            let pass_start = ctx.distance(&current, target);
-            let mut changeable_count = 2.min(n);
-            loop {
-                if ctx.distance(&current, target) <= opts.allowable_error {
-                    break;
-                }
-                last_tried = changeable_count;
-                let changeable: Vec<usize> = (n - changeable_count..n).collect();
-                // A sub-sub-problem's answer "gets the end of the manipulator close to the
-                // precision frame" (section 3.1): commanded only when it is closer.
-                if let Some(next) = solver.solve(&ctx, &current, target, &changeable, rng)
-                    && next != current
-                    && ctx.distance(&next, target) < ctx.distance(&current, target)
-                {
-                    commanded.push(next.clone());
-                    current = next;
-                }
-                if changeable_count >= n || changeable_count + ramp > n {
-                    break;
-                }
-                changeable_count += ramp;
-            }
-            let now = ctx.distance(&current, target);
-            if now <= opts.allowable_error || now >= pass_start {
+        let (mut reached, mut commanded, mut last_tried) =
+            solve_sub_problem(&ctx, solver, &current, target, 2, rng);
+        // A sub-problem that ends lost (farther than `retry_error_m`, typically a greedy
+        // early change into a pocket between obstacles) is solved again from its start,
+        // its ramp starting at more changeable modules; the closest attempt is kept.
+        for retry in 1..=opts.sub_problem_retries {
+            if ctx.distance(&reached, target) <= opts.retry_error_m {
                 break;
             }
+            let first = 2 + retry * chain.module_count() / (opts.sub_problem_retries + 1);
+            let (r, c, l) = solve_sub_problem(&ctx, solver, &current, target, first, rng);
+            if ctx.distance(&r, target) < ctx.distance(&reached, target) {
+                (reached, commanded, last_tried) = (r, c, l);
+            }
         }
+        current = reached;
         let error = DistanceParts::between(&chain.tip(&current), target, w);
         subs.push(SubProblemReport {
             precision_frame: idx + 1,
@@ -260,4 +259,55 @@ pub fn plan<M: Module, S: SubSubSolver<M>>(
         before: befores,
         commanded: commanded_all,
     }
+}
+
+/// One sub-problem (the paper's inner loop over 2, 2 + ramp, ... changeable modules,
+/// repeated for `passes`): the configuration reached, the ones commanded, and the last
+/// changeable-module count tried.
+fn solve_sub_problem<M: Module, S: SubSubSolver<M>>(
+    ctx: &PlanContext<'_, M>,
+    solver: &mut S,
+    start: &Code,
+    target: &M::Pose,
+    first_changeable: usize,
+    rng: &mut dyn RngCore,
+) -> (Code, Vec<Code>, usize) {
+    let opts = ctx.opts;
+    let n = ctx.chain.module_count();
+    let ramp = opts.ramp.max(1);
+    let mut current = start.clone();
+    let mut commanded = Vec::new();
+    let mut last_tried = 2.min(n);
+    // One pass is the paper's sub-problem: 2, 2 + ramp, ... changeable modules. Further
+    // passes (option, default 1) restart the ramp from the improved configuration
+    // while the previous pass improved it.
+    for _pass in 0..opts.passes.max(1) {
+        let pass_start = ctx.distance(&current, target);
+        let mut changeable_count = first_changeable.clamp(1, n);
+        loop {
+            if ctx.distance(&current, target) <= opts.allowable_error {
+                break;
+            }
+            last_tried = changeable_count;
+            let changeable: Vec<usize> = (n - changeable_count..n).collect();
+            // A sub-sub-problem's answer "gets the end of the manipulator close to the
+            // precision frame" (section 3.1): commanded only when it is closer.
+            if let Some(next) = solver.solve(ctx, &current, target, &changeable, rng)
+                && next != current
+                && ctx.distance(&next, target) < ctx.distance(&current, target)
+            {
+                commanded.push(next.clone());
+                current = next;
+            }
+            if changeable_count >= n || changeable_count + ramp > n {
+                break;
+            }
+            changeable_count += ramp;
+        }
+        let now = ctx.distance(&current, target);
+        if now <= opts.allowable_error || now >= pass_start {
+            break;
+        }
+    }
+    (current, commanded, last_tried)
 }

@@ -115,9 +115,15 @@ impl Rfc {
                 // Only unchangeable modules below collide: their motion is fixed.
                 break;
             }
-            let Some(removed) =
-                Self::remove_first_collision(ctx, current, &candidate, target, m_f, lowest, &mut best_free)
-            else {
+            let Some(removed) = Self::remove_first_collision(
+                ctx,
+                current,
+                &candidate,
+                target,
+                m_f,
+                lowest,
+                &mut best_free,
+            ) else {
                 break;
             };
             candidate = removed;

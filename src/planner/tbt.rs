@@ -84,22 +84,21 @@ pub fn two_by_two<M: Module, R: Rng + ?Sized>(
         let right = cache.suffix[j + 1];
         let ys: [M::Pose; STATES_PER_MODULE] =
             std::array::from_fn(|sj| chain.top_from_base(j, sj as u8).compose(&right));
-        let mut best = (distance, code.state(i), code.state(j));
-        for si in 0..n_states {
-            let x = left.compose(chain.top_from_base(i, si)).compose(&middle);
-            for (sj, y) in ys.iter().enumerate() {
-                let d = x.compose(y).distance(target, w);
-                evaluations += 1;
-                if d < best.0 {
-                    best = (d, si, sj as u8);
-                }
+        let xs: [M::Pose; STATES_PER_MODULE] = std::array::from_fn(|si| {
+            left.compose(chain.top_from_base(i, si as u8))
+                .compose(&middle)
+        });
+        evaluations += STATES_PER_MODULE * STATES_PER_MODULE;
+        // Strictly better than the current states (which are among the 64) by a margin
+        // above rounding, so an iteration never worsens the distance.
+        if let Some((_, si, sj)) = M::Pose::best_pair(&xs, &ys, target, w, distance - 1e-12) {
+            let (si, sj) = (si as u8, sj as u8);
+            if (si, sj) != (code.state(i), code.state(j)) {
+                code.set_state(i, si);
+                code.set_state(j, sj);
+                cache = ChainCache::new(chain, &code);
+                distance = cache.tip().distance(target, w);
             }
-        }
-        if (best.1, best.2) != (code.state(i), code.state(j)) {
-            code.set_state(i, best.1);
-            code.set_state(j, best.2);
-            cache = ChainCache::new(chain, &code);
-            distance = best.0;
         }
     }
     TbtResult {

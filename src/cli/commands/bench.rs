@@ -10,12 +10,14 @@ use serde::Serialize;
 
 use super::plan::{grid_checker, planner_options};
 use super::{load_model, shipped_model, write_atomic};
-use crate::cli::args::{FigArgs, IkGapArgs, Table1Args};
 use crate::cli::Failure;
-use crate::collision::{obstacles, ExactChecker, ObstacleField};
+use crate::cli::args::{FigArgs, IkGapArgs, Table1Args};
+use crate::collision::{ExactChecker, ObstacleField, obstacles};
 use crate::kinematics::{Chain, Module, RpsModule, VgtModule};
 use crate::model::Arm;
-use crate::planner::bench::{ik_gap, run_problem_set, summarise, IkGap, Method, MethodSummary, ProblemRecord};
+use crate::planner::bench::{
+    IkGap, Method, MethodSummary, ProblemRecord, ik_gap, run_problem_set, summarise,
+};
 use crate::planner::{GaOptions, PlannerOptions, TbtOptions};
 use crate::with_chain;
 
@@ -48,12 +50,20 @@ fn progress(total: usize, label: &str) -> ProgressBar {
 }
 
 fn case_arm(name: &str) -> Result<Arm, Failure> {
-    let file = if name.starts_with("2d") { "vgt20.urdf" } else { "rps20.urdf" };
+    let file = if name.starts_with("2d") {
+        "vgt20.urdf"
+    } else {
+        "rps20.urdf"
+    };
     Ok(load_model(&shipped_model(file))?.arm)
 }
 
 fn case_field(name: &str) -> ObstacleField {
-    if name.ends_with("crosses") { ObstacleField::paper_crosses() } else { ObstacleField::None }
+    if name.ends_with("crosses") {
+        ObstacleField::paper_crosses()
+    } else {
+        ObstacleField::None
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -80,25 +90,45 @@ struct Table1Json {
     cells: std::collections::BTreeMap<String, Table1Cell>,
 }
 
+/// One problem set to run: which planner, how many problems, which seed, audited or not.
+#[derive(Debug, Clone, Copy)]
+struct SetSpec {
+    method: Method,
+    problems: usize,
+    seed: u64,
+    audit: bool,
+}
+
 fn run_case<M: Module + PartialEq>(
     chain: &Chain<M>,
     field: &ObstacleField,
     opts: &PlannerOptions,
     args: &crate::cli::args::PlannerArgs,
-    method: Method,
-    problems: usize,
-    seed: u64,
-    audit: bool,
+    set: SetSpec,
     bar: &ProgressBar,
 ) -> Result<Vec<ProblemRecord>, Failure> {
     let checker = grid_checker(chain, field, args.collision)?;
-    let exact = if audit {
-        Some(ExactChecker::new(chain, &obstacles::shapes(field, &checker.grid)).map_err(Failure::run)?)
+    let exact = if set.audit {
+        Some(
+            ExactChecker::new(chain, &obstacles::shapes(field, &checker.grid))
+                .map_err(Failure::run)?,
+        )
     } else {
         None
     };
     let tick = || bar.inc(1);
-    run_problem_set(chain, &checker, exact.as_ref(), opts, &GaOptions::default(), method, problems, seed, &tick).map_err(Failure::run)
+    run_problem_set(
+        chain,
+        &checker,
+        exact.as_ref(),
+        opts,
+        &GaOptions::default(),
+        set.method,
+        set.problems,
+        set.seed,
+        &tick,
+    )
+    .map_err(Failure::run)
 }
 
 pub fn table1(args: &Table1Args) -> Result<(), Failure> {
@@ -116,7 +146,7 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
         let mut per_method = Vec::new();
         for method in [Method::Rfc, Method::Ga] {
             bar.set_message(format!("{name} {method:?}"));
-            let records = pool.install(|| with_chain!(&arm, c => run_case(c, &field, &opts, &args.planner, method, args.problems, args.seed, args.audit, &bar)))?;
+            let records = pool.install(|| with_chain!(&arm, c => run_case(c, &field, &opts, &args.planner, SetSpec { method, problems: args.problems, seed: args.seed, audit: args.audit }, &bar)))?;
             per_method.push(MethodCell {
                 summary: summarise(&records),
                 problems: records,
@@ -135,13 +165,23 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
         .flat_map(|c| c.rfc.problems.iter().chain(&c.ga.problems))
         .map(|p| p.seconds)
         .sum();
-    println!("Table I: {} random real problems per case (seed {}), 2 precision frames = {}, ramp {}, epsilon {}", args.problems, args.seed, opts.precision_frames, opts.ramp, opts.allowable_error);
+    println!(
+        "Table I: {} random real problems per case (seed {}), 2 precision frames = {}, ramp {}, epsilon {}",
+        args.problems, args.seed, opts.precision_frames, opts.ramp, opts.allowable_error
+    );
     println!();
-    println!("| case | method | Error I (x1e-2) | Error II (x1e-2) | median ms | mean ms | success | collision-free (exact) | paper Error I (x1e-2) | paper CPU s |");
+    println!(
+        "| case | method | Error I (x1e-2) | Error II (x1e-2) | median ms | mean ms | success | collision-free (exact) | paper Error I (x1e-2) | paper CPU s |"
+    );
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for (name, paper) in PAPER_TABLE1 {
-        let Some(cell) = cells.get(name) else { continue };
-        for (label, m, p) in [("RFC", &cell.rfc.summary, paper[0]), ("GA", &cell.ga.summary, paper[1])] {
+        let Some(cell) = cells.get(name) else {
+            continue;
+        };
+        for (label, m, p) in [
+            ("RFC", &cell.rfc.summary, paper[0]),
+            ("GA", &cell.ga.summary, paper[1]),
+        ] {
             println!(
                 "| {name} | {label} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0}% | {} | {:.3} | {:.3} |",
                 m.error1 * 100.0,
@@ -149,17 +189,22 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
                 m.median_seconds * 1e3,
                 m.mean_seconds * 1e3,
                 m.success_rate * 100.0,
-                m.collision_free_rate.map_or("-".to_owned(), |r| format!("{:.0}%", r * 100.0)),
+                m.collision_free_rate
+                    .map_or("-".to_owned(), |r| format!("{:.0}%", r * 100.0)),
                 p.0,
                 p.1
             );
         }
     }
     println!();
-    println!("| case | GA/RFC Error I | paper | GA/RFC mean time | paper | RFC speed-up over the paper |");
+    println!(
+        "| case | GA/RFC Error I | paper | GA/RFC mean time | paper | RFC speed-up over the paper |"
+    );
     println!("|---|---|---|---|---|---|");
     for (name, paper) in PAPER_TABLE1 {
-        let Some(cell) = cells.get(name) else { continue };
+        let Some(cell) = cells.get(name) else {
+            continue;
+        };
         let (r, g) = (&cell.rfc.summary, &cell.ga.summary);
         println!(
             "| {name} | {:.2} | {:.2} | {:.1} | {:.1} | {:.0}x |",
@@ -171,7 +216,11 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
         );
     }
     println!();
-    println!("wall {wall:.2} s for {} plans on {} threads; planning time summed over plans {cpu:.2} s", 8 * args.problems, pool.current_num_threads());
+    println!(
+        "wall {wall:.2} s for {} plans on {} threads; planning time summed over plans {cpu:.2} s",
+        8 * args.problems,
+        pool.current_num_threads()
+    );
     if let Some(path) = &args.json {
         let j = Table1Json {
             problems: args.problems,
@@ -182,7 +231,12 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
             planning_cpu_seconds: cpu,
             cells,
         };
-        write_atomic(path, serde_json::to_string_pretty(&j).map_err(Failure::run)?.as_bytes())?;
+        write_atomic(
+            path,
+            serde_json::to_string_pretty(&j)
+                .map_err(Failure::run)?
+                .as_bytes(),
+        )?;
         println!("results: {}", path.display());
     }
     Ok(())
@@ -206,7 +260,11 @@ pub fn figure(args: &FigArgs, fig9: bool) -> Result<(), Failure> {
     if problems == 0 {
         return Err(Failure::bad("--problems: expected at least 1"));
     }
-    let xs: Vec<usize> = if fig9 { (1..=10).collect() } else { vec![2, 3, 4, 5, 6, 8, 10] };
+    let xs: Vec<usize> = if fig9 {
+        (1..=10).collect()
+    } else {
+        vec![2, 3, 4, 5, 6, 8, 10]
+    };
     let pool = pool(args.threads)?;
     let bar = progress(2 * xs.len() * problems, if fig9 { "fig9" } else { "fig8" });
     let mut points = Vec::new();
@@ -220,7 +278,7 @@ pub fn figure(args: &FigArgs, fig9: bool) -> Result<(), Failure> {
             } else {
                 opts.precision_frames = x;
             }
-            let records = pool.install(|| with_chain!(&arm, c => run_case(c, &field, &opts, &args.planner, Method::Rfc, problems, args.seed, false, &bar)))?;
+            let records = pool.install(|| with_chain!(&arm, c => run_case(c, &field, &opts, &args.planner, SetSpec { method: Method::Rfc, problems, seed: args.seed, audit: false }, &bar)))?;
             let s = summarise(&records);
             points.push(FigPoint {
                 case: case.to_owned(),
@@ -235,15 +293,36 @@ pub fn figure(args: &FigArgs, fig9: bool) -> Result<(), Failure> {
     }
     bar.finish_and_clear();
     let xname = if fig9 { "ramp" } else { "precision frames" };
-    println!("{} ({problems} random real problems per point, RFC, crosses)", if fig9 { "Fig. 9: error and time vs ramp" } else { "Fig. 8: error II and time vs precision frames" });
+    println!(
+        "{} ({problems} random real problems per point, RFC, crosses)",
+        if fig9 {
+            "Fig. 9: error and time vs ramp"
+        } else {
+            "Fig. 8: error II and time vs precision frames"
+        }
+    );
     println!("| case | {xname} | Error I | Error II | mean ms | median ms | success |");
     println!("|---|---|---|---|---|---|---|");
     for p in &points {
-        println!("| {} | {} | {:.5} | {:.5} | {:.3} | {:.3} | {:.0}% |", p.case, p.x, p.error1, p.error2, p.mean_ms, p.median_ms, p.success_rate * 100.0);
+        println!(
+            "| {} | {} | {:.5} | {:.5} | {:.3} | {:.3} | {:.0}% |",
+            p.case,
+            p.x,
+            p.error1,
+            p.error2,
+            p.mean_ms,
+            p.median_ms,
+            p.success_rate * 100.0
+        );
     }
     let stem = if fig9 { "fig9" } else { "fig8" };
     let json = args.out.join(format!("{stem}.json"));
-    write_atomic(&json, serde_json::to_string_pretty(&points).map_err(Failure::run)?.as_bytes())?;
+    write_atomic(
+        &json,
+        serde_json::to_string_pretty(&points)
+            .map_err(Failure::run)?
+            .as_bytes(),
+    )?;
     let svg = args.out.join(format!("{stem}.svg"));
     plot_figure(&svg, &points, xname).map_err(Failure::run)?;
     println!("outputs: {}, {}", json.display(), svg.display());
@@ -263,9 +342,15 @@ fn plot_figure(path: &Path, points: &[FigPoint], xname: &str) -> Result<(), Stri
         for (row, case) in ["2d_crosses", "3d_crosses"].iter().enumerate() {
             let pts: Vec<&FigPoint> = points.iter().filter(|p| p.case == *case).collect();
             let x_max = pts.iter().map(|p| p.x).max().unwrap_or(1) as f64;
-            for (col, (label, value)) in [("error", 0usize), ("mean time [ms]", 1)].iter().enumerate() {
+            for (col, (label, value)) in [("error", 0usize), ("mean time [ms]", 1)]
+                .iter()
+                .enumerate()
+            {
                 let series: Vec<Vec<(f64, f64)>> = if *value == 0 {
-                    vec![pts.iter().map(|p| (p.x as f64, p.error1)).collect(), pts.iter().map(|p| (p.x as f64, p.error2)).collect()]
+                    vec![
+                        pts.iter().map(|p| (p.x as f64, p.error1)).collect(),
+                        pts.iter().map(|p| (p.x as f64, p.error2)).collect(),
+                    ]
                 } else {
                     vec![pts.iter().map(|p| (p.x as f64, p.mean_ms)).collect()]
                 };
@@ -278,9 +363,17 @@ fn plot_figure(path: &Path, points: &[FigPoint], xname: &str) -> Result<(), Stri
                     .y_label_area_size(60)
                     .build_cartesian_2d(0.0..x_max + 1.0, 0.0..y_max)
                     .map_err(|e| e.to_string())?;
-                chart.configure_mesh().x_desc(xname).draw().map_err(|e| e.to_string())?;
+                chart
+                    .configure_mesh()
+                    .x_desc(xname)
+                    .draw()
+                    .map_err(|e| e.to_string())?;
                 let colours = [BLUE, RED];
-                let names = if *value == 0 { vec!["error I", "error II"] } else { vec!["RFC"] };
+                let names = if *value == 0 {
+                    vec!["error I", "error II"]
+                } else {
+                    vec!["RFC"]
+                };
                 for (k, s) in series.iter().enumerate() {
                     let colour = colours[k % 2];
                     chart
@@ -288,9 +381,15 @@ fn plot_figure(path: &Path, points: &[FigPoint], xname: &str) -> Result<(), Stri
                         .map_err(|e| e.to_string())?
                         .label(names[k])
                         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-                    chart.draw_series(s.iter().map(|p| Circle::new(*p, 3, colour.filled()))).map_err(|e| e.to_string())?;
+                    chart
+                        .draw_series(s.iter().map(|p| Circle::new(*p, 3, colour.filled())))
+                        .map_err(|e| e.to_string())?;
                 }
-                chart.configure_series_labels().border_style(BLACK).draw().map_err(|e| e.to_string())?;
+                chart
+                    .configure_series_labels()
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(|e| e.to_string())?;
             }
         }
         root.present().map_err(|e| e.to_string())?;
@@ -306,7 +405,8 @@ pub fn ik_gap_cmd(args: &IkGapArgs) -> Result<(), Failure> {
     let mut rows: Vec<IkGap> = Vec::new();
     let bar = progress(6, "ik-gap");
     for n in [4usize, 5, 6] {
-        let vgt = Chain::new(format!("vgt{n}"), vec![VgtModule::case_study(); n]).map_err(Failure::run)?;
+        let vgt = Chain::new(format!("vgt{n}"), vec![VgtModule::case_study(); n])
+            .map_err(Failure::run)?;
         rows.push(ik_gap(&vgt, args.targets, args.seed, &tbt, |f, rng| {
             crate::kinematics::pose::planar(
                 f.translation.vector.x + rng.random_range(-0.01..0.01),
@@ -315,24 +415,55 @@ pub fn ik_gap_cmd(args: &IkGapArgs) -> Result<(), Failure> {
             )
         }));
         bar.inc(1);
-        let rps = Chain::new(format!("rps{n}"), vec![RpsModule::case_study(); n]).map_err(Failure::run)?;
+        let rps = Chain::new(format!("rps{n}"), vec![RpsModule::case_study(); n])
+            .map_err(Failure::run)?;
         rows.push(ik_gap(&rps, args.targets, args.seed, &tbt, |f, rng| {
-            let dp = nalgebra::Vector3::new(rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01));
-            let axis = nalgebra::Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-            let rot = nalgebra::UnitQuaternion::from_scaled_axis(axis.normalize() * rng.random_range(0.0..0.1));
-            nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(f.translation.vector + dp), rot * f.rotation)
+            let dp = nalgebra::Vector3::new(
+                rng.random_range(-0.01..0.01),
+                rng.random_range(-0.01..0.01),
+                rng.random_range(-0.01..0.01),
+            );
+            let axis = nalgebra::Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            let rot = nalgebra::UnitQuaternion::from_scaled_axis(
+                axis.normalize() * rng.random_range(0.0..0.1),
+            );
+            nalgebra::Isometry3::from_parts(
+                nalgebra::Translation3::from(f.translation.vector + dp),
+                rot * f.rotation,
+            )
         }));
         bar.inc(1);
     }
     bar.finish_and_clear();
-    println!("Two-by-two (2 x modules iterations from 88...8) against exhaustive search, {} targets per arm (seed {}); targets are random end-frames moved by up to 1 cm and 0.1 rad", args.targets, args.seed);
+    println!(
+        "Two-by-two (2 x modules iterations from 88...8) against exhaustive search, {} targets per arm (seed {}); targets are random end-frames moved by up to 1 cm and 0.1 rad",
+        args.targets, args.seed
+    );
     println!("| arm | mean optimum | mean TbT | mean gap | p95 gap | TbT optimal |");
     println!("|---|---|---|---|---|---|");
     for r in &rows {
-        println!("| {}{} | {:.5} | {:.5} | {:.5} | {:.5} | {:.0}% |", r.kind, r.modules, r.mean_optimum, r.mean_tbt, r.mean_gap, r.p95_gap, r.optimal_fraction * 100.0);
+        println!(
+            "| {}{} | {:.5} | {:.5} | {:.5} | {:.5} | {:.0}% |",
+            r.kind,
+            r.modules,
+            r.mean_optimum,
+            r.mean_tbt,
+            r.mean_gap,
+            r.p95_gap,
+            r.optimal_fraction * 100.0
+        );
     }
     if let Some(path) = &args.json {
-        write_atomic(path, serde_json::to_string_pretty(&rows).map_err(Failure::run)?.as_bytes())?;
+        write_atomic(
+            path,
+            serde_json::to_string_pretty(&rows)
+                .map_err(Failure::run)?
+                .as_bytes(),
+        )?;
         println!("results: {}", path.display());
     }
     Ok(())

@@ -3,25 +3,36 @@
 use serde::Serialize;
 
 use super::{load_model, parse_code, parse_obstacles};
-use crate::cli::args::{PlanArgs, PlannerArgs};
 use crate::cli::Failure;
-use crate::collision::{obstacles, CheckMode, Grid, GridChecker, ObstacleField};
+use crate::cli::args::{PlanArgs, PlannerArgs};
+use crate::collision::{CheckMode, Grid, GridChecker, ObstacleField, obstacles};
 use crate::kinematics::{Chain, Code, Module, Pose};
-use crate::planner::bench::{plan_with, Method};
-use crate::planner::{GaOptions, Plan, PlanErrors, PlannerOptions, Problem, SubProblemReport, TbtOptions};
+use crate::planner::bench::{Method, plan_with};
+use crate::planner::{
+    GaOptions, Plan, PlanErrors, PlannerOptions, Problem, SubProblemReport, TbtOptions,
+};
 use crate::with_chain;
 
 /// Validated planner options from the flags.
 pub fn planner_options(a: &PlannerArgs) -> Result<PlannerOptions, Failure> {
     if a.precision_frames < 2 {
-        return Err(Failure::bad(format!("--precision-frames: expected at least 2, found {}", a.precision_frames)));
+        return Err(Failure::bad(format!(
+            "--precision-frames: expected at least 2, found {}",
+            a.precision_frames
+        )));
     }
     if a.ramp == 0 {
         return Err(Failure::bad("--ramp: expected at least 1, found 0"));
     }
-    for (flag, v) in [("--epsilon", a.epsilon), ("--w-rot", a.w_rot), ("--collision-weight", a.collision_weight)] {
+    for (flag, v) in [
+        ("--epsilon", a.epsilon),
+        ("--w-rot", a.w_rot),
+        ("--collision-weight", a.collision_weight),
+    ] {
         if !(v.is_finite() && v >= 0.0) {
-            return Err(Failure::bad(format!("{flag}: expected a finite number >= 0, found {v}")));
+            return Err(Failure::bad(format!(
+                "{flag}: expected a finite number >= 0, found {v}"
+            )));
         }
     }
     if a.tbt_iterations == 0 {
@@ -43,9 +54,19 @@ pub fn planner_options(a: &PlannerArgs) -> Result<PlannerOptions, Failure> {
 }
 
 /// A grid checker for a chain on the default grid (4 x modules cells per axis).
-pub fn grid_checker<M: Module + PartialEq>(chain: &Chain<M>, field: &ObstacleField, mode: CheckMode) -> Result<GridChecker<M::Pose>, Failure> {
-    let grid = Grid::new(<M::Pose as Pose>::DIM, 4 * chain.module_count(), chain.length_max_m).map_err(Failure::bad)?;
-    let cells = obstacles::rasterise(field, &grid).map_err(|e| Failure::bad(format!("--obstacles: {e}")))?;
+pub fn grid_checker<M: Module + PartialEq>(
+    chain: &Chain<M>,
+    field: &ObstacleField,
+    mode: CheckMode,
+) -> Result<GridChecker<M::Pose>, Failure> {
+    let grid = Grid::new(
+        <M::Pose as Pose>::DIM,
+        4 * chain.module_count(),
+        chain.length_max_m,
+    )
+    .map_err(Failure::bad)?;
+    let cells = obstacles::rasterise(field, &grid)
+        .map_err(|e| Failure::bad(format!("--obstacles: {e}")))?;
     GridChecker::new(chain, grid, cells, mode, 2).map_err(Failure::run)
 }
 
@@ -82,7 +103,12 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     })
 }
 
-fn report<P: Pose>(name: &str, args: &PlanArgs, plan: &Plan<P>, seconds: f64) -> Result<(), Failure> {
+fn report<P: Pose>(
+    name: &str,
+    args: &PlanArgs,
+    plan: &Plan<P>,
+    seconds: f64,
+) -> Result<(), Failure> {
     if args.json {
         let j = PlanJson {
             model: name,
@@ -94,20 +120,38 @@ fn report<P: Pose>(name: &str, args: &PlanArgs, plan: &Plan<P>, seconds: f64) ->
             collision_checks: plan.collision_checks,
             seconds,
         };
-        println!("{}", serde_json::to_string_pretty(&j).map_err(Failure::run)?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&j).map_err(Failure::run)?
+        );
         return Ok(());
     }
-    println!("{name}: {:?} plan, status {:?}, {} commanded configurations, {} collision checks, {:.3} ms", args.method, plan.status, plan.sequence.len() - 1, plan.collision_checks, seconds * 1e3);
+    println!(
+        "{name}: {:?} plan, status {:?}, {} commanded configurations, {} collision checks, {:.3} ms",
+        args.method,
+        plan.status,
+        plan.sequence.len() - 1,
+        plan.collision_checks,
+        seconds * 1e3
+    );
     for (k, c) in plan.sequence.iter().enumerate() {
         println!("  {k:>3}  {c}");
     }
     for s in &plan.sub_problems {
         println!(
             "  P{}: error {:.5} (position {:.5} m, angle {:.5} rad), {} changeable modules, {} checks",
-            s.precision_frame, s.error.distance, s.error.position_m, s.error.angle_rad, s.changeable_modules, s.collision_checks
+            s.precision_frame,
+            s.error.distance,
+            s.error.position_m,
+            s.error.angle_rad,
+            s.changeable_modules,
+            s.collision_checks
         );
     }
     let e = &plan.errors;
-    println!("  error I {:.5}  error II {:.5}  (deviation {:.5})", e.error1.distance, e.error2.distance, e.deviation.distance);
+    println!(
+        "  error I {:.5}  error II {:.5}  (deviation {:.5})",
+        e.error1.distance, e.error2.distance, e.deviation.distance
+    );
     Ok(())
 }

@@ -1,0 +1,361 @@
+//! Planner tests: two-by-two, RFC, GA, errors I/II, determinism and hard problems.
+
+use dahm::collision::obstacles::rasterise;
+use dahm::collision::{CheckMode, Grid, GridChecker, ObstacleBox, ObstacleField, Verdict};
+use dahm::kinematics::pose::planar;
+use dahm::kinematics::{Chain, Code, Module, Pose, RpsModule, VgtModule};
+use dahm::planner::bench::{Method, run_problem_set};
+use dahm::planner::{
+    Ga, GaOptions, PlanContext, PlanStatus, PlannerOptions, Problem, Rfc, SubSubSolver, TbtOptions,
+    evaluate, plan, random_real_problem, two_by_two,
+};
+use proptest::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn vgt(n: usize) -> Chain<VgtModule> {
+    Chain::new("vgt", vec![VgtModule::case_study(); n]).unwrap()
+}
+
+fn checker<M: Module + PartialEq>(chain: &Chain<M>, field: &ObstacleField) -> GridChecker<M::Pose> {
+    let grid = Grid::new(
+        <M::Pose as Pose>::DIM,
+        4 * chain.module_count(),
+        chain.length_max_m,
+    )
+    .unwrap();
+    GridChecker::new(
+        chain,
+        grid,
+        rasterise(field, &grid).unwrap(),
+        CheckMode::Paper,
+        2,
+    )
+    .unwrap()
+}
+
+fn chains() -> &'static (Chain<VgtModule>, Chain<RpsModule>) {
+    static C: std::sync::OnceLock<(Chain<VgtModule>, Chain<RpsModule>)> =
+        std::sync::OnceLock::new();
+    C.get_or_init(|| {
+        (
+            vgt(20),
+            Chain::new("rps", vec![RpsModule::case_study(); 20]).unwrap(),
+        )
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    #[test]
+    fn tbt_never_worsens_and_only_touches_changeable(
+        start in prop::collection::vec(0u8..8, 20),
+        goal in prop::collection::vec(0u8..8, 20),
+        first in 0usize..19,
+        seed in 0u64..1000,
+    ) {
+        let (v, r) = chains();
+        let start = Code::from_states(start).unwrap();
+        let goal = Code::from_states(goal).unwrap();
+        let changeable: Vec<usize> = (first..20).collect();
+        let opts = TbtOptions::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let tv = v.tip(&goal);
+        let res = two_by_two(v, &start, &tv, &changeable, &opts, &mut rng);
+        prop_assert!(res.distance <= v.tip(&start).distance(&tv, opts.w_rot_m_per_rad) + 1e-15);
+        prop_assert!((res.distance - v.tip(&res.code).distance(&tv, opts.w_rot_m_per_rad)).abs() < 1e-12);
+        for k in 0..first {
+            prop_assert_eq!(res.code.state(k), start.state(k));
+        }
+        let tr = r.tip(&goal);
+        let res = two_by_two(r, &start, &tr, &changeable, &opts, &mut rng);
+        prop_assert!(res.distance <= r.tip(&start).distance(&tr, opts.w_rot_m_per_rad) + 1e-15);
+        for k in 0..first {
+            prop_assert_eq!(res.code.state(k), start.state(k));
+        }
+    }
+}
+
+#[test]
+fn rfc_plans_are_collision_free_by_their_checker() {
+    let (v, r) = chains();
+    let field = ObstacleField::paper_crosses();
+    let (cv, cr) = (checker(v, &field), checker(r, &field));
+    let opts = PlannerOptions::default();
+    for seed in 0..15u64 {
+        for method in [Method::Rfc, Method::Ga] {
+            let (p, _) = random_real_problem(v, &cv, seed);
+            let plan = dahm::planner::bench::plan_with(
+                v,
+                &cv,
+                &p,
+                &opts,
+                method,
+                &GaOptions::default(),
+                seed,
+            );
+            for w in plan.sequence.windows(2) {
+                assert_eq!(
+                    cv.check(&w[0], &w[1]),
+                    Verdict::Free,
+                    "2D {method:?} seed {seed}: {} -> {}",
+                    w[0],
+                    w[1]
+                );
+            }
+            let (p, _) = random_real_problem(r, &cr, seed);
+            let plan = dahm::planner::bench::plan_with(
+                r,
+                &cr,
+                &p,
+                &opts,
+                method,
+                &GaOptions::default(),
+                seed,
+            );
+            for w in plan.sequence.windows(2) {
+                assert_eq!(
+                    cr.check(&w[0], &w[1]),
+                    Verdict::Free,
+                    "3D {method:?} seed {seed}"
+                );
+            }
+            assert_ne!(plan.status, PlanStatus::InvalidStart);
+        }
+    }
+}
+
+#[test]
+fn rfc_removes_a_known_first_collision() {
+    let v = vgt(20);
+    let start = Code::uniform(20, 7);
+    // The goal bends the last four modules to one side; a box sits on its end-frame, so
+    // the direct change collides at the end modules.
+    let goal: Code = "88888888888888882222".parse().unwrap();
+    let mid = v.frames(&goal)[19].origin_m();
+    let field = ObstacleField::Boxes {
+        boxes: vec![ObstacleBox {
+            centre_m: [mid.x, mid.y, mid.z],
+            half_extents_m: [0.004; 3],
+            rpy_rad: [0.0; 3],
+        }],
+    };
+    let c = checker(&v, &field);
+    let Verdict::Collision { first_module } = c.check(&start, &goal) else {
+        panic!("the direct change must collide");
+    };
+    assert!(
+        (18..=19).contains(&first_module),
+        "first collision at {first_module}"
+    );
+    let opts = PlannerOptions::default();
+    let ctx = PlanContext::new(&v, &c, &opts);
+    // Step 3 alone: a posterior state removes the collision at or below m_f.
+    let mut best_free = None;
+    let removed = Rfc::remove_first_collision(
+        &ctx,
+        &start,
+        &goal,
+        &v.tip(&goal),
+        first_module,
+        12,
+        &mut best_free,
+    )
+    .expect("a posterior module removes the first collision");
+    match c.check(&start, &removed) {
+        Verdict::Free => {}
+        Verdict::Collision {
+            first_module: later,
+        } => assert!(later > first_module),
+    }
+    // The whole sub-sub-problem ends collision-free and close to the goal.
+    let changeable: Vec<usize> = (12..20).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let sol = Rfc::default()
+        .solve(&ctx, &start, &v.tip(&goal), &changeable, &mut rng)
+        .expect("RFC finds a change");
+    assert_eq!(c.check(&start, &sol), Verdict::Free);
+    assert!(ctx.distance(&sol, &v.tip(&goal)) < ctx.distance(&start, &v.tip(&goal)));
+}
+
+#[test]
+fn ga_respects_population_and_elite_count() {
+    let v = vgt(20);
+    let c = checker(&v, &ObstacleField::None);
+    let opts = PlannerOptions::default();
+    let ctx = PlanContext::new(&v, &c, &opts);
+    let mut ga = Ga {
+        opts: GaOptions {
+            stall_generations: usize::MAX,
+            ..GaOptions::default()
+        },
+        ..Ga::default()
+    };
+    let target = v.tip(&"88888888888888884321".parse().unwrap());
+    let changeable: Vec<usize> = (14..20).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let best = ga
+        .solve(&ctx, &Code::uniform(20, 7), &target, &changeable, &mut rng)
+        .expect("free space");
+    assert_eq!(ga.last_generation_sizes.len(), 100);
+    assert!(ga.last_generation_sizes.iter().all(|s| *s == 10));
+    assert!(ga.last_elite_counts.iter().all(|e| *e == 2));
+    // Elitism: the best fitness never gets worse from one generation to the next.
+    assert!(ga.last_best_fitness.windows(2).all(|w| w[1] <= w[0]));
+    assert!(
+        best.states()[..14].iter().all(|s| *s == 7),
+        "only changeable modules change"
+    );
+}
+
+#[test]
+fn errors_of_hand_made_plans() {
+    let v = vgt(1);
+    let c = checker(&v, &ObstacleField::None);
+    let mut opts = PlannerOptions::default();
+    opts.sampling.per_segment = 20_000;
+    // Staying at "8" while the target is the tip of "1": error I is the height
+    // difference sqrt(0.075^2 - 0.025^2) - sqrt(0.05^2 - 0.025^2), the deviation 0.
+    let start: Code = "8".parse().unwrap();
+    let target = planar(-0.025, (0.05f64.powi(2) - 0.025f64.powi(2)).sqrt(), 0.0);
+    let e1 =
+        (0.075f64.powi(2) - 0.025f64.powi(2)).sqrt() - (0.05f64.powi(2) - 0.025f64.powi(2)).sqrt();
+    let mut p = plan(
+        &v,
+        &c,
+        &Problem {
+            start: start.clone(),
+            target,
+        },
+        &opts,
+        &mut NoMove,
+        &mut ChaCha8Rng::seed_from_u64(1),
+    );
+    let e = evaluate(&v, &mut p, &opts).unwrap();
+    assert!(
+        (e.error1.distance - e1).abs() < 1e-12,
+        "{}",
+        e.error1.distance
+    );
+    assert!((e1 - 0.027409).abs() < 1e-6);
+    assert!(e.deviation.distance.abs() < 1e-12);
+    assert!((e.error2.distance - e1 / 2.0).abs() < 1e-12);
+    // Commanding "1": equal lengths keep the module a parallelogram, the end-frame
+    // slides straight down x = -w/2 with theta = 0: on the desired trajectory.
+    let mut p = plan(
+        &v,
+        &c,
+        &Problem { start, target },
+        &opts,
+        &mut Rfc::default(),
+        &mut ChaCha8Rng::seed_from_u64(1),
+    );
+    assert_eq!(
+        p.sequence.iter().map(Code::to_string).collect::<Vec<_>>(),
+        ["8", "1"]
+    );
+    let e = evaluate(&v, &mut p, &opts).unwrap();
+    assert!(e.error1.distance < 1e-12);
+    assert!(
+        e.deviation.distance < 2e-6,
+        "deviation {}",
+        e.deviation.distance
+    );
+}
+
+/// A solver that never moves.
+struct NoMove;
+impl<M: Module> SubSubSolver<M> for NoMove {
+    fn solve(
+        &mut self,
+        _: &PlanContext<'_, M>,
+        _: &Code,
+        _: &M::Pose,
+        _: &[usize],
+        _: &mut dyn rand::RngCore,
+    ) -> Option<Code> {
+        None
+    }
+}
+
+#[test]
+fn same_seed_same_plans_on_one_and_two_threads() {
+    let (v, _) = chains();
+    let c = checker(v, &ObstacleField::paper_crosses());
+    let opts = PlannerOptions::default();
+    let run = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut out = Vec::new();
+            for method in [Method::Rfc, Method::Ga] {
+                let recs = run_problem_set(
+                    v,
+                    &c,
+                    None,
+                    &opts,
+                    &GaOptions::default(),
+                    method,
+                    8,
+                    11,
+                    &|| {},
+                )
+                .unwrap();
+                out.extend(
+                    recs.into_iter()
+                        .map(|r| (r.sequence, r.error1.to_bits(), r.error2.to_bits())),
+                );
+            }
+            out
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn hard_problems_end_with_a_status() {
+    let v = vgt(20);
+    let field = ObstacleField::paper_crosses();
+    let c = checker(&v, &field);
+    let opts = PlannerOptions::default();
+    // Out of reach: a frame 5 m away ends approximate with its best, not a hang.
+    let far = Problem {
+        start: Code::uniform(20, 7),
+        target: planar(5.0, 5.0, 1.0),
+    };
+    let p = plan(
+        &v,
+        &c,
+        &far,
+        &opts,
+        &mut Rfc::default(),
+        &mut ChaCha8Rng::seed_from_u64(2),
+    );
+    assert!(matches!(
+        p.status,
+        PlanStatus::Approximate | PlanStatus::Infeasible
+    ));
+    assert!(p.sub_problems[0].error.distance > 3.0);
+    // A start inside an obstacle is reported as such.
+    let inside = ObstacleField::Boxes {
+        boxes: vec![ObstacleBox {
+            centre_m: [0.0, 0.0, 0.3],
+            half_extents_m: [0.2, 0.2, 0.05],
+            rpy_rad: [0.0; 3],
+        }],
+    };
+    let ci = checker(&v, &inside);
+    let p = plan(
+        &v,
+        &ci,
+        &far,
+        &opts,
+        &mut Rfc::default(),
+        &mut ChaCha8Rng::seed_from_u64(2),
+    );
+    assert_eq!(p.status, PlanStatus::InvalidStart);
+    assert_eq!(p.sequence.len(), 1);
+}
