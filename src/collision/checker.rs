@@ -6,7 +6,7 @@
 //! speed bound and inflates the square by the distance a body point can travel within
 //! half a segment, so the swept cells provably cover the real swept body.
 
-use super::grid::{CellSet, Grid, sweep_square_cells};
+use super::grid::{CellCounts, CellSet, Grid, sweep_square_cells};
 use super::motion::MotionTable;
 use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose};
 
@@ -49,6 +49,8 @@ pub struct GridChecker<P> {
     pub obstacles: CellSet,
     pub mode: CheckMode,
     table: MotionTable<P>,
+    /// Obstacle counts per block: sweeps far from obstacles skip the cell loop.
+    counts: CellCounts,
 }
 
 /// Segment counts and inflations chosen for one change (certified mode).
@@ -73,6 +75,7 @@ impl<P: Pose> GridChecker<P> {
             CheckMode::Certified => CERTIFIED_TABLE_STEPS,
         };
         Ok(Self {
+            counts: CellCounts::new(&grid, &obstacles),
             grid,
             obstacles,
             mode,
@@ -153,14 +156,20 @@ impl<P: Pose> GridChecker<P> {
                 let r = radii[i].max(radii[i + 1]) + grow;
                 match swept.as_deref_mut() {
                     None => {
-                        if sweep_square_cells(
-                            &self.grid,
-                            centres[i],
-                            centres[i + 1],
-                            r,
-                            |c| obstacles.contains(c),
-                            |_| true,
-                        ) {
+                        let near_obstacle = self
+                            .grid
+                            .sweep_range(centres[i], centres[i + 1], r)
+                            .is_some_and(|range| self.counts.count(&range) > 0);
+                        if near_obstacle
+                            && sweep_square_cells(
+                                &self.grid,
+                                centres[i],
+                                centres[i + 1],
+                                r,
+                                |c| obstacles.contains(c),
+                                |_| true,
+                            )
+                        {
                             return Verdict::Collision { first_module: k };
                         }
                     }

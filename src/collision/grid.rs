@@ -115,6 +115,82 @@ impl Grid {
     pub fn empty_set(&self) -> CellSet {
         CellSet::new(self.cell_count())
     }
+
+    /// Inclusive cell ranges per axis touched by a square of half side `r` swept along
+    /// `a -> b` (grid coordinates); `None` when it misses the case space.
+    #[inline]
+    pub fn sweep_range(&self, a: [f64; 3], b: [f64; 3], r: f64) -> Option<[(usize, usize); 3]> {
+        let mut range = [(0usize, 0usize); 3];
+        for ax in 0..self.dim {
+            range[ax] = self.cell_range(a[ax].min(b[ax]) - r, a[ax].max(b[ax]) + r)?;
+        }
+        Some(range)
+    }
+}
+
+/// Summed-area (summed-volume) table of a cell set: the number of set cells in any
+/// axis-aligned block in O(1), so a sweep far from every obstacle costs a few lookups.
+#[derive(Debug, Clone)]
+pub struct CellCounts {
+    dim: usize,
+    side: usize,
+    sums: Vec<u32>,
+}
+
+impl CellCounts {
+    pub fn new(grid: &Grid, cells: &CellSet) -> Self {
+        let n = grid.cells_per_axis;
+        let side = n + 1;
+        let dim = grid.dim;
+        let len = if dim == 2 {
+            side * side
+        } else {
+            side * side * side
+        };
+        let mut sums = vec![0u32; len];
+        let at = |i: usize, j: usize, k: usize| i + side * (j + side * k);
+        let kmax = if dim == 3 { n } else { 1 };
+        for k in 0..kmax {
+            for j in 0..n {
+                for i in 0..n {
+                    let v = u32::from(cells.contains(grid.index([i, j, k])));
+                    if dim == 2 {
+                        sums[at(i + 1, j + 1, 0)] =
+                            v + sums[at(i, j + 1, 0)] + sums[at(i + 1, j, 0)] - sums[at(i, j, 0)];
+                    } else {
+                        let (i1, j1, k1) = (i + 1, j + 1, k + 1);
+                        sums[at(i1, j1, k1)] =
+                            v + sums[at(i, j1, k1)] + sums[at(i1, j, k1)] + sums[at(i1, j1, k)]
+                                - sums[at(i, j, k1)]
+                                - sums[at(i, j1, k)]
+                                - sums[at(i1, j, k)]
+                                + sums[at(i, j, k)];
+                    }
+                }
+            }
+        }
+        Self { dim, side, sums }
+    }
+
+    /// Set cells in the inclusive block `range`.
+    #[inline]
+    pub fn count(&self, range: &[(usize, usize); 3]) -> u32 {
+        let side = self.side;
+        let at = |i: usize, j: usize, k: usize| self.sums[i + side * (j + side * k)] as i64;
+        let [(i0, i1), (j0, j1), (k0, k1)] = *range;
+        let (i1, j1) = (i1 + 1, j1 + 1);
+        let total = if self.dim == 2 {
+            at(i1, j1, 0) - at(i0, j1, 0) - at(i1, j0, 0) + at(i0, j0, 0)
+        } else {
+            let k1 = k1 + 1;
+            at(i1, j1, k1) - at(i0, j1, k1) - at(i1, j0, k1) - at(i1, j1, k0)
+                + at(i0, j0, k1)
+                + at(i0, j1, k0)
+                + at(i1, j0, k0)
+                - at(i0, j0, k0)
+        };
+        total as u32
+    }
 }
 
 /// A set of grid cells as a bitset (80^3 = 512 000 cells are 8 000 words).
@@ -245,13 +321,9 @@ pub fn sweep_square_cells(
     mut visit: impl FnMut(usize) -> bool,
 ) -> bool {
     let dim = grid.dim;
-    let mut range = [(0usize, 0usize); 3];
-    for ax in 0..dim {
-        let Some(rg) = grid.cell_range(a[ax].min(b[ax]) - r, a[ax].max(b[ax]) + r) else {
-            return false;
-        };
-        range[ax] = rg;
-    }
+    let Some(range) = grid.sweep_range(a, b, r) else {
+        return false;
+    };
     let h = grid.cell_m;
     let (k0, k1) = if dim == 3 { range[2] } else { (0, 0) };
     for k in k0..=k1 {
@@ -291,6 +363,34 @@ mod tests {
         assert_eq!(g.cell_range(-9.0, -2.0), None);
         assert_eq!(g.cell_range(1.4, 9.0), Some((77, 79)));
         assert!(Grid::new(3, 0, 1.5).is_err());
+    }
+
+    #[test]
+    fn cell_counts_match_brute_force() {
+        for dim in [2, 3] {
+            let g = Grid::new(dim, 9, 1.0).unwrap();
+            let mut cells = g.empty_set();
+            for i in (0..g.cell_count()).step_by(7) {
+                cells.insert(i);
+            }
+            let counts = CellCounts::new(&g, &cells);
+            let kmax = if dim == 3 { 9 } else { 1 };
+            for range in [
+                [(0, 8), (0, 8), (0, kmax - 1)],
+                [(2, 5), (1, 1), (0, kmax / 2)],
+                [(3, 3), (4, 8), (kmax - 1, kmax - 1)],
+            ] {
+                let mut brute = 0;
+                for k in range[2].0..=range[2].1 {
+                    for j in range[1].0..=range[1].1 {
+                        for i in range[0].0..=range[0].1 {
+                            brute += u32::from(cells.contains(g.index([i, j, k])));
+                        }
+                    }
+                }
+                assert_eq!(counts.count(&range), brute, "dim {dim} range {range:?}");
+            }
+        }
     }
 
     #[test]

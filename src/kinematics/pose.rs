@@ -65,14 +65,6 @@ pub trait Pose: Copy + std::fmt::Debug + PartialEq + Send + Sync + 'static {
     }
 }
 
-/// Wrap an angle to `(-pi, pi]`.
-#[inline]
-fn wrap_angle(a: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    let r = a.rem_euclid(TAU);
-    if r > PI { r - TAU } else { r }
-}
-
 impl Pose for Isometry2<f64> {
     const DIM: usize = 2;
 
@@ -122,31 +114,25 @@ impl Pose for Isometry2<f64> {
         incumbent: f64,
     ) -> Option<(f64, usize, usize)> {
         let t = target.translation.vector;
-        let theta_t = target.rotation.angle();
-        let ya: Vec<(f64, f64, f64)> = ys
-            .iter()
-            .map(|y| {
-                (
-                    y.translation.vector.x,
-                    y.translation.vector.y,
-                    y.rotation.angle(),
-                )
-            })
-            .collect();
+        let t_conj = target.rotation.conjugate();
         let mut best = None;
         let mut bound = incumbent;
         for (a, x) in xs.iter().enumerate() {
             let (c, s) = (x.rotation.re, x.rotation.im);
             let (px, py) = (x.translation.vector.x - t.x, x.translation.vector.y - t.y);
-            let dtheta = x.rotation.angle() - theta_t;
-            for (b, &(qx, qy, qth)) in ya.iter().enumerate() {
+            // Relative rotation target^-1 * x as a complex number; the angle needs one
+            // atan2 only for candidates whose position part does not already lose.
+            let rel = (t_conj * x.rotation).into_inner();
+            for (b, y) in ys.iter().enumerate() {
+                let (qx, qy) = (y.translation.vector.x, y.translation.vector.y);
                 let dx = px + c * qx - s * qy;
                 let dy = py + s * qx + c * qy;
                 let pos = (dx * dx + dy * dy).sqrt();
                 if pos >= bound {
                     continue;
                 }
-                let d = pos + w * wrap_angle(dtheta + qth).abs();
+                let z = rel * y.rotation.into_inner();
+                let d = pos + w * z.im.atan2(z.re).abs();
                 if d < bound {
                     bound = d;
                     best = Some((d, a, b));
