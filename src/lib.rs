@@ -9,3 +9,4 @@ pub mod collision;
 pub mod kinematics;
 pub mod model;
 pub mod planner;
+pub mod telemetry;

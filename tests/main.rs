@@ -12,6 +12,7 @@ mod collision;
 mod kinematics;
 mod models;
 mod planner;
+mod telemetry;
 
 use std::path::PathBuf;
 

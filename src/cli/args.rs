@@ -33,6 +33,39 @@ pub enum Command {
     Bench(BenchCommand),
 }
 
+/// Where a run's recording goes (one sink per run).
+#[derive(Debug, Clone, Args)]
+pub struct RecordArgs {
+    /// Save the rerun recording to this .rrd file (default: recordings/<run>.rrd).
+    #[arg(long, value_name = "FILE.rrd")]
+    pub save: Option<PathBuf>,
+    /// Stream to a rerun viewer spawned from PATH instead of saving.
+    #[arg(long, conflicts_with_all = ["save", "connect", "no_record"])]
+    pub spawn: bool,
+    /// Stream to a running rerun viewer over gRPC (default URL if none given).
+    #[arg(long, value_name = "URL", num_args = 0..=1, conflicts_with_all = ["save", "no_record"])]
+    pub connect: Option<Option<String>>,
+    /// Record nothing.
+    #[arg(long, conflicts_with = "save")]
+    pub no_record: bool,
+}
+
+impl RecordArgs {
+    /// Options with `default_file` when no sink was chosen.
+    pub fn options(&self, default_file: &str) -> crate::telemetry::RecordOptions {
+        crate::telemetry::RecordOptions {
+            save: Some(
+                self.save
+                    .clone()
+                    .unwrap_or_else(|| PathBuf::from(default_file)),
+            ),
+            spawn: self.spawn,
+            connect: self.connect.clone(),
+            no_record: self.no_record,
+        }
+    }
+}
+
 /// Planner settings shared by `plan` and the benchmarks.
 #[derive(Debug, Clone, Args)]
 pub struct PlannerArgs {
@@ -89,6 +122,8 @@ pub struct PlanArgs {
     pub seed: u64,
     #[command(flatten)]
     pub planner: PlannerArgs,
+    #[command(flatten)]
+    pub record: RecordArgs,
     /// Print the plan as JSON.
     #[arg(long)]
     pub json: bool,
@@ -209,6 +244,8 @@ pub struct DemoArgs {
     /// Folder for the demo's outputs.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub record: RecordArgs,
 }
 
 #[derive(Debug, Subcommand)]

@@ -17,6 +17,12 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         None => demo::run(&super::args::DemoArgs {
             out: PathBuf::from("out/demo"),
+            record: super::args::RecordArgs {
+                save: None,
+                spawn: false,
+                connect: None,
+                no_record: false,
+            },
         }),
         Some(Command::Demo(args)) => demo::run(&args),
         Some(Command::Fk(args)) => fk::run(&args),
@@ -83,4 +89,17 @@ pub(crate) fn parse_obstacles(text: &str) -> Result<crate::collision::ObstacleFi
         path => crate::collision::obstacles::read_box_file(Path::new(path))
             .map_err(|e| Failure::bad(format!("--obstacles: {e}"))),
     }
+}
+
+/// Open the run's recorder; failing to open one is a failure of the run.
+pub(crate) fn open_recorder(
+    args: &super::args::RecordArgs,
+    default_file: &str,
+) -> Result<crate::telemetry::Recorder, Failure> {
+    crate::telemetry::Recorder::open("dahm", &args.options(default_file)).map_err(Failure::run)
+}
+
+/// Flush the recorder and say where the recording went.
+pub(crate) fn finish_recorder(rec: crate::telemetry::Recorder) -> Result<Option<PathBuf>, Failure> {
+    rec.finish().map_err(Failure::run)
 }

@@ -99,7 +99,16 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
         let mut plan = plan_with(c, &checker, &problem, &opts, args.method, &GaOptions::default(), args.seed);
         let seconds = t0.elapsed().as_secs_f64();
         crate::planner::motion::evaluate(c, &mut plan, &opts).map_err(Failure::run)?;
-        report(model.arm.name(), args, &plan, seconds)
+        let default_file = format!("recordings/plan_{}_{}.rrd", model.arm.name(), format!("{:?}", args.method).to_lowercase());
+        let rec = super::open_recorder(&args.record, &default_file)?;
+        let shapes = obstacles::shapes(&field, &checker.grid);
+        crate::telemetry::rerun_log::log_scene(&rec, &checker.grid, &checker.obstacles, &shapes).map_err(Failure::run)?;
+        crate::telemetry::rerun_log::log_plan(&rec, c, &checker, &plan, model.arm.name()).map_err(Failure::run)?;
+        report(model.arm.name(), args, &plan, seconds)?;
+        if let Some(path) = super::finish_recorder(rec)? {
+            eprintln!("recording: {}", path.display());
+        }
+        Ok(())
     })
 }
 

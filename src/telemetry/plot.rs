@@ -1,0 +1,118 @@
+//! SVG pictures of planar plans (the paper's Fig. 10): obstacle cells, the desired
+//! trajectory (dashed), the end-frame path traced under constant speed (solid), the
+//! first and last configurations in black and the ones between in grey.
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use crate::collision::{CellSet, Grid};
+use crate::kinematics::{Chain, Code, Pose, VgtModule};
+use crate::planner::Plan;
+
+/// Draw a planar plan to `path` (written to a temporary file, then renamed).
+pub fn plot_planar_plan(
+    path: &Path,
+    chain: &Chain<VgtModule>,
+    grid: &Grid,
+    obstacles: &CellSet,
+    plan: &Plan<nalgebra::Isometry2<f64>>,
+    title: &str,
+) -> Result<(), String> {
+    let tmp = path.with_extension("svg.tmp");
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
+    }
+    {
+        let root = SVGBackend::new(&tmp, (800, 800)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let l = grid.half_side_m;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(15)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(-l..l, -l..l)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .disable_mesh()
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let h = grid.cell_m;
+        chart
+            .draw_series(obstacles.iter().map(|i| {
+                let c = grid.cell_centre_m(i);
+                Rectangle::new(
+                    [
+                        (c.x - 0.5 * h, c.z - 0.5 * h),
+                        (c.x + 0.5 * h, c.z + 0.5 * h),
+                    ],
+                    RGBColor(200, 80, 60).filled(),
+                )
+            }))
+            .map_err(|e| e.to_string())?;
+        let n = plan.sequence.len();
+        for (k, code) in plan.sequence.iter().enumerate() {
+            let colour = if k == 0 || k + 1 == n {
+                BLACK
+            } else {
+                RGBColor(170, 170, 170)
+            };
+            chart
+                .draw_series(
+                    arm_segments(chain, code)
+                        .into_iter()
+                        .map(|s| PathElement::new(s, colour.stroke_width(1))),
+                )
+                .map_err(|e| e.to_string())?;
+        }
+        if let (Some(a), Some(b)) = (plan.precision_frames.first(), plan.precision_frames.last()) {
+            let (pa, pb) = (a.origin_m(), b.origin_m());
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(pa.x, pa.z), (pb.x, pb.z)],
+                    6,
+                    4,
+                    BLUE.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?;
+        }
+        let mut traced = Vec::new();
+        for w in plan.sequence.windows(2) {
+            if let Ok(frames) = crate::planner::metrics::traced_frames(chain, &w[0], &w[1], 30) {
+                traced.extend(frames.iter().map(|f| {
+                    let o = f.origin_m();
+                    (o.x, o.z)
+                }));
+            }
+        }
+        chart
+            .draw_series(LineSeries::new(traced, RED.stroke_width(2)))
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| e.to_string())
+}
+
+/// Link segments of a planar configuration in the (x, y) plane.
+fn arm_segments(chain: &Chain<VgtModule>, code: &Code) -> Vec<Vec<(f64, f64)>> {
+    let mut base = nalgebra::Isometry2::identity();
+    let mut out = Vec::new();
+    for (k, m) in chain.modules.iter().enumerate() {
+        let l = crate::kinematics::Module::state_lengths_m(m, code.state(k));
+        if let Ok([a, b, c, d]) = m.nodes(l) {
+            let p = |v: nalgebra::Vector2<f64>| {
+                let q = base * nalgebra::Point2::from(v);
+                (q.x, q.y)
+            };
+            out.push(vec![p(a), p(c), p(b)]);
+            out.push(vec![p(a), p(d), p(c)]);
+            out.push(vec![p(a), p(b)]);
+        }
+        base = base.compose(chain.top_from_base(k, code.state(k)));
+    }
+    out
+}

@@ -1,0 +1,379 @@
+//! The rerun adapter: recorder lifecycle (atomic file writes) and entity logging.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Vector3};
+
+use crate::collision::{CellSet, Grid, GridChecker, ObstacleShape};
+use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose};
+use crate::planner::Plan;
+
+/// Replay rate of the constant-speed motion on `sim_time`, Hz.
+pub const REPLAY_HZ: f64 = 100.0;
+
+#[derive(Debug, thiserror::Error)]
+pub enum TelemetryError {
+    #[error("rerun: {0}")]
+    Rerun(String),
+    #[error("{path}: {message}")]
+    File { path: String, message: String },
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+}
+
+fn rr<E: std::fmt::Display>(e: E) -> TelemetryError {
+    TelemetryError::Rerun(e.to_string())
+}
+
+/// Where a run's recording goes (one sink per run).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RecordOptions {
+    /// Write an `.rrd` file here (written to `<file>.tmp` and renamed when complete).
+    pub save: Option<PathBuf>,
+    /// Stream to a viewer spawned from `PATH` instead.
+    pub spawn: bool,
+    /// Stream to a running viewer over gRPC (`None` inside = rerun's default URL).
+    pub connect: Option<Option<String>>,
+    /// Record nothing.
+    pub no_record: bool,
+}
+
+/// An open recording, or nothing.
+pub struct Recorder {
+    stream: Option<rerun::RecordingStream>,
+    /// `(temporary, final)` paths of a file recording.
+    file: Option<(PathBuf, PathBuf)>,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Recorder(enabled: {}, file: {:?})",
+            self.stream.is_some(),
+            self.file.as_ref().map(|f| &f.1)
+        )
+    }
+}
+
+impl Recorder {
+    /// A recorder that records nothing.
+    pub fn disabled() -> Self {
+        Self {
+            stream: None,
+            file: None,
+        }
+    }
+
+    pub fn is_enabled(&self) -> bool {
+        self.stream.is_some()
+    }
+
+    /// The final path of a file recording.
+    pub fn path(&self) -> Option<&Path> {
+        self.file.as_ref().map(|(_, p)| p.as_path())
+    }
+
+    pub fn open(app: &'static str, opts: &RecordOptions) -> Result<Self, TelemetryError> {
+        if opts.no_record {
+            return Ok(Self::disabled());
+        }
+        let builder = rerun::RecordingStreamBuilder::new(app);
+        if opts.spawn {
+            return Ok(Self {
+                stream: Some(builder.spawn().map_err(rr)?),
+                file: None,
+            });
+        }
+        if let Some(url) = &opts.connect {
+            let stream = match url {
+                Some(u) => builder.connect_grpc_opts(u.clone()),
+                None => builder.connect_grpc(),
+            }
+            .map_err(rr)?;
+            return Ok(Self {
+                stream: Some(stream),
+                file: None,
+            });
+        }
+        let Some(path) = &opts.save else {
+            return Ok(Self::disabled());
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| TelemetryError::File {
+                path: dir.display().to_string(),
+                message: e.to_string(),
+            })?;
+        }
+        let mut tmp = path.as_os_str().to_owned();
+        tmp.push(".tmp");
+        let tmp = PathBuf::from(tmp);
+        let stream = builder.save(&tmp).map_err(rr)?;
+        Ok(Self {
+            stream: Some(stream),
+            file: Some((tmp, path.clone())),
+        })
+    }
+
+    /// Flush and, for a file, move it into place. Returns the final path.
+    pub fn finish(mut self) -> Result<Option<PathBuf>, TelemetryError> {
+        let Some(stream) = self.stream.take() else {
+            return Ok(None);
+        };
+        stream.flush_blocking().map_err(rr)?;
+        drop(stream);
+        match self.file.take() {
+            Some((tmp, path)) => {
+                std::fs::rename(&tmp, &path).map_err(|e| TelemetryError::File {
+                    path: path.display().to_string(),
+                    message: format!("cannot move the finished recording into place: {e}"),
+                })?;
+                Ok(Some(path))
+            }
+            None => Ok(None),
+        }
+    }
+
+    fn with(
+        &self,
+        f: impl FnOnce(&rerun::RecordingStream) -> rerun::RecordingStreamResult<()>,
+    ) -> Result<(), TelemetryError> {
+        match &self.stream {
+            Some(s) => f(s).map_err(rr),
+            None => Ok(()),
+        }
+    }
+}
+
+fn v3(v: &Vector3<f64>) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+fn quat(iso: &Isometry3<f64>) -> rerun::Quaternion {
+    let q = iso.rotation.quaternion();
+    rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32])
+}
+
+fn cell_boxes(grid: &Grid, cells: &CellSet) -> rerun::Boxes3D {
+    let h = grid.cell_m as f32;
+    let half = if grid.dim == 2 {
+        [0.5 * h, 0.002, 0.5 * h]
+    } else {
+        [0.5 * h; 3]
+    };
+    let centres: Vec<[f32; 3]> = cells.iter().map(|i| v3(&grid.cell_centre_m(i))).collect();
+    let n = centres.len();
+    rerun::Boxes3D::from_centers_and_half_sizes(centres, vec![half; n])
+}
+
+/// Static scene: view coordinates, case space, obstacles and the obstacle matrix.
+pub fn log_scene(
+    rec: &Recorder,
+    grid: &Grid,
+    obstacle_cells: &CellSet,
+    shapes: &[ObstacleShape],
+) -> Result<(), TelemetryError> {
+    rec.with(|s| {
+        s.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+        let l = grid.half_side_m as f32;
+        let half = if grid.dim == 2 {
+            [l, 0.01, l]
+        } else {
+            [l, l, l]
+        };
+        s.log_static(
+            "world/case_space",
+            &rerun::Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, 0.0]], [half])
+                .with_fill_mode(rerun::FillMode::MajorWireframe),
+        )?;
+        if !shapes.is_empty() {
+            let centres: Vec<[f32; 3]> = shapes
+                .iter()
+                .map(|o| v3(&o.pose.translation.vector))
+                .collect();
+            let halves: Vec<[f32; 3]> = shapes.iter().map(|o| v3(&o.half_extents_m)).collect();
+            let quats: Vec<rerun::Quaternion> = shapes.iter().map(|o| quat(&o.pose)).collect();
+            s.log_static(
+                "world/obstacles",
+                &rerun::Boxes3D::from_centers_and_half_sizes(centres, halves)
+                    .with_quaternions(quats)
+                    .with_colors([rerun::Color::from_rgb(200, 80, 60)])
+                    .with_fill_mode(rerun::FillMode::Solid),
+            )?;
+        }
+        s.log_static(
+            "world/grid/occupied",
+            &cell_boxes(grid, obstacle_cells)
+                .with_colors([rerun::Color::from_unmultiplied_rgba(200, 80, 60, 60)]),
+        )?;
+        Ok(())
+    })
+}
+
+/// The arm at arbitrary actuator lengths: module frames and body line strips.
+pub fn log_arm_at_lengths<M: Module>(
+    rec: &Recorder,
+    chain: &Chain<M>,
+    lengths_m: &[[f64; 3]],
+) -> Result<(), TelemetryError> {
+    if !rec.is_enabled() {
+        return Ok(());
+    }
+    let mut base = M::Pose::identity();
+    let mut strips: Vec<Vec<[f32; 3]>> = Vec::new();
+    let mut frames = Vec::with_capacity(chain.module_count());
+    for (m, l) in chain.modules.iter().zip(lengths_m) {
+        let body = m.body(*l)?;
+        for c in &body.capsules {
+            strips.push(vec![
+                v3(&base.transform_point3(&c.a)),
+                v3(&base.transform_point3(&c.b)),
+            ]);
+        }
+        for p in &body.plates {
+            let mut ring: Vec<[f32; 3]> = p
+                .vertices
+                .iter()
+                .map(|v| v3(&base.transform_point3(v)))
+                .collect();
+            if let Some(first) = ring.first().copied() {
+                ring.push(first);
+            }
+            strips.push(ring);
+        }
+        base = base.compose(&m.top_from_base(*l)?);
+        frames.push(base.to_iso3());
+    }
+    rec.with(|s| {
+        for (k, f) in frames.iter().enumerate() {
+            s.log(
+                format!("world/arm/frames/m{}", k + 1),
+                &rerun::Transform3D::from_translation_rotation(v3(&f.translation.vector), quat(f)),
+            )?;
+        }
+        s.log(
+            "world/arm/body",
+            &rerun::LineStrips3D::new(strips).with_colors([rerun::Color::from_rgb(60, 120, 200)]),
+        )
+    })
+}
+
+/// The arm in a configuration.
+pub fn log_arm<M: Module>(
+    rec: &Recorder,
+    chain: &Chain<M>,
+    code: &Code,
+) -> Result<(), TelemetryError> {
+    log_arm_at_lengths(rec, chain, &chain.lengths_between(code, code, 0.0))
+}
+
+/// A plan: trajectory, precision frames and traced path (static), then per `step` the
+/// commanded configuration and the swept cells of the change into it, and a
+/// constant-speed replay on `sim_time`.
+pub fn log_plan<M: Module>(
+    rec: &Recorder,
+    chain: &Chain<M>,
+    checker: &GridChecker<M::Pose>,
+    plan: &Plan<M::Pose>,
+    label: &str,
+) -> Result<(), TelemetryError> {
+    if !rec.is_enabled() {
+        return Ok(());
+    }
+    let pf: Vec<[f32; 3]> = plan
+        .precision_frames
+        .iter()
+        .map(|f| v3(&f.origin_m()))
+        .collect();
+    let (Some(first), Some(last)) = (plan.precision_frames.first(), plan.precision_frames.last())
+    else {
+        return Ok(());
+    };
+    let trajectory: Vec<[f32; 3]> = (0..=100)
+        .map(|i| v3(&first.interpolate(last, i as f64 / 100.0).origin_m()))
+        .collect();
+    let mut traced: Vec<[f32; 3]> = Vec::new();
+    for w in plan.sequence.windows(2) {
+        for f in crate::planner::metrics::traced_frames(chain, &w[0], &w[1], 20)? {
+            traced.push(v3(&f.origin_m()));
+        }
+    }
+    let e = &plan.errors;
+    let summary = format!(
+        "{label}: status {:?}, {} commanded configurations, {} collision checks\nerror I {:.5} (position {:.5} m, angle {:.5} rad)\nerror II {:.5} (deviation {:.5})\nsequence: {}",
+        plan.status,
+        plan.sequence.len() - 1,
+        plan.collision_checks,
+        e.error1.distance,
+        e.error1.position_m,
+        e.error1.angle_rad,
+        e.error2.distance,
+        e.deviation.distance,
+        plan.sequence
+            .iter()
+            .map(Code::to_string)
+            .collect::<Vec<_>>()
+            .join(" -> ")
+    );
+    rec.with(|s| {
+        s.log_static(
+            "world/plan/trajectory",
+            &rerun::LineStrips3D::new([trajectory.clone()])
+                .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
+        )?;
+        s.log_static(
+            "world/plan/precision_frames",
+            &rerun::Points3D::new(pf.clone()).with_radii([0.01]),
+        )?;
+        s.log_static(
+            "world/plan/traced",
+            &rerun::LineStrips3D::new([traced.clone()])
+                .with_colors([rerun::Color::from_rgb(30, 30, 30)]),
+        )?;
+        s.log_static("plan/summary", &rerun::TextDocument::new(summary.clone()))
+    })?;
+    let mut prev: Option<&Code> = None;
+    for (k, code) in plan.sequence.iter().enumerate() {
+        rec.with(|s| {
+            s.set_time_sequence("step", k as i64);
+            s.log(
+                "plan/config",
+                &rerun::TextLog::new(format!("step {k}: {code}")),
+            )?;
+            let swept = match prev {
+                Some(p) => checker.swept_cells(p, code),
+                None => checker.grid.empty_set(),
+            };
+            s.log(
+                "world/plan/swept",
+                &cell_boxes(&checker.grid, &swept)
+                    .with_colors([rerun::Color::from_unmultiplied_rgba(60, 200, 90, 50)]),
+            )
+        })?;
+        log_arm(rec, chain, code)?;
+        prev = Some(code);
+    }
+    rec.with(|s| {
+        s.disable_timeline("step");
+        Ok(())
+    })?;
+    // Constant-speed replay: each change takes one second of sim_time.
+    let steps = REPLAY_HZ as usize;
+    for (c, w) in plan.sequence.windows(2).enumerate() {
+        for i in 0..=steps {
+            if i == steps && c + 2 < plan.sequence.len() {
+                continue;
+            }
+            let t = i as f64 / steps as f64;
+            rec.with(|s| {
+                s.set_duration_secs("sim_time", c as f64 + t);
+                Ok(())
+            })?;
+            log_arm_at_lengths(rec, chain, &chain.lengths_between(&w[0], &w[1], t))?;
+        }
+    }
+    rec.with(|s| {
+        s.disable_timeline("sim_time");
+        Ok(())
+    })
+}

@@ -1,0 +1,136 @@
+//! Recordings read back through rerun's chunk store: entity paths, sample counts on the
+//! timelines and values (the plan's last module frame equals forward kinematics).
+
+use std::collections::BTreeMap;
+
+use dahm::kinematics::Code;
+
+/// Per entity path: rows as `(timeline nanos or step, translation)` of Transform3D.
+fn read_translations(
+    path: &std::path::Path,
+    timeline: &'static str,
+) -> (Vec<String>, BTreeMap<String, Vec<(i64, [f32; 3])>>) {
+    let file = std::fs::File::open(path).unwrap();
+    let stores = rerun::ChunkStore::from_rrd_reader(
+        &rerun::ChunkStoreConfig::default(),
+        &mut std::io::BufReader::new(file),
+    )
+    .unwrap();
+    let mut entities = Vec::new();
+    let mut out: BTreeMap<String, Vec<(i64, [f32; 3])>> = BTreeMap::new();
+    let translation = rerun::Transform3D::descriptor_translation().component;
+    for store in stores.values() {
+        for e in store.all_entities() {
+            entities.push(e.to_string());
+        }
+        for chunk in store.iter_physical_chunks() {
+            let entity = chunk.entity_path().to_string();
+            let Some(times) = chunk.timelines().get(&timeline.into()) else {
+                continue;
+            };
+            let times: Vec<i64> = times.times_raw().to_vec();
+            for (t, batch) in times
+                .iter()
+                .zip(chunk.iter_component::<rerun::components::Translation3D>(translation))
+            {
+                if let Some(v) = batch.first() {
+                    out.entry(entity.clone()).or_default().push((*t, v.0.0));
+                }
+            }
+        }
+    }
+    entities.sort();
+    (entities, out)
+}
+
+#[test]
+fn plan_recording_has_the_documented_entities_and_fk_values() {
+    let dir = std::env::temp_dir().join(format!("dahm-rrd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("plan.rrd");
+    let target = "88888888888888884444";
+    let out = crate::cli::dahm(&[
+        "plan",
+        "--model",
+        "models/vgt20.urdf",
+        "--target",
+        target,
+        "--json",
+        "--save",
+        rrd.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        !dir.join("plan.rrd.tmp").exists(),
+        "the temporary file was renamed"
+    );
+    let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let sequence: Vec<String> = plan["sequence"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap().to_owned())
+        .collect();
+    let (entities, sim) = read_translations(&rrd, "sim_time");
+    for e in [
+        "/world/obstacles",
+        "/world/case_space",
+        "/world/grid/occupied",
+        "/world/arm/body",
+        "/world/arm/frames/m20",
+        "/world/plan/trajectory",
+        "/world/plan/traced",
+        "/world/plan/swept",
+        "/plan/config",
+        "/plan/summary",
+    ] {
+        assert!(
+            entities.iter().any(|x| x == e),
+            "missing {e} in {entities:?}"
+        );
+    }
+    // Replay at 100 Hz: one second per change, 100 samples each plus the final pose.
+    let changes = sequence.len() - 1;
+    let rows = &sim["/world/arm/frames/m20"];
+    assert_eq!(rows.len(), 100 * changes + 1);
+    let duration_s = rows.iter().map(|r| r.0).max().unwrap() as f64 * 1e-9;
+    assert!((duration_s - changes as f64).abs() < 1e-9);
+    // The last logged end frame is FK of the last commanded configuration.
+    let model = dahm::model::load(&crate::repo("models/vgt20.urdf")).unwrap();
+    let last: Code = sequence.last().unwrap().parse().unwrap();
+    let fk = model.arm.frames_iso3(&last)[19].translation.vector;
+    let (_, logged) = rows.iter().max_by_key(|r| r.0).unwrap();
+    for k in 0..3 {
+        assert!(
+            (logged[k] as f64 - fk[k]).abs() < 1e-6,
+            "axis {k}: {} vs {}",
+            logged[k],
+            fk[k]
+        );
+    }
+    // The step timeline holds one pose per commanded configuration.
+    let (_, steps) = read_translations(&rrd, "step");
+    assert_eq!(steps["/world/arm/frames/m20"].len(), sequence.len());
+}
+
+#[test]
+fn no_record_writes_nothing() {
+    let dir = std::env::temp_dir().join(format!("dahm-norec-{}", std::process::id()));
+    let out = crate::cli::dahm(&[
+        "plan",
+        "--model",
+        "models/vgt20.urdf",
+        "--target",
+        "88888888888888884444",
+        "--no-record",
+        "--obstacles",
+        "none",
+    ]);
+    assert!(out.status.success());
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("recording:"));
+    assert!(!dir.exists());
+}
