@@ -10,3 +10,4 @@ pub mod kinematics;
 pub mod model;
 pub mod planner;
 pub mod telemetry;
+pub mod twin;

@@ -13,6 +13,7 @@ mod kinematics;
 mod models;
 mod planner;
 mod telemetry;
+mod twin;
 
 use std::path::PathBuf;
 

@@ -1,0 +1,263 @@
+//! Double-acting pneumatic cylinders with a 5/2 solenoid valve and one-way meter-out flow
+//! control valves, after the standard lumped model: mass flow through each port per
+//! ISO 6358 (sonic conductance C, critical pressure ratio b), polytropic filling and
+//! emptying of the two chambers (volumes from the rod position plus dead volume), and a
+//! piston force F = p_cap A_cap - p_rod A_ann - p_atm A_rod minus friction (Coulomb,
+//! stiction and viscous). Load dependence is not modelled here: it emerges from whatever
+//! mechanism the force drives.
+
+use serde::{Deserialize, Serialize};
+
+/// Specific gas constant of air, J/(kg K).
+pub const R_AIR: f64 = 287.05;
+/// ISO 6358 reference density (ANR: 293.15 K, 100 kPa), kg/m^3.
+pub const RHO_ANR: f64 = 1.185;
+/// ISO 6358 reference temperature, K.
+pub const T_ANR: f64 = 293.15;
+
+/// Parameters of one cylinder and its valves (units in the names; defaults documented in
+/// `models/prototype.pneumatics.toml`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CylinderParams {
+    pub bore_m: f64,
+    pub rod_m: f64,
+    pub stroke_m: f64,
+    pub supply_gauge_pa: f64,
+    pub atmosphere_pa: f64,
+    pub temperature_k: f64,
+    /// 1 = isothermal, 1.4 = adiabatic.
+    pub polytropic_index: f64,
+    pub dead_volume_cap_m3: f64,
+    pub dead_volume_rod_m3: f64,
+    /// Sonic conductance of the 5/2 valve (and the free-flow path of the flow controls).
+    pub valve_conductance_m3_per_s_pa: f64,
+    pub critical_pressure_ratio: f64,
+    /// Solenoid switching delay.
+    pub valve_delay_s: f64,
+    pub coulomb_friction_n: f64,
+    pub static_friction_n: f64,
+    pub viscous_friction_n_s_per_m: f64,
+    /// Speed below which the piston counts as stuck (stiction regime).
+    pub stiction_speed_m_per_s: f64,
+}
+
+/// The adjustable meter-out orifices of one cylinder (the rig's hand-set valves).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlowSettings {
+    /// Sonic conductance of the cap-side meter-out orifice (limits retraction).
+    pub cap_out_m3_per_s_pa: f64,
+    /// Sonic conductance of the rod-side meter-out orifice (limits extension).
+    pub rod_out_m3_per_s_pa: f64,
+}
+
+impl CylinderParams {
+    pub fn cap_area_m2(&self) -> f64 {
+        std::f64::consts::PI * 0.25 * self.bore_m * self.bore_m
+    }
+    pub fn rod_area_m2(&self) -> f64 {
+        std::f64::consts::PI * 0.25 * self.rod_m * self.rod_m
+    }
+    pub fn annulus_area_m2(&self) -> f64 {
+        self.cap_area_m2() - self.rod_area_m2()
+    }
+    pub fn supply_pa(&self) -> f64 {
+        self.supply_gauge_pa + self.atmosphere_pa
+    }
+
+    /// Choked-flow piston speed when the exhaust orifice `c` limits a chamber of area
+    /// `area`: v = C rho_ANR R T / A (independent of pressure while choked).
+    pub fn choked_speed_m_per_s(&self, c: f64, area_m2: f64) -> f64 {
+        c * RHO_ANR * R_AIR * self.temperature_k * (T_ANR / self.temperature_k).sqrt() / area_m2
+    }
+
+    /// Largest static extension force: (p_s - p_atm) A_cap.
+    pub fn stall_force_extend_n(&self) -> f64 {
+        (self.supply_pa() - self.atmosphere_pa) * self.cap_area_m2()
+    }
+}
+
+/// Series combination of two ISO 6358 conductances (a common approximation).
+pub fn series_conductance(c1: f64, c2: f64) -> f64 {
+    if c1 <= 0.0 || c2 <= 0.0 {
+        return 0.0;
+    }
+    1.0 / (1.0 / (c1 * c1) + 1.0 / (c2 * c2)).sqrt()
+}
+
+/// ISO 6358 mass flow from `p_up` to `p_down` (absolute Pa) through conductance `c`.
+pub fn iso6358_mass_flow_kg_per_s(c: f64, b: f64, p_up: f64, p_down: f64, t_up_k: f64) -> f64 {
+    if p_up <= p_down || c <= 0.0 {
+        return 0.0;
+    }
+    let r = p_down / p_up;
+    let phi = if r <= b {
+        1.0
+    } else {
+        (1.0 - ((r - b) / (1.0 - b)).powi(2)).max(0.0).sqrt()
+    };
+    c * p_up * RHO_ANR * (T_ANR / t_up_k).sqrt() * phi
+}
+
+/// Which way the valve drives the piston.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum ValveState {
+    /// Supply to the cap side, rod side to exhaust.
+    Extend,
+    /// Supply to the rod side, cap side to exhaust.
+    Retract,
+}
+
+/// Mutable state of one cylinder.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CylinderState {
+    pub p_cap_pa: f64,
+    pub p_rod_pa: f64,
+    /// What the valve currently connects.
+    pub valve: ValveState,
+    /// A commanded switch and the time it takes effect.
+    pub pending: Option<(ValveState, f64)>,
+}
+
+impl CylinderState {
+    /// At rest, held in `valve`'s end: the driven chamber at supply, the other at
+    /// atmosphere.
+    pub fn at_rest(p: &CylinderParams, valve: ValveState) -> Self {
+        let (cap, rod) = match valve {
+            ValveState::Extend => (p.supply_pa(), p.atmosphere_pa),
+            ValveState::Retract => (p.atmosphere_pa, p.supply_pa()),
+        };
+        Self {
+            p_cap_pa: cap,
+            p_rod_pa: rod,
+            valve,
+            pending: None,
+        }
+    }
+
+    /// Command the valve at time `now_s`; it switches after the solenoid delay.
+    pub fn command(&mut self, p: &CylinderParams, valve: ValveState, now_s: f64) {
+        if self.valve != valve || self.pending.is_some() {
+            self.pending = Some((valve, now_s + p.valve_delay_s));
+        }
+    }
+
+    /// Pressure force on the rod along the extension direction (no friction), N.
+    pub fn pressure_force_n(&self, p: &CylinderParams) -> f64 {
+        self.p_cap_pa * p.cap_area_m2()
+            - self.p_rod_pa * p.annulus_area_m2()
+            - p.atmosphere_pa * p.rod_area_m2()
+    }
+
+    /// Advance the chamber pressures by `dt_s` with the piston at `x_m` (0 = retracted
+    /// end) moving at `v_m_per_s`; `now_s` is the time at the end of the step.
+    pub fn step(
+        &mut self,
+        p: &CylinderParams,
+        flow: &FlowSettings,
+        x_m: f64,
+        v_m_per_s: f64,
+        dt_s: f64,
+        now_s: f64,
+    ) {
+        if let Some((valve, at)) = self.pending
+            && now_s >= at
+        {
+            self.valve = valve;
+            self.pending = None;
+        }
+        let x = x_m.clamp(0.0, p.stroke_m);
+        let v_cap = p.dead_volume_cap_m3 + p.cap_area_m2() * x;
+        let v_rod = p.dead_volume_rod_m3 + p.annulus_area_m2() * (p.stroke_m - x);
+        let t = p.temperature_k;
+        let (ps, pa, b, cv) = (
+            p.supply_pa(),
+            p.atmosphere_pa,
+            p.critical_pressure_ratio,
+            p.valve_conductance_m3_per_s_pa,
+        );
+        // Inflow is free through the one-way valves; outflow passes the adjustable orifice
+        // in series with the 5/2 valve.
+        let flow_of = |pressure: f64, supplied: bool, c_out: f64| -> f64 {
+            if supplied {
+                iso6358_mass_flow_kg_per_s(cv, b, ps, pressure, t)
+                    - iso6358_mass_flow_kg_per_s(cv, b, pressure, ps, t)
+            } else {
+                -iso6358_mass_flow_kg_per_s(series_conductance(cv, c_out), b, pressure, pa, t)
+            }
+        };
+        let extend = self.valve == ValveState::Extend;
+        let m_cap = flow_of(self.p_cap_pa, extend, flow.cap_out_m3_per_s_pa);
+        let m_rod = flow_of(self.p_rod_pa, !extend, flow.rod_out_m3_per_s_pa);
+        let n = p.polytropic_index;
+        // dp/dt = n (R T mdot - p dV/dt) / V
+        let dp_cap = n * (R_AIR * t * m_cap - self.p_cap_pa * p.cap_area_m2() * v_m_per_s) / v_cap;
+        let dp_rod =
+            n * (R_AIR * t * m_rod + self.p_rod_pa * p.annulus_area_m2() * v_m_per_s) / v_rod;
+        self.p_cap_pa = (self.p_cap_pa + dp_cap * dt_s).clamp(0.2 * pa, 1.2 * ps);
+        self.p_rod_pa = (self.p_rod_pa + dp_rod * dt_s).clamp(0.2 * pa, 1.2 * ps);
+    }
+}
+
+/// Friction force opposing the motion, N; stuck pistons (|v| below the stiction speed)
+/// cancel the applied force up to the static friction.
+pub fn friction_force_n(p: &CylinderParams, v_m_per_s: f64, applied_n: f64) -> f64 {
+    if v_m_per_s.abs() < p.stiction_speed_m_per_s {
+        -applied_n.clamp(-p.static_friction_n, p.static_friction_n)
+    } else {
+        -v_m_per_s.signum() * p.coulomb_friction_n - p.viscous_friction_n_s_per_m * v_m_per_s
+    }
+}
+
+/// A single cylinder pushing a point mass against a constant load: the analytic test bed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointMassRig {
+    pub mass_kg: f64,
+    /// Constant load along the retraction direction, N (e.g. a weight on a vertical rod).
+    pub load_n: f64,
+}
+
+/// Simulate `rig` for `duration_s` at `dt_s` after commanding `valve` at t = 0 from the
+/// opposite end; returns `(t, x, v, p_cap, p_rod)` samples.
+pub fn simulate_point_mass(
+    p: &CylinderParams,
+    flow: &FlowSettings,
+    rig: &PointMassRig,
+    valve: ValveState,
+    duration_s: f64,
+    dt_s: f64,
+) -> Vec<[f64; 5]> {
+    let start = match valve {
+        ValveState::Extend => ValveState::Retract,
+        ValveState::Retract => ValveState::Extend,
+    };
+    let mut s = CylinderState::at_rest(p, start);
+    let mut x = if valve == ValveState::Extend {
+        0.0
+    } else {
+        p.stroke_m
+    };
+    let mut v = 0.0;
+    s.command(p, valve, 0.0);
+    let steps = (duration_s / dt_s).ceil() as usize;
+    let mut out = Vec::with_capacity(steps + 1);
+    for k in 1..=steps {
+        let t = k as f64 * dt_s;
+        s.step(p, flow, x, v, dt_s, t);
+        let applied = s.pressure_force_n(p) - rig.load_n;
+        let f = applied + friction_force_n(p, v, applied);
+        v += f / rig.mass_kg * dt_s;
+        x += v * dt_s;
+        if x <= 0.0 {
+            x = 0.0;
+            v = v.max(0.0);
+        }
+        if x >= p.stroke_m {
+            x = p.stroke_m;
+            v = v.min(0.0);
+        }
+        out.push([t, x, v, s.p_cap_pa, s.p_rod_pa]);
+    }
+    out
+}
