@@ -5,11 +5,14 @@ use std::collections::BTreeMap;
 
 use dahm::kinematics::Code;
 
-/// Per entity path: rows as `(timeline nanos or step, translation)` of Transform3D.
+/// Per entity path: Transform3D translations as `(time on the timeline, value)`.
+type Translations = BTreeMap<String, Vec<(i64, [f32; 3])>>;
+
+/// Entity paths of a recording and its Transform3D translations on `timeline`.
 fn read_translations(
     path: &std::path::Path,
     timeline: &'static str,
-) -> (Vec<String>, BTreeMap<String, Vec<(i64, [f32; 3])>>) {
+) -> (Vec<String>, Translations) {
     let file = std::fs::File::open(path).unwrap();
     let stores = rerun::ChunkStore::from_rrd_reader(
         &rerun::ChunkStoreConfig::default(),
@@ -17,7 +20,7 @@ fn read_translations(
     )
     .unwrap();
     let mut entities = Vec::new();
-    let mut out: BTreeMap<String, Vec<(i64, [f32; 3])>> = BTreeMap::new();
+    let mut out: Translations = BTreeMap::new();
     let translation = rerun::Transform3D::descriptor_translation().component;
     for store in stores.values() {
         for e in store.all_entities() {

@@ -1,4 +1,8 @@
-//! The twin against analytic limits.
+//! The twin against analytic limits, forward kinematics and the paper's observations.
+
+use dahm::kinematics::Code;
+use dahm::twin::replay::{NoSink, TransitionRun, run_transition};
+use dahm::twin::world::{Twin, TwinSettings};
 
 use dahm::twin::pneumatic::{
     CylinderParams, FlowSettings, PointMassRig, ValveState, series_conductance, simulate_point_mass,
@@ -100,4 +104,181 @@ fn stall_force_balances_the_load() {
     };
     let s = simulate_point_mass(&p, &flow, &light, ValveState::Extend, 3.0, 1e-5);
     assert!((s.last().unwrap()[1] - p.stroke_m).abs() < 1e-9);
+}
+
+struct Inputs {
+    model: dahm::model::Model,
+    file: dahm::twin::pneumatic::PneumaticsFile,
+    calibration: dahm::twin::pneumatic::CalibrationFile,
+}
+
+fn inputs() -> &'static Inputs {
+    static I: std::sync::OnceLock<Inputs> = std::sync::OnceLock::new();
+    I.get_or_init(|| Inputs {
+        model: dahm::model::load(&crate::repo("models/prototype.urdf")).unwrap(),
+        file: dahm::twin::pneumatic::PneumaticsFile::read(&crate::repo(
+            "models/prototype.pneumatics.toml",
+        ))
+        .unwrap(),
+        calibration: dahm::twin::pneumatic::CalibrationFile::read(&crate::repo(
+            "models/prototype.calibration.toml",
+        ))
+        .unwrap(),
+    })
+}
+
+fn twin(code: &str) -> dahm::twin::world::Twin {
+    let i = inputs();
+    let code: Code = code.parse().unwrap();
+    Twin::new(
+        &i.model,
+        i.file.cylinder,
+        &i.calibration.flow,
+        &code,
+        TwinSettings::default(),
+    )
+    .unwrap()
+}
+
+fn transition(from: &str, to: &str, duration_s: f64) -> TransitionRun {
+    let mut t = twin(from);
+    run_transition(
+        &mut t,
+        &from.parse().unwrap(),
+        &to.parse().unwrap(),
+        inputs().calibration.stroke_time_s,
+        duration_s,
+        &mut NoSink,
+    )
+}
+
+#[test]
+fn settled_pose_matches_forward_kinematics() {
+    for index in (0..512usize).step_by(16) {
+        let code: String = (0..3)
+            .map(|k| char::from(b'1' + ((index >> (3 * (2 - k))) & 7) as u8))
+            .collect();
+        let mut t = twin(&code);
+        for _ in 0..500 {
+            t.step();
+        }
+        let (d, a) = t.tip_error(&code.parse().unwrap());
+        assert!(
+            d < 1e-3 && a < 0.5f64.to_radians(),
+            "{code}: {d} m, {a} rad"
+        );
+        assert!(t.closure_drift_m() < 1e-3);
+    }
+}
+
+#[test]
+fn calibrated_extension_arrives_together() {
+    let run = transition("111", "888", 2.5);
+    let st = inputs().calibration.stroke_time_s;
+    for c in &run.cylinders {
+        let arrival = c.arrival_s.expect("every cylinder arrives");
+        assert!(
+            (arrival / st - 1.0).abs() < 0.02,
+            "m{} c{} arrives at {arrival}",
+            c.module,
+            c.cylinder
+        );
+        // Regression bound on the measured deviation (the meter-out start lunge keeps it
+        // above the 5 % target; see the issue notes).
+        assert!(
+            c.max_dev < 0.08,
+            "m{} c{}: {}",
+            c.module,
+            c.cylinder,
+            c.max_dev
+        );
+    }
+    assert!(run.final_tip_error_m < 1e-3);
+}
+
+#[test]
+fn the_paper_observations_on_333_to_666_emerge() {
+    let run = transition("333", "666", 2.5);
+    let dev = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].max_dev;
+    let start = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].start_delay_s.unwrap();
+    // Module 1 (it carries the other two) deviates most.
+    let worst = run
+        .cylinders
+        .iter()
+        .max_by(|a, b| a.max_dev.total_cmp(&b.max_dev))
+        .unwrap();
+    assert_eq!((worst.module, worst.cylinder), (1, 2));
+    for m in 1..=3 {
+        // Cylinder 2 (moving alone against 1 and 3) deviates most and starts last.
+        assert!(dev(m, 2) > dev(m, 1) && dev(m, 2) > dev(m, 3), "module {m}");
+        assert!(
+            start(m, 2) > start(m, 1) && start(m, 2) > start(m, 3),
+            "module {m}"
+        );
+    }
+    // The heavier the load, the longer cylinder 2's delay.
+    assert!(start(1, 2) > start(2, 2) && start(2, 2) > start(3, 2));
+}
+
+#[test]
+fn same_inputs_give_bit_identical_series() {
+    let a = transition("333", "666", 0.5);
+    let b = transition("333", "666", 0.5);
+    for (x, y) in a
+        .lengths_m
+        .iter()
+        .flatten()
+        .zip(b.lengths_m.iter().flatten())
+    {
+        assert_eq!(x.to_bits(), y.to_bits());
+    }
+}
+
+#[test]
+fn a_released_platform_falls_freely() {
+    let mut t = twin("888");
+    let top = t.body_handle("m3_top").unwrap();
+    t.world
+        .impulse_joints
+        .remove_joints_attached_to_rigid_body(top);
+    let z0 = t.link_pose("m3_top").unwrap().translation.vector.z;
+    for _ in 0..300 {
+        t.step();
+    }
+    let body = t.world.bodies.get(top).unwrap();
+    let (dt, g) = (0.3, 9.81);
+    let drop = z0 - t.link_pose("m3_top").unwrap().translation.vector.z;
+    assert!(
+        (drop / (0.5 * g * dt * dt) - 1.0).abs() < 0.01,
+        "dropped {drop} m"
+    );
+    // Kinetic energy gained equals potential energy lost (per unit mass).
+    let v = body.linvel().length() as f64;
+    assert!((0.5 * v * v / (g * drop) - 1.0).abs() < 0.01, "v {v}");
+}
+
+#[test]
+fn a_thousand_random_commands_stay_finite_and_closed() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut t = twin("111");
+    let mut worst = 0.0_f64;
+    for _ in 0..1000 {
+        let code = Code::from_states((0..3).map(|_| rng.random_range(0..8u8)).collect()).unwrap();
+        t.command(&code);
+        for _ in 0..100 {
+            t.step();
+        }
+        worst = worst.max(t.closure_drift_m());
+        for c in &t.cylinders {
+            let (len, rate) = t.cylinder_length(c);
+            assert!(
+                len.is_finite()
+                    && rate.is_finite()
+                    && c.state.p_cap_pa.is_finite()
+                    && c.state.p_rod_pa.is_finite()
+            );
+        }
+    }
+    assert!(worst < 1e-3, "closure drift {worst} m");
 }

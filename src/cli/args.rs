@@ -31,6 +31,91 @@ pub enum Command {
     /// The paper's experiments: Table I, Fig. 8, Fig. 9, and the two-by-two optimality gap.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// The rapier3d digital twin of the pneumatic prototype.
+    #[command(subcommand)]
+    Twin(TwinCommand),
+}
+
+/// The twin's model and parameter files.
+#[derive(Debug, Clone, Args)]
+pub struct TwinModelArgs {
+    /// URDF of a 3-RPS arm with <dahm:cylinder> declarations.
+    #[arg(long, default_value = "models/prototype.urdf")]
+    pub model: PathBuf,
+    /// Pneumatic parameters (default: <model>.pneumatics.toml beside the URDF).
+    #[arg(long)]
+    pub pneumatics: Option<PathBuf>,
+    /// Calibrated flow settings (default: <model>.calibration.toml beside the URDF;
+    /// the uncalibrated defaults are used when it does not exist).
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TwinCommand {
+    /// Adjust every port's meter-out valve once on 111 -> 888 and 888 -> 111 for one
+    /// common stroke time, and save the settings.
+    Calibrate(TwinCalibrateArgs),
+    /// Simulate one configuration change: cylinder lengths beside the constant-speed ideal.
+    Transition(TwinTransitionArgs),
+    /// Settle every configuration (or a sample) and compare the pose with forward kinematics.
+    Static(TwinStaticArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct TwinCalibrateArgs {
+    #[command(flatten)]
+    pub files: TwinModelArgs,
+    /// The common stroke time, s.
+    #[arg(long, default_value_t = 1.0)]
+    pub stroke_time_s: f64,
+    /// Calibration iterations.
+    #[arg(long, default_value_t = 5)]
+    pub iterations: usize,
+    /// Where to save the settings (default: the calibration path).
+    #[arg(long, short)]
+    pub output: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct TwinTransitionArgs {
+    #[command(flatten)]
+    pub files: TwinModelArgs,
+    /// Start configuration.
+    #[arg(long)]
+    pub from: String,
+    /// Commanded configuration.
+    #[arg(long)]
+    pub to: String,
+    /// Simulated time, s (default: 2.5 x the calibrated stroke time).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Print JSON: cylinders[{module, cylinder, max_dev, rms_dev, start_delay_s, arrival_s}].
+    #[arg(long)]
+    pub json: bool,
+    /// Include the time series in the JSON.
+    #[arg(long)]
+    pub series: bool,
+    /// Write the Fig. 13 plot (9 panels) as SVG.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    #[command(flatten)]
+    pub record: RecordArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct TwinStaticArgs {
+    #[command(flatten)]
+    pub files: TwinModelArgs,
+    /// Every one of the 8^n codes (default: every 16th).
+    #[arg(long)]
+    pub all: bool,
+    /// Settling time per code, s.
+    #[arg(long, default_value_t = 0.5)]
+    pub settle_s: f64,
 }
 
 /// Where a run's recording goes (one sink per run).

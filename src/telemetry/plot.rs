@@ -116,3 +116,71 @@ fn arm_segments(chain: &Chain<VgtModule>, code: &Code) -> Vec<Vec<(f64, f64)>> {
     }
     out
 }
+
+/// The paper's Fig. 13 for one change: per cylinder (rows: modules, columns: cylinders)
+/// the twin's length (blue) beside the constant-speed ideal (black).
+pub fn plot_cylinders(path: &Path, run: &crate::twin::replay::TransitionRun) -> Result<(), String> {
+    let tmp = path.with_extension("svg.tmp");
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
+    }
+    {
+        let root = SVGBackend::new(&tmp, (1200, 900)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let rows = run.cylinders.len().div_ceil(3).max(1);
+        let panels = root.split_evenly((rows, 3));
+        let t_max = run.times_s.last().copied().unwrap_or(1.0);
+        for (i, c) in run.cylinders.iter().enumerate() {
+            let (Some(len), Some(ideal)) = (run.lengths_m.get(i), run.ideal_m.get(i)) else {
+                continue;
+            };
+            let lo = len
+                .iter()
+                .chain(ideal)
+                .copied()
+                .fold(f64::INFINITY, f64::min)
+                - 0.005;
+            let hi = len
+                .iter()
+                .chain(ideal)
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max)
+                + 0.005;
+            let mut chart = ChartBuilder::on(&panels[i])
+                .caption(
+                    format!(
+                        "module {} cylinder {}: max dev {:.1}%",
+                        c.module,
+                        c.cylinder,
+                        100.0 * c.max_dev
+                    ),
+                    ("sans-serif", 16),
+                )
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(50)
+                .build_cartesian_2d(0.0..t_max, lo..hi)
+                .map_err(|e| e.to_string())?;
+            chart
+                .configure_mesh()
+                .x_desc("t [s]")
+                .y_desc("length [m]")
+                .draw()
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(LineSeries::new(
+                    run.times_s.iter().copied().zip(ideal.iter().copied()),
+                    BLACK.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(LineSeries::new(
+                    run.times_s.iter().copied().zip(len.iter().copied()),
+                    BLUE.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?;
+        }
+        root.present().map_err(|e| e.to_string())?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| e.to_string())
+}

@@ -377,3 +377,85 @@ pub fn log_plan<M: Module>(
         Ok(())
     })
 }
+
+/// Streams a twin run: module frames and legs at `REPLAY_HZ`, and per cylinder its
+/// length beside the constant-speed ideal, chamber pressures and valve state, on
+/// `sim_time`.
+pub struct TwinRecorder<'a> {
+    rec: &'a Recorder,
+    /// Rigid-body steps between logged samples.
+    every: usize,
+    count: usize,
+    /// Offset added to the twin's clock (for several runs on one timeline).
+    pub time_offset_s: f64,
+}
+
+impl std::fmt::Debug for TwinRecorder<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "TwinRecorder(every {} steps)", self.every)
+    }
+}
+
+impl<'a> TwinRecorder<'a> {
+    pub fn new(rec: &'a Recorder, dt_s: f64) -> Self {
+        Self {
+            rec,
+            every: ((1.0 / REPLAY_HZ) / dt_s).round().max(1.0) as usize,
+            count: 0,
+            time_offset_s: 0.0,
+        }
+    }
+}
+
+impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
+    fn step(&mut self, twin: &crate::twin::world::Twin, ideal_lengths_m: &[f64]) {
+        self.count += 1;
+        if !self.rec.is_enabled() || !self.count.is_multiple_of(self.every) {
+            return;
+        }
+        let t = twin.time_s + self.time_offset_s;
+        let frames = twin.module_frames();
+        let legs = twin.leg_segments();
+        let _ = self.rec.with(|s| {
+            s.set_duration_secs("sim_time", t);
+            for (k, f) in frames.iter().enumerate() {
+                s.log(
+                    format!("world/arm/frames/m{}", k + 1),
+                    &rerun::Transform3D::from_translation_rotation(
+                        v3(&f.translation.vector),
+                        quat(f),
+                    ),
+                )?;
+            }
+            let strips: Vec<Vec<[f32; 3]>> = legs.iter().map(|(a, b)| vec![v3(a), v3(b)]).collect();
+            s.log(
+                "world/arm/body",
+                &rerun::LineStrips3D::new(strips)
+                    .with_colors([rerun::Color::from_rgb(60, 120, 200)]),
+            )?;
+            for (i, c) in twin.cylinders.iter().enumerate() {
+                let base = format!("cylinders/m{}/c{}", c.module + 1, c.leg + 1);
+                let (len, _) = twin.cylinder_length(c);
+                s.log(format!("{base}/length"), &rerun::Scalars::single(len))?;
+                if let Some(ideal) = ideal_lengths_m.get(i) {
+                    s.log(format!("{base}/ideal"), &rerun::Scalars::single(*ideal))?;
+                }
+                s.log(
+                    format!("{base}/p_cap"),
+                    &rerun::Scalars::single(c.state.p_cap_pa),
+                )?;
+                s.log(
+                    format!("{base}/p_rod"),
+                    &rerun::Scalars::single(c.state.p_rod_pa),
+                )?;
+                let valve = if c.state.valve == crate::twin::pneumatic::ValveState::Extend {
+                    1.0
+                } else {
+                    0.0
+                };
+                s.log(format!("{base}/valve"), &rerun::Scalars::single(valve))?;
+            }
+            Ok(())
+        });
+    }
+}

@@ -2,3 +2,5 @@
 //! the rapier3d world built from the URDF (`world`).
 
 pub mod pneumatic;
+pub mod replay;
+pub mod world;

@@ -195,8 +195,8 @@ impl CylinderState {
         let dp_cap = n * (R_AIR * t * m_cap - self.p_cap_pa * p.cap_area_m2() * v_m_per_s) / v_cap;
         let dp_rod =
             n * (R_AIR * t * m_rod + self.p_rod_pa * p.annulus_area_m2() * v_m_per_s) / v_rod;
-        self.p_cap_pa = (self.p_cap_pa + dp_cap * dt_s).clamp(0.2 * pa, 1.2 * ps);
-        self.p_rod_pa = (self.p_rod_pa + dp_rod * dt_s).clamp(0.2 * pa, 1.2 * ps);
+        self.p_cap_pa = (self.p_cap_pa + dp_cap * dt_s).max(0.05 * pa);
+        self.p_rod_pa = (self.p_rod_pa + dp_rod * dt_s).max(0.05 * pa);
     }
 }
 
@@ -260,4 +260,82 @@ pub fn simulate_point_mass(
         out.push([t, x, v, s.p_cap_pa, s.p_rod_pa]);
     }
     out
+}
+
+/// The pneumatics file beside a model (`models/<model>.pneumatics.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PneumaticsFile {
+    pub cylinder: CylinderParams,
+    /// Meter-out settings of an uncalibrated rig.
+    pub default_flow: FlowSettings,
+}
+
+/// Calibrated meter-out settings (`models/<model>.calibration.toml`, written by
+/// `dahm twin calibrate`), one per cylinder, module-major and leg-minor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationFile {
+    /// The common stroke time every cylinder was tuned to on 111 -> 888 and back.
+    pub stroke_time_s: f64,
+    pub iterations: usize,
+    pub flow: Vec<FlowSettings>,
+}
+
+fn read_toml<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    toml::from_str(&text)
+        .map_err(|e| format!("{}: {}", path.display(), e.to_string().replace('\n', " ")))
+}
+
+impl PneumaticsFile {
+    pub fn read(path: &std::path::Path) -> Result<Self, String> {
+        let f: Self = read_toml(path)?;
+        let c = &f.cylinder;
+        let positive = [
+            ("bore_m", c.bore_m),
+            ("rod_m", c.rod_m),
+            ("stroke_m", c.stroke_m),
+            ("supply_gauge_pa", c.supply_gauge_pa),
+            ("atmosphere_pa", c.atmosphere_pa),
+            ("temperature_k", c.temperature_k),
+            ("polytropic_index", c.polytropic_index),
+            ("dead_volume_cap_m3", c.dead_volume_cap_m3),
+            ("dead_volume_rod_m3", c.dead_volume_rod_m3),
+            (
+                "valve_conductance_m3_per_s_pa",
+                c.valve_conductance_m3_per_s_pa,
+            ),
+            (
+                "default_flow.cap_out_m3_per_s_pa",
+                f.default_flow.cap_out_m3_per_s_pa,
+            ),
+            (
+                "default_flow.rod_out_m3_per_s_pa",
+                f.default_flow.rod_out_m3_per_s_pa,
+            ),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "{}: {key} must be a positive number, found {v}",
+                    path.display()
+                ));
+            }
+        }
+        if !(c.rod_m < c.bore_m && (0.0..1.0).contains(&c.critical_pressure_ratio)) {
+            return Err(format!(
+                "{}: rod_m must be below bore_m and critical_pressure_ratio in [0, 1)",
+                path.display()
+            ));
+        }
+        Ok(f)
+    }
+}
+
+impl CalibrationFile {
+    pub fn read(path: &std::path::Path) -> Result<Self, String> {
+        read_toml(path)
+    }
 }

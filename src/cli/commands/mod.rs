@@ -6,11 +6,12 @@ mod demo;
 mod fk;
 mod model;
 mod plan;
+mod twin;
 
 use std::path::{Path, PathBuf};
 
 use super::Failure;
-use super::args::{BenchCommand, CheckCommand, Cli, Command, ModelCommand};
+use super::args::{BenchCommand, CheckCommand, Cli, Command, ModelCommand, TwinCommand};
 use crate::model::{Arm, Model};
 
 pub fn dispatch(cli: Cli) -> Result<(), Failure> {
@@ -34,6 +35,9 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Bench(BenchCommand::Fig8(args))) => bench::figure(&args, false),
         Some(Command::Bench(BenchCommand::Fig9(args))) => bench::figure(&args, true),
         Some(Command::Bench(BenchCommand::IkGap(args))) => bench::ik_gap_cmd(&args),
+        Some(Command::Twin(TwinCommand::Calibrate(args))) => twin::calibrate(&args),
+        Some(Command::Twin(TwinCommand::Transition(args))) => twin::transition(&args),
+        Some(Command::Twin(TwinCommand::Static(args))) => twin::static_fidelity(&args),
     }
 }
 

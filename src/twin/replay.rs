@@ -1,0 +1,242 @@
+//! Running the twin: a commanded change with per-cylinder length series beside the
+//! constant-speed ideal, the flow-valve calibration on 111 -> 888 / 888 -> 111, and
+//! plan execution (the next configuration is commanded once the arm has stopped).
+
+use serde::Serialize;
+
+use super::pneumatic::FlowSettings;
+use super::world::{Twin, TwinError};
+use crate::kinematics::{Code, actuator_bits};
+
+/// Fraction of the stroke that counts as "started" and "arrived".
+pub const MOTION_THRESHOLD: f64 = 0.02;
+
+/// What a twin run reports to a recorder, every rigid-body step.
+pub trait TwinSink {
+    fn step(&mut self, _twin: &Twin, _ideal_lengths_m: &[f64]) {}
+}
+
+/// A sink that records nothing.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct NoSink;
+impl TwinSink for NoSink {}
+
+/// One cylinder's comparison with the constant-speed line.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CylinderReport {
+    /// 1-based, as the paper numbers them.
+    pub module: usize,
+    pub cylinder: usize,
+    /// Largest |twin - ideal| over the run, fraction of stroke.
+    pub max_dev: f64,
+    pub rms_dev: f64,
+    /// From the valve command until 2 % of the stroke is covered (None: did not move).
+    pub start_delay_s: Option<f64>,
+    /// From the valve command until within 2 % of the target end.
+    pub arrival_s: Option<f64>,
+    pub moves: bool,
+}
+
+/// A change's time series and its report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TransitionRun {
+    pub from: String,
+    pub to: String,
+    pub stroke_time_s: f64,
+    pub cylinders: Vec<CylinderReport>,
+    /// Sample times, s (every `sample_every` steps).
+    pub times_s: Vec<f64>,
+    /// Per cylinder: twin lengths and constant-speed ideal, m.
+    pub lengths_m: Vec<Vec<f64>>,
+    pub ideal_m: Vec<Vec<f64>>,
+    /// Largest loop-closure drift seen, m.
+    pub max_closure_drift_m: f64,
+    /// End frame distance and angle from FK of the target after the run.
+    pub final_tip_error_m: f64,
+    pub final_tip_error_rad: f64,
+}
+
+/// Constant-speed ideal of a cylinder: `l0 -> l1` in `stroke_time_s` from the command.
+fn ideal(l0: f64, l1: f64, t: f64, stroke_time_s: f64) -> f64 {
+    l0 + (l1 - l0) * (t / stroke_time_s).clamp(0.0, 1.0)
+}
+
+/// Command `to` and simulate for `duration_s`.
+pub fn run_transition(
+    twin: &mut Twin,
+    from: &Code,
+    to: &Code,
+    stroke_time_s: f64,
+    duration_s: f64,
+    sink: &mut dyn TwinSink,
+) -> TransitionRun {
+    let stroke = twin.params.stroke_m;
+    let ends: Vec<(f64, f64)> = twin
+        .cylinders
+        .iter()
+        .map(|c| {
+            let e = |code: &Code| {
+                c.retracted_m
+                    + if actuator_bits(code.state(c.module))[c.leg] {
+                        stroke
+                    } else {
+                        0.0
+                    }
+            };
+            (e(from), e(to))
+        })
+        .collect();
+    let t0 = twin.time_s;
+    twin.command(to);
+    let steps = (duration_s / twin.settings.dt_s).round() as usize;
+    let n = twin.cylinders.len();
+    let mut lengths = vec![Vec::with_capacity(steps); n];
+    let mut ideals = vec![Vec::with_capacity(steps); n];
+    let mut times = Vec::with_capacity(steps);
+    let mut drift = 0.0_f64;
+    let mut sq = vec![0.0; n];
+    let mut max_dev = vec![0.0_f64; n];
+    let mut start = vec![None; n];
+    let mut arrival = vec![None; n];
+    for _ in 0..steps {
+        twin.step();
+        let t = twin.time_s - t0;
+        let ideal_now: Vec<f64> = ends
+            .iter()
+            .map(|(a, b)| ideal(*a, *b, t, stroke_time_s))
+            .collect();
+        sink.step(twin, &ideal_now);
+        times.push(t);
+        for (i, c) in twin.cylinders.iter().enumerate() {
+            let (len, _) = twin.cylinder_length(c);
+            let (l0, l1) = ends[i];
+            let dev = (len - ideal_now[i]).abs() / stroke;
+            max_dev[i] = max_dev[i].max(dev);
+            sq[i] += dev * dev;
+            if start[i].is_none() && (len - l0).abs() >= MOTION_THRESHOLD * stroke && l0 != l1 {
+                start[i] = Some(t);
+            }
+            if arrival[i].is_none() && (len - l1).abs() <= MOTION_THRESHOLD * stroke && l0 != l1 {
+                arrival[i] = Some(t);
+            }
+            lengths[i].push(len);
+            ideals[i].push(ideal_now[i]);
+        }
+        drift = drift.max(twin.closure_drift_m());
+    }
+    let (tip_m, tip_rad) = twin.tip_error(to);
+    TransitionRun {
+        from: from.to_string(),
+        to: to.to_string(),
+        stroke_time_s,
+        cylinders: twin
+            .cylinders
+            .iter()
+            .enumerate()
+            .map(|(i, c)| CylinderReport {
+                module: c.module + 1,
+                cylinder: c.leg + 1,
+                max_dev: max_dev[i],
+                rms_dev: (sq[i] / steps.max(1) as f64).sqrt(),
+                start_delay_s: start[i],
+                arrival_s: arrival[i],
+                moves: ends[i].0 != ends[i].1,
+            })
+            .collect(),
+        times_s: times,
+        lengths_m: lengths,
+        ideal_m: ideals,
+        max_closure_drift_m: drift,
+        final_tip_error_m: tip_m,
+        final_tip_error_rad: tip_rad,
+    }
+}
+
+/// Builds a twin assembled in a configuration with given flow settings.
+pub type TwinBuilder<'a> = dyn Fn(&Code, &[FlowSettings]) -> Result<Twin, TwinError> + 'a;
+
+/// Calibration result: the settings and the last runs of both directions.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Calibration {
+    pub stroke_time_s: f64,
+    pub flows: Vec<FlowSettings>,
+    pub iterations: usize,
+    pub extension: TransitionRun,
+    pub retraction: TransitionRun,
+}
+
+/// Adjust each port's meter-out orifice, like the rig's hand-set valves, until on
+/// 111...1 -> 888...8 (rod-side orifices) and back (cap-side orifices) every cylinder
+/// arrives at `stroke_time_s`. While the exhaust is choked the piston speed is
+/// proportional to the orifice's conductance, so each iteration scales it by the ratio
+/// of measured to wanted arrival time.
+pub fn calibrate(
+    build: &TwinBuilder<'_>,
+    modules: usize,
+    start: &[FlowSettings],
+    stroke_time_s: f64,
+    iterations: usize,
+) -> Result<Calibration, TwinError> {
+    let retracted = Code::uniform(modules, 0);
+    let extended = Code::uniform(modules, 7);
+    let mut flows = start.to_vec();
+    let duration = 2.5 * stroke_time_s;
+    let mut ext = None;
+    let mut ret = None;
+    for _ in 0..iterations.max(1) {
+        let mut twin = build(&retracted, &flows)?;
+        let e = run_transition(
+            &mut twin,
+            &retracted,
+            &extended,
+            stroke_time_s,
+            duration,
+            &mut NoSink,
+        );
+        let mut twin = build(&extended, &flows)?;
+        let r = run_transition(
+            &mut twin,
+            &extended,
+            &retracted,
+            stroke_time_s,
+            duration,
+            &mut NoSink,
+        );
+        for (i, f) in flows.iter_mut().enumerate() {
+            let scale = |arrival: Option<f64>| {
+                arrival.map_or(2.0, |a| (a / stroke_time_s).clamp(0.25, 4.0))
+            };
+            f.rod_out_m3_per_s_pa *= scale(e.cylinders[i].arrival_s);
+            f.cap_out_m3_per_s_pa *= scale(r.cylinders[i].arrival_s);
+        }
+        ext = Some(e);
+        ret = Some(r);
+    }
+    // Report runs with the final settings.
+    let mut twin = build(&retracted, &flows)?;
+    let e = run_transition(
+        &mut twin,
+        &retracted,
+        &extended,
+        stroke_time_s,
+        duration,
+        &mut NoSink,
+    );
+    let mut twin = build(&extended, &flows)?;
+    let r = run_transition(
+        &mut twin,
+        &extended,
+        &retracted,
+        stroke_time_s,
+        duration,
+        &mut NoSink,
+    );
+    let _ = (ext, ret);
+    Ok(Calibration {
+        stroke_time_s,
+        flows,
+        iterations,
+        extension: e,
+        retraction: r,
+    })
+}
