@@ -60,6 +60,43 @@ pub enum TwinCommand {
     Transition(TwinTransitionArgs),
     /// Settle every configuration (or a sample) and compare the pose with forward kinematics.
     Static(TwinStaticArgs),
+    /// Plan the straight end-frame line between two configurations' end-frame origins
+    /// (obstacle-free, RFC) and execute it in the twin: errors I and II under the
+    /// constant-speed assumption beside the twin's (Figs. 14-15).
+    Trace(TwinTraceArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct TwinTraceArgs {
+    #[command(flatten)]
+    pub files: TwinModelArgs,
+    /// Start configuration (its end-frame origin starts the line).
+    #[arg(long, default_value = "383")]
+    pub from: String,
+    /// Configuration whose end-frame origin ends the line.
+    #[arg(long, default_value = "686")]
+    pub to: String,
+    /// Numbers of precision frames to solve for, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "2,3,5")]
+    pub precision_frames: Vec<usize>,
+    /// Ramp (1 lets a 3-module arm reach 3 changeable modules; the paper's loop with 2
+    /// would stop at 2).
+    #[arg(long, default_value_t = 1)]
+    pub ramp: usize,
+    /// Allowable error, m (position only: the line is of origins).
+    #[arg(long, default_value_t = 0.002)]
+    pub epsilon: f64,
+    /// Seed of the planner.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the Fig. 15 plot (errors I and II vs precision frames) as SVG.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    #[command(flatten)]
+    pub record: RecordArgs,
 }
 
 #[derive(Debug, Args)]

@@ -90,7 +90,8 @@ pub fn traced_frames<M: Module>(
 
 /// Errors I and II of a plan given per sub-problem `i` (reaching `precision[i + 1]`) the
 /// configurations commanded during it (`commanded[i]`, each a change from the previous
-/// configuration; may be empty) and the configuration before it (`before[i]`).
+/// configuration; may be empty) and the configuration before it (`before[i]`), with the
+/// end-frames traced under the constant-speed assumption.
 pub fn plan_errors<M: Module>(
     chain: &Chain<M>,
     precision: &[M::Pose],
@@ -99,17 +100,10 @@ pub fn plan_errors<M: Module>(
     w_rot: f64,
     sampling: &ErrorSampling,
 ) -> Result<PlanErrors, KinematicsError> {
-    let mut e1 = Vec::new();
-    let mut dev = Vec::new();
-    for (i, (start, cmds)) in before.iter().zip(commanded).enumerate() {
-        let (Some(p0), Some(p1)) = (precision.get(i), precision.get(i + 1)) else {
-            break;
-        };
-        let reached = cmds.last().unwrap_or(start);
-        e1.push(DistanceParts::between(&chain.tip(reached), p1, w_rot));
-        let trajectory: Vec<M::Pose> = (0..=sampling.per_segment.max(1))
-            .map(|k| p0.interpolate(p1, k as f64 / sampling.per_segment.max(1) as f64))
-            .collect();
+    let mut reached = Vec::new();
+    let mut traced_all = Vec::new();
+    for (start, cmds) in before.iter().zip(commanded) {
+        reached.push(chain.tip(cmds.last().unwrap_or(start)));
         let mut traced = Vec::new();
         let mut prev = start.clone();
         for c in cmds {
@@ -119,7 +113,39 @@ pub fn plan_errors<M: Module>(
         if traced.is_empty() {
             traced.push(chain.tip(start));
         }
-        let nearest: Vec<DistanceParts> = traced
+        traced_all.push(traced);
+    }
+    Ok(errors_of_paths(
+        precision,
+        &reached,
+        &traced_all,
+        w_rot,
+        sampling.per_segment,
+    ))
+}
+
+/// Errors I and II from, per sub-problem `i`, the end-frame reached (`reached[i]`) and
+/// the end-frames traced on the way (`traced[i]`), against the trajectory between
+/// `precision[i]` and `precision[i + 1]` sampled at `per_segment + 1` frames. Works for
+/// paths from the constant-speed assumption and from the twin alike.
+pub fn errors_of_paths<P: Pose>(
+    precision: &[P],
+    reached: &[P],
+    traced: &[Vec<P>],
+    w_rot: f64,
+    per_segment: usize,
+) -> PlanErrors {
+    let mut e1 = Vec::new();
+    let mut dev = Vec::new();
+    for (i, (end, path)) in reached.iter().zip(traced).enumerate() {
+        let (Some(p0), Some(p1)) = (precision.get(i), precision.get(i + 1)) else {
+            break;
+        };
+        e1.push(DistanceParts::between(end, p1, w_rot));
+        let trajectory: Vec<P> = (0..=per_segment.max(1))
+            .map(|k| p0.interpolate(p1, k as f64 / per_segment.max(1) as f64))
+            .collect();
+        let nearest: Vec<DistanceParts> = path
             .iter()
             .map(|f| {
                 trajectory
@@ -133,9 +159,9 @@ pub fn plan_errors<M: Module>(
     }
     let error1 = DistanceParts::mean(&e1);
     let deviation = DistanceParts::mean(&dev);
-    Ok(PlanErrors {
+    PlanErrors {
         error1,
         deviation,
         error2: DistanceParts::half_sum(&error1, &deviation),
-    })
+    }
 }

@@ -184,3 +184,70 @@ pub fn plot_cylinders(path: &Path, run: &crate::twin::replay::TransitionRun) -> 
     }
     std::fs::rename(&tmp, path).map_err(|e| e.to_string())
 }
+
+/// The paper's Fig. 15: error I (left) and error II (right) against the number of
+/// precision frames, under the constant-speed assumption (dashed) and in the twin
+/// (solid). `points`: (precision frames, [e1 ideal, e1 twin, e2 ideal, e2 twin]).
+pub fn plot_trace_errors(path: &Path, points: &[(usize, [f64; 4])]) -> Result<(), String> {
+    let tmp = path.with_extension("svg.tmp");
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
+    }
+    {
+        let root = SVGBackend::new(&tmp, (1000, 450)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let panels = root.split_evenly((1, 2));
+        let x_max = points.iter().map(|p| p.0).max().unwrap_or(2) as f64 + 0.5;
+        for (panel, (name, ideal_i, twin_i)) in panels
+            .iter()
+            .zip([("error I [mm]", 0usize, 1usize), ("error II [mm]", 2, 3)])
+        {
+            let y_max = points
+                .iter()
+                .flat_map(|p| [p.1[ideal_i], p.1[twin_i]])
+                .fold(0.0, f64::max)
+                * 1e3
+                * 1.2
+                + 1e-6;
+            let mut chart = ChartBuilder::on(panel)
+                .caption(name, ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(55)
+                .build_cartesian_2d(1.5..x_max, 0.0..y_max)
+                .map_err(|e| e.to_string())?;
+            chart
+                .configure_mesh()
+                .x_desc("precision frames")
+                .draw()
+                .map_err(|e| e.to_string())?;
+            let ideal: Vec<(f64, f64)> = points
+                .iter()
+                .map(|p| (p.0 as f64, p.1[ideal_i] * 1e3))
+                .collect();
+            let twin: Vec<(f64, f64)> = points
+                .iter()
+                .map(|p| (p.0 as f64, p.1[twin_i] * 1e3))
+                .collect();
+            chart
+                .draw_series(DashedLineSeries::new(
+                    ideal.clone(),
+                    6,
+                    4,
+                    BLACK.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(LineSeries::new(twin.clone(), BLUE.stroke_width(2)))
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(twin.iter().map(|p| Circle::new(*p, 4, BLUE.filled())))
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(ideal.iter().map(|p| Circle::new(*p, 4, BLACK.filled())))
+                .map_err(|e| e.to_string())?;
+        }
+        root.present().map_err(|e| e.to_string())?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| e.to_string())
+}

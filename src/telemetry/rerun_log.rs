@@ -378,9 +378,10 @@ pub fn log_plan<M: Module>(
     })
 }
 
-/// Streams a twin run: module frames and legs at `REPLAY_HZ`, and per cylinder its
-/// length beside the constant-speed ideal, chamber pressures and valve state, on
-/// `sim_time`.
+/// Streams a twin run: module frames at `REPLAY_HZ` and per cylinder its length beside
+/// the constant-speed ideal, chamber pressures and valve state, on `sim_time`. Series are
+/// buffered and sent as columns when the recorder is flushed (or dropped), which keeps
+/// logging cheap; the leg line strips are logged directly at a fifth of the rate.
 pub struct TwinRecorder<'a> {
     rec: &'a Recorder,
     /// Rigid-body steps between logged samples.
@@ -388,11 +389,19 @@ pub struct TwinRecorder<'a> {
     count: usize,
     /// Offset added to the twin's clock (for several runs on one timeline).
     pub time_offset_s: f64,
+    times: Vec<f64>,
+    frames: Vec<(Vec<[f32; 3]>, Vec<rerun::Quaternion>)>,
+    scalars: Vec<(String, Vec<f64>)>,
 }
 
 impl std::fmt::Debug for TwinRecorder<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "TwinRecorder(every {} steps)", self.every)
+        write!(
+            f,
+            "TwinRecorder(every {} steps, {} samples buffered)",
+            self.every,
+            self.times.len()
+        )
     }
 }
 
@@ -403,7 +412,53 @@ impl<'a> TwinRecorder<'a> {
             every: ((1.0 / REPLAY_HZ) / dt_s).round().max(1.0) as usize,
             count: 0,
             time_offset_s: 0.0,
+            times: Vec::new(),
+            frames: Vec::new(),
+            scalars: Vec::new(),
         }
+    }
+
+    fn push_scalar(&mut self, slot: usize, name: impl FnOnce() -> String, value: f64) {
+        if slot == self.scalars.len() {
+            self.scalars.push((name(), Vec::new()));
+        }
+        if let Some((_, v)) = self.scalars.get_mut(slot) {
+            v.push(value);
+        }
+    }
+
+    /// Send the buffered series.
+    pub fn flush(&mut self) -> Result<(), TelemetryError> {
+        if self.times.is_empty() {
+            return Ok(());
+        }
+        let times = std::mem::take(&mut self.times);
+        let frames = std::mem::take(&mut self.frames);
+        let scalars = std::mem::take(&mut self.scalars);
+        self.rec.with(|s| {
+            let index = || rerun::TimeColumn::new_duration_secs("sim_time", times.iter().copied());
+            for (k, (translations, quats)) in frames.into_iter().enumerate() {
+                let columns = rerun::Transform3D::update_fields()
+                    .with_many_translation(translations)
+                    .with_many_quaternion(quats)
+                    .columns_of_unit_batches()?;
+                s.send_columns(format!("world/arm/frames/m{}", k + 1), [index()], columns)?;
+            }
+            for (name, values) in scalars {
+                s.send_columns(
+                    name,
+                    [index()],
+                    rerun::Scalars::new(values).columns_of_unit_batches()?,
+                )?;
+            }
+            Ok(())
+        })
+    }
+}
+
+impl Drop for TwinRecorder<'_> {
+    fn drop(&mut self) {
+        let _ = self.flush();
     }
 }
 
@@ -414,48 +469,49 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
             return;
         }
         let t = twin.time_s + self.time_offset_s;
-        let frames = twin.module_frames();
-        let legs = twin.leg_segments();
-        let _ = self.rec.with(|s| {
-            s.set_duration_secs("sim_time", t);
-            for (k, f) in frames.iter().enumerate() {
-                s.log(
-                    format!("world/arm/frames/m{}", k + 1),
-                    &rerun::Transform3D::from_translation_rotation(
-                        v3(&f.translation.vector),
-                        quat(f),
-                    ),
-                )?;
+        self.times.push(t);
+        for (k, f) in twin.module_frames().iter().enumerate() {
+            if k == self.frames.len() {
+                self.frames.push((Vec::new(), Vec::new()));
             }
-            let strips: Vec<Vec<[f32; 3]>> = legs.iter().map(|(a, b)| vec![v3(a), v3(b)]).collect();
-            s.log(
-                "world/arm/body",
-                &rerun::LineStrips3D::new(strips)
-                    .with_colors([rerun::Color::from_rgb(60, 120, 200)]),
-            )?;
-            for (i, c) in twin.cylinders.iter().enumerate() {
-                let base = format!("cylinders/m{}/c{}", c.module + 1, c.leg + 1);
-                let (len, _) = twin.cylinder_length(c);
-                s.log(format!("{base}/length"), &rerun::Scalars::single(len))?;
-                if let Some(ideal) = ideal_lengths_m.get(i) {
-                    s.log(format!("{base}/ideal"), &rerun::Scalars::single(*ideal))?;
-                }
-                s.log(
-                    format!("{base}/p_cap"),
-                    &rerun::Scalars::single(c.state.p_cap_pa),
-                )?;
-                s.log(
-                    format!("{base}/p_rod"),
-                    &rerun::Scalars::single(c.state.p_rod_pa),
-                )?;
-                let valve = if c.state.valve == crate::twin::pneumatic::ValveState::Extend {
-                    1.0
-                } else {
-                    0.0
-                };
-                s.log(format!("{base}/valve"), &rerun::Scalars::single(valve))?;
+            if let Some((tr, q)) = self.frames.get_mut(k) {
+                tr.push(v3(&f.translation.vector));
+                q.push(quat(f));
             }
-            Ok(())
-        });
+        }
+        let mut slot = 0;
+        for (i, c) in twin.cylinders.iter().enumerate() {
+            let base = || format!("cylinders/m{}/c{}", c.module + 1, c.leg + 1);
+            let (len, _) = twin.cylinder_length(c);
+            let valve = if c.state.valve == crate::twin::pneumatic::ValveState::Extend {
+                1.0
+            } else {
+                0.0
+            };
+            let ideal = ideal_lengths_m.get(i).copied().unwrap_or(f64::NAN);
+            for (suffix, value) in [
+                ("length", len),
+                ("ideal", ideal),
+                ("p_cap", c.state.p_cap_pa),
+                ("p_rod", c.state.p_rod_pa),
+                ("valve", valve),
+            ] {
+                self.push_scalar(slot, || format!("{}/{suffix}", base()), value);
+                slot += 1;
+            }
+        }
+        if self.times.len() % 5 == 1 {
+            let legs = twin.leg_segments();
+            let _ = self.rec.with(|s| {
+                s.set_duration_secs("sim_time", t);
+                let strips: Vec<Vec<[f32; 3]>> =
+                    legs.iter().map(|(a, b)| vec![v3(a), v3(b)]).collect();
+                s.log(
+                    "world/arm/body",
+                    &rerun::LineStrips3D::new(strips)
+                        .with_colors([rerun::Color::from_rgb(60, 120, 200)]),
+                )
+            });
+        }
     }
 }

@@ -2,6 +2,7 @@
 //! constant-speed ideal, the flow-valve calibration on 111 -> 888 / 888 -> 111, and
 //! plan execution (the next configuration is commanded once the arm has stopped).
 
+use nalgebra::Isometry3;
 use serde::Serialize;
 
 use super::pneumatic::FlowSettings;
@@ -239,4 +240,87 @@ pub fn calibrate(
         extension: e,
         retraction: r,
     })
+}
+
+/// The arm counts as stopped once every cylinder has stayed within 2 % of the stroke of
+/// its commanded end for this long (the rig waits for the motion to end).
+pub const STOPPED_HOLD_S: f64 = 0.25;
+
+/// The end-frames a plan traces in the twin, per sub-problem, and where it ended.
+#[derive(Debug, Clone)]
+pub struct Execution {
+    pub reached: Vec<Isometry3<f64>>,
+    /// End frames every 10 ms, per sub-problem.
+    pub traced: Vec<Vec<Isometry3<f64>>>,
+    pub duration_s: f64,
+    pub max_closure_drift_m: f64,
+}
+
+/// Execute a plan's commanded configurations, commanding the next only once the arm
+/// has stopped (or after `timeout_s` per change).
+pub fn execute(
+    twin: &mut Twin,
+    commanded: &[Vec<Code>],
+    timeout_s: f64,
+    sink: &mut dyn TwinSink,
+) -> Execution {
+    let t0 = twin.time_s;
+    let dt = twin.settings.dt_s;
+    let sample_every = (0.01 / dt).round().max(1.0) as usize;
+    let hold = (STOPPED_HOLD_S / dt).round() as usize;
+    let mut reached = Vec::new();
+    let mut traced = Vec::new();
+    let mut drift = 0.0_f64;
+    let tip = |t: &Twin| {
+        t.module_frames()
+            .last()
+            .copied()
+            .unwrap_or_else(Isometry3::identity)
+    };
+    for cmds in commanded {
+        let mut path = vec![tip(twin)];
+        for code in cmds {
+            twin.command(code);
+            let stroke = twin.params.stroke_m;
+            let ends: Vec<f64> = twin
+                .cylinders
+                .iter()
+                .map(|c| {
+                    c.retracted_m
+                        + if actuator_bits(code.state(c.module))[c.leg] {
+                            stroke
+                        } else {
+                            0.0
+                        }
+                })
+                .collect();
+            let mut still = 0;
+            let mut k = 0usize;
+            let min_steps = (0.1 / dt) as usize;
+            while (k as f64) * dt < timeout_s {
+                twin.step();
+                k += 1;
+                sink.step(twin, &[]);
+                if k % sample_every == 0 {
+                    path.push(tip(twin));
+                    drift = drift.max(twin.closure_drift_m());
+                }
+                let arrived = twin.cylinders.iter().zip(&ends).all(|(c, end)| {
+                    (twin.cylinder_length(c).0 - end).abs() <= MOTION_THRESHOLD * stroke
+                });
+                still = if arrived { still + 1 } else { 0 };
+                if k > min_steps && still >= hold {
+                    break;
+                }
+            }
+        }
+        reached.push(tip(twin));
+        traced.push(path);
+    }
+    Execution {
+        reached,
+        traced,
+        duration_s: twin.time_s - t0,
+        max_closure_drift_m: drift,
+    }
 }

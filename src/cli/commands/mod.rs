@@ -38,6 +38,7 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Twin(TwinCommand::Calibrate(args))) => twin::calibrate(&args),
         Some(Command::Twin(TwinCommand::Transition(args))) => twin::transition(&args),
         Some(Command::Twin(TwinCommand::Static(args))) => twin::static_fidelity(&args),
+        Some(Command::Twin(TwinCommand::Trace(args))) => twin::trace(&args),
     }
 }
 

@@ -4,7 +4,9 @@ use std::path::{Path, PathBuf};
 
 use super::{finish_recorder, load_model, open_recorder, parse_code, write_atomic};
 use crate::cli::Failure;
-use crate::cli::args::{TwinCalibrateArgs, TwinModelArgs, TwinStaticArgs, TwinTransitionArgs};
+use crate::cli::args::{
+    TwinCalibrateArgs, TwinModelArgs, TwinStaticArgs, TwinTraceArgs, TwinTransitionArgs,
+};
 use crate::kinematics::{Code, Pose as _};
 use crate::model::Model;
 use crate::telemetry::rerun_log::TwinRecorder;
@@ -309,5 +311,151 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
         worst_drift * 1e3,
         t0.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+#[derive(Debug, serde::Serialize)]
+struct TraceRow {
+    precision_frames: usize,
+    sequence: Vec<String>,
+    constant_speed: crate::planner::PlanErrors,
+    twin: crate::planner::PlanErrors,
+    twin_duration_s: f64,
+    max_closure_drift_m: f64,
+}
+
+pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
+    use crate::collision::{CheckMode, ObstacleField};
+    use crate::planner::bench::{Method, plan_with};
+    use crate::planner::{GaOptions, PlannerOptions, Problem, TbtOptions, evaluate};
+    let inputs = load_inputs(&args.files)?;
+    let from = parse_code(&inputs.model.arm, "--from", &args.from)?;
+    let to = parse_code(&inputs.model.arm, "--to", &args.to)?;
+    if args.precision_frames.is_empty() || args.precision_frames.iter().any(|n| *n < 2 || *n > 50) {
+        return Err(Failure::bad(
+            "--precision-frames: expected numbers in 2..=50, e.g. 2,3,5",
+        ));
+    }
+    if args.ramp == 0 || !(args.epsilon.is_finite() && args.epsilon >= 0.0) {
+        return Err(Failure::bad(
+            "--ramp must be >= 1 and --epsilon a finite number >= 0",
+        ));
+    }
+    let crate::model::Arm::Spatial(chain) = &inputs.model.arm else {
+        return Err(Failure::bad("the twin needs a 3-RPS arm"));
+    };
+    let checker = super::plan::grid_checker(chain, &ObstacleField::None, CheckMode::Paper)?;
+    // The line joins end-frame origins: position-only tracking (w_rot = 0), the target
+    // frame keeps the start's orientation.
+    let start_tip = chain.tip(&from);
+    let mut target = start_tip;
+    target.translation = chain.tip(&to).translation;
+    let rec = open_recorder(
+        &args.record,
+        &format!("recordings/twin_trace_{from}_{to}.rrd"),
+    )?;
+    let mut rows = Vec::new();
+    let mut offset = 0.0;
+    for &n in &args.precision_frames {
+        let opts = PlannerOptions {
+            precision_frames: n,
+            ramp: args.ramp,
+            allowable_error: args.epsilon,
+            tbt: TbtOptions {
+                w_rot_m_per_rad: 0.0,
+                ..TbtOptions::default()
+            },
+            ..PlannerOptions::default()
+        };
+        let problem = Problem {
+            start: from.clone(),
+            target,
+        };
+        let mut plan = plan_with(
+            chain,
+            &checker,
+            &problem,
+            &opts,
+            Method::Rfc,
+            &GaOptions::default(),
+            args.seed,
+        );
+        let ideal = evaluate(chain, &mut plan, &opts).map_err(Failure::run)?;
+        let mut twin = inputs.twin(&from, &inputs.flows)?;
+        let exec = {
+            let mut sink = TwinRecorder::new(&rec, twin.settings.dt_s);
+            sink.time_offset_s = offset;
+            crate::twin::replay::execute(
+                &mut twin,
+                &plan.commanded,
+                5.0 * inputs.stroke_time_s,
+                &mut sink,
+            )
+        };
+        offset += exec.duration_s + 1.0;
+        let twin_errors = crate::planner::metrics::errors_of_paths(
+            &plan.precision_frames,
+            &exec.reached,
+            &exec.traced,
+            0.0,
+            opts.sampling.per_segment,
+        );
+        rows.push(TraceRow {
+            precision_frames: n,
+            sequence: plan.sequence.iter().map(Code::to_string).collect(),
+            constant_speed: ideal,
+            twin: twin_errors,
+            twin_duration_s: exec.duration_s,
+            max_closure_drift_m: exec.max_closure_drift_m,
+        });
+    }
+    if let Some(path) = &args.plot {
+        let pts: Vec<(usize, [f64; 4])> = rows
+            .iter()
+            .map(|r| {
+                (
+                    r.precision_frames,
+                    [
+                        r.constant_speed.error1.distance,
+                        r.twin.error1.distance,
+                        r.constant_speed.error2.distance,
+                        r.twin.error2.distance,
+                    ],
+                )
+            })
+            .collect();
+        crate::telemetry::plot::plot_trace_errors(path, &pts).map_err(Failure::run)?;
+        eprintln!("plot: {}", path.display());
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&rows).map_err(Failure::run)?
+        );
+    } else {
+        println!(
+            "Tracing the line from the end-frame origin of {from} to that of {to} (RFC, obstacle-free, ramp {}, epsilon {} m)",
+            args.ramp, args.epsilon
+        );
+        println!(
+            "| precision frames | commanded | error I const. speed [mm] | error I twin [mm] | error II const. speed [mm] | error II twin [mm] | twin time s |"
+        );
+        println!("|---|---|---|---|---|---|---|");
+        for r in &rows {
+            println!(
+                "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                r.precision_frames,
+                r.sequence.len() - 1,
+                r.constant_speed.error1.distance * 1e3,
+                r.twin.error1.distance * 1e3,
+                r.constant_speed.error2.distance * 1e3,
+                r.twin.error2.distance * 1e3,
+                r.twin_duration_s
+            );
+        }
+    }
+    if let Some(path) = finish_recorder(rec)? {
+        eprintln!("recording: {}", path.display());
+    }
     Ok(())
 }
