@@ -301,7 +301,7 @@ pub fn execute(
                 twin.step();
                 k += 1;
                 sink.step(twin, &[]);
-                if k % sample_every == 0 {
+                if k.is_multiple_of(sample_every) {
                     path.push(tip(twin));
                     drift = drift.max(twin.closure_drift_m());
                 }
