@@ -282,3 +282,38 @@ fn a_thousand_random_commands_stay_finite_and_closed() {
     }
     assert!(worst < 1e-3, "closure drift {worst} m");
 }
+
+#[test]
+fn audit_reports_contacts_with_an_obstacle_on_the_path() {
+    let i = inputs();
+    let seq: Vec<Code> = ["383", "686"].iter().map(|c| c.parse().unwrap()).collect();
+    // The end frame's position half-way through the twin's own motion.
+    let mut probe = twin("383");
+    probe.command(&seq[1]);
+    for _ in 0..500 {
+        probe.step();
+    }
+    let mid = probe.module_frames()[2].translation.vector;
+    let obstacle = dahm::collision::ObstacleShape {
+        pose: nalgebra::Isometry3::translation(mid.x, mid.y, mid.z),
+        half_extents_m: nalgebra::Vector3::repeat(0.02),
+    };
+    let mut with = twin("383");
+    with.add_obstacles(&i.model, &[obstacle]);
+    let steps = dahm::twin::replay::audit(&mut with, &seq, &[true], 3.0, &mut NoSink);
+    assert_eq!(steps.len(), 1);
+    assert!(
+        steps[0].contact_steps > 0 && steps[0].max_penetration_m > 0.0,
+        "{:?}",
+        steps[0]
+    );
+    assert!(
+        steps[0].missed_by_grid,
+        "the grid verdict passed in was 'free'"
+    );
+    // Without obstacles nothing touches.
+    let mut free = twin("383");
+    free.add_obstacles(&i.model, &[]);
+    let steps = dahm::twin::replay::audit(&mut free, &seq, &[true], 3.0, &mut NoSink);
+    assert_eq!(steps[0].contact_steps, 0);
+}

@@ -64,6 +64,29 @@ pub enum TwinCommand {
     /// (obstacle-free, RFC) and execute it in the twin: errors I and II under the
     /// constant-speed assumption beside the twin's (Figs. 14-15).
     Trace(TwinTraceArgs),
+    /// Replay a plan with the obstacles as colliders: contacts, maximum penetration, and
+    /// the changes where the twin touches an obstacle that the grid check called free.
+    Audit(TwinAuditArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct TwinAuditArgs {
+    #[command(flatten)]
+    pub files: TwinModelArgs,
+    /// A plan as written by `dahm plan --json` (its "sequence" of codes is replayed).
+    #[arg(long)]
+    pub plan: PathBuf,
+    /// Obstacles: `none` or a TOML box list (crosses need the 20-module grid).
+    #[arg(long, default_value = "none")]
+    pub obstacles: String,
+    /// Grid cells per axis of the constant-speed check (default: 4 x modules).
+    #[arg(long)]
+    pub cells: Option<usize>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub record: RecordArgs,
 }
 
 #[derive(Debug, Args)]
@@ -220,6 +243,9 @@ pub struct PlannerArgs {
     /// Collision checker used by the planner.
     #[arg(long, value_enum, default_value_t = crate::collision::CheckMode::Paper)]
     pub collision: crate::collision::CheckMode,
+    /// Grid cells per axis (default: 4 x modules, the paper's choice).
+    #[arg(long)]
+    pub cells: Option<usize>,
 }
 
 #[derive(Debug, Args)]

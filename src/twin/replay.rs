@@ -324,3 +324,76 @@ pub fn execute(
         max_closure_drift_m: drift,
     }
 }
+
+/// One commanded change of an audited plan.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AuditStep {
+    pub from: String,
+    pub to: String,
+    /// The constant-speed grid check's verdict (paper mode) for this change.
+    pub grid_collision_free: bool,
+    /// Steps with at least one arm-obstacle contact point in the twin.
+    pub contact_steps: usize,
+    pub max_penetration_m: f64,
+    /// The twin touched an obstacle on a change the grid called free.
+    pub missed_by_grid: bool,
+}
+
+/// Replay a plan's changes in a twin that has obstacles, commanding each once the arm has
+/// stopped; `grid_free[i]` is the grid verdict for change `i`.
+pub fn audit(
+    twin: &mut Twin,
+    sequence: &[Code],
+    grid_free: &[bool],
+    timeout_s: f64,
+    sink: &mut dyn TwinSink,
+) -> Vec<AuditStep> {
+    let dt = twin.settings.dt_s;
+    let hold = (STOPPED_HOLD_S / dt).round() as usize;
+    let stroke = twin.params.stroke_m;
+    let mut out = Vec::new();
+    for (i, w) in sequence.windows(2).enumerate() {
+        twin.command(&w[1]);
+        let ends: Vec<f64> = twin
+            .cylinders
+            .iter()
+            .map(|c| {
+                c.retracted_m
+                    + if actuator_bits(w[1].state(c.module))[c.leg] {
+                        stroke
+                    } else {
+                        0.0
+                    }
+            })
+            .collect();
+        let (mut contact_steps, mut depth, mut still, mut k) = (0, 0.0_f64, 0, 0usize);
+        while (k as f64) * dt < timeout_s {
+            twin.step();
+            k += 1;
+            sink.step(twin, &ends);
+            let (points, d) = twin.obstacle_contacts();
+            if points > 0 {
+                contact_steps += 1;
+                depth = depth.max(d);
+            }
+            let arrived =
+                twin.cylinders.iter().zip(&ends).all(|(c, e)| {
+                    (twin.cylinder_length(c).0 - e).abs() <= MOTION_THRESHOLD * stroke
+                });
+            still = if arrived { still + 1 } else { 0 };
+            if still >= hold {
+                break;
+            }
+        }
+        let free = grid_free.get(i).copied().unwrap_or(true);
+        out.push(AuditStep {
+            from: w[0].to_string(),
+            to: w[1].to_string(),
+            grid_collision_free: free,
+            contact_steps,
+            max_penetration_m: depth,
+            missed_by_grid: free && contact_steps > 0,
+        });
+    }
+    out
+}

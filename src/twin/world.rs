@@ -434,6 +434,77 @@ impl Twin {
         self.time_s += dt;
     }
 
+    /// Give the arm colliders (barrels and rods as capsules from their URDF collision
+    /// cylinders, plates as discs) that touch only the obstacles, and add the obstacles as
+    /// fixed cuboids. Arm colliders carry no mass (the URDF inertials stay the masses).
+    pub fn add_obstacles(&mut self, model: &Model, obstacles: &[crate::collision::ObstacleShape]) {
+        let arm = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
+        let walls =
+            InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
+        for link in &model.robot.links {
+            let Some(handle) = self.bodies.get(&link.name).copied() else {
+                continue;
+            };
+            if link.name == "base" {
+                continue;
+            }
+            for c in &link.collision {
+                let urdf_rs::Geometry::Cylinder { radius, length } = c.geometry else {
+                    continue;
+                };
+                let origin = urdf_origin(&c.origin);
+                let shape = if link.name.ends_with("_top") {
+                    ColliderBuilder::cylinder(0.5 * length as f32, radius as f32)
+                        .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                } else {
+                    ColliderBuilder::capsule_z(
+                        (0.5 * length - radius).max(0.0) as f32,
+                        radius as f32,
+                    )
+                };
+                let collider = shape
+                    .translation(v32(&origin.translation.vector))
+                    .density(0.0)
+                    .collision_groups(arm)
+                    .build();
+                self.world
+                    .colliders
+                    .insert_with_parent(collider, handle, &mut self.world.bodies);
+            }
+        }
+        for o in obstacles {
+            let collider = ColliderBuilder::cuboid(
+                o.half_extents_m.x as f32,
+                o.half_extents_m.y as f32,
+                o.half_extents_m.z as f32,
+            )
+            .position(pose32(&o.pose))
+            .collision_groups(walls)
+            .build();
+            self.world.colliders.insert(collider);
+        }
+    }
+
+    /// Contact points between the arm and obstacles now, and the deepest penetration (m).
+    pub fn obstacle_contacts(&self) -> (usize, f64) {
+        let mut points = 0;
+        let mut depth = 0.0_f64;
+        for pair in self.world.narrow_phase.contact_pairs() {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            for m in pair.manifolds() {
+                for p in &m.points {
+                    if p.dist < 0.0 {
+                        points += 1;
+                        depth = depth.max(-(p.dist as f64));
+                    }
+                }
+            }
+        }
+        (points, depth)
+    }
+
     /// The rigid body of a link.
     pub fn body_handle(&self, name: &str) -> Option<RigidBodyHandle> {
         self.bodies.get(name).copied()

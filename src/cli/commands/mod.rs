@@ -39,6 +39,7 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Twin(TwinCommand::Transition(args))) => twin::transition(&args),
         Some(Command::Twin(TwinCommand::Static(args))) => twin::static_fidelity(&args),
         Some(Command::Twin(TwinCommand::Trace(args))) => twin::trace(&args),
+        Some(Command::Twin(TwinCommand::Audit(args))) => twin::audit(&args),
     }
 }
 

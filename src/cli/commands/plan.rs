@@ -59,12 +59,19 @@ pub fn grid_checker<M: Module + PartialEq>(
     field: &ObstacleField,
     mode: CheckMode,
 ) -> Result<GridChecker<M::Pose>, Failure> {
-    let grid = Grid::new(
-        <M::Pose as Pose>::DIM,
-        4 * chain.module_count(),
-        chain.length_max_m,
-    )
-    .map_err(Failure::bad)?;
+    grid_checker_with(chain, field, mode, None)
+}
+
+/// A grid checker with `cells` per axis (default: 4 x modules).
+pub fn grid_checker_with<M: Module + PartialEq>(
+    chain: &Chain<M>,
+    field: &ObstacleField,
+    mode: CheckMode,
+    cells: Option<usize>,
+) -> Result<GridChecker<M::Pose>, Failure> {
+    let n = cells.unwrap_or(4 * chain.module_count());
+    let grid = Grid::new(<M::Pose as Pose>::DIM, n, chain.length_max_m)
+        .map_err(|e| Failure::bad(format!("--cells: {e}")))?;
     let cells = obstacles::rasterise(field, &grid)
         .map_err(|e| Failure::bad(format!("--obstacles: {e}")))?;
     GridChecker::new(chain, grid, cells, mode, 2).map_err(Failure::run)
@@ -93,7 +100,7 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     };
     let goal = parse_code(&model.arm, "--target", &args.target)?;
     with_chain!(&model.arm, c => {
-        let checker = grid_checker(c, &field, args.planner.collision)?;
+        let checker = grid_checker_with(c, &field, args.planner.collision, args.planner.cells)?;
         let problem = Problem { start: start.clone(), target: c.tip(&goal) };
         let t0 = std::time::Instant::now();
         let mut plan = plan_with(c, &checker, &problem, &opts, args.method, &GaOptions::default(), args.seed);

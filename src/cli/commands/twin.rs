@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use super::{finish_recorder, load_model, open_recorder, parse_code, write_atomic};
 use crate::cli::Failure;
 use crate::cli::args::{
-    TwinCalibrateArgs, TwinModelArgs, TwinStaticArgs, TwinTraceArgs, TwinTransitionArgs,
+    TwinAuditArgs, TwinCalibrateArgs, TwinModelArgs, TwinStaticArgs, TwinTraceArgs,
+    TwinTransitionArgs,
 };
 use crate::kinematics::{Code, Pose as _};
 use crate::model::Model;
@@ -453,6 +454,105 @@ pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
                 r.twin_duration_s
             );
         }
+    }
+    if let Some(path) = finish_recorder(rec)? {
+        eprintln!("recording: {}", path.display());
+    }
+    Ok(())
+}
+
+pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
+    use crate::collision::{CheckMode, obstacles};
+    let inputs = load_inputs(&args.files)?;
+    let field = super::parse_obstacles(&args.obstacles)?;
+    let text = std::fs::read_to_string(&args.plan)
+        .map_err(|e| Failure::bad(format!("{}: cannot read: {e}", args.plan.display())))?;
+    let json: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| Failure::bad(format!("{}: not JSON: {e}", args.plan.display())))?;
+    let Some(codes) = json.get("sequence").and_then(|s| s.as_array()) else {
+        return Err(Failure::bad(format!(
+            "{}: expected a \"sequence\" array of configuration codes",
+            args.plan.display()
+        )));
+    };
+    let mut sequence = Vec::new();
+    for (i, c) in codes.iter().enumerate() {
+        let text = c.as_str().ok_or_else(|| {
+            Failure::bad(format!(
+                "{}: sequence[{i}] is not a string",
+                args.plan.display()
+            ))
+        })?;
+        sequence.push(parse_code(
+            &inputs.model.arm,
+            &format!("{}: sequence[{i}]", args.plan.display()),
+            text,
+        )?);
+    }
+    if sequence.len() < 2 {
+        return Err(Failure::bad(format!(
+            "{}: the sequence needs at least two configurations",
+            args.plan.display()
+        )));
+    }
+    let crate::model::Arm::Spatial(chain) = &inputs.model.arm else {
+        return Err(Failure::bad("the twin needs a 3-RPS arm"));
+    };
+    let checker = super::plan::grid_checker_with(chain, &field, CheckMode::Paper, args.cells)?;
+    let grid_free: Vec<bool> = sequence
+        .windows(2)
+        .map(|w| !checker.check(&w[0], &w[1]).is_collision())
+        .collect();
+    let mut twin = inputs.twin(&sequence[0], &inputs.flows)?;
+    twin.add_obstacles(&inputs.model, &obstacles::shapes(&field, &checker.grid));
+    let rec = open_recorder(&args.record, "recordings/twin_audit.rrd")?;
+    crate::telemetry::rerun_log::log_scene(
+        &rec,
+        &checker.grid,
+        &checker.obstacles,
+        &obstacles::shapes(&field, &checker.grid),
+    )
+    .map_err(Failure::run)?;
+    let steps = {
+        let mut sink = TwinRecorder::new(&rec, twin.settings.dt_s);
+        crate::twin::replay::audit(
+            &mut twin,
+            &sequence,
+            &grid_free,
+            5.0 * inputs.stroke_time_s,
+            &mut sink,
+        )
+    };
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&steps).map_err(Failure::run)?
+        );
+    } else {
+        println!(
+            "| change | grid (constant speed) | twin contact steps | max penetration mm | missed by the grid |"
+        );
+        println!("|---|---|---|---|---|");
+        for s in &steps {
+            println!(
+                "| {} -> {} | {} | {} | {:.2} | {} |",
+                s.from,
+                s.to,
+                if s.grid_collision_free {
+                    "free"
+                } else {
+                    "collision"
+                },
+                s.contact_steps,
+                s.max_penetration_m * 1e3,
+                if s.missed_by_grid { "YES" } else { "no" }
+            );
+        }
+        let missed = steps.iter().filter(|s| s.missed_by_grid).count();
+        println!(
+            "{missed} of {} changes touch an obstacle in the twin although the grid called them free",
+            steps.len()
+        );
     }
     if let Some(path) = finish_recorder(rec)? {
         eprintln!("recording: {}", path.display());
