@@ -16,7 +16,7 @@ fn bench_kind<M: Module + PartialEq>(c: &mut Criterion, name: &str, module: M) {
     let cells = rasterise(&ObstacleField::paper_crosses(), &grid).expect("crosses");
     let checker = GridChecker::new(&chain, grid, cells, CheckMode::Paper, 2).expect("checker");
     let problems: Vec<_> = (0..50)
-        .map(|s| random_real_problem(&chain, &checker, s).0)
+        .filter_map(|s| random_real_problem(&chain, &checker, s).map(|p| p.0))
         .collect();
     let opts = PlannerOptions::default();
     let mut group = c.benchmark_group(name);

@@ -9,5 +9,6 @@ pub mod collision;
 pub mod kinematics;
 pub mod model;
 pub mod planner;
+pub mod scenario;
 pub mod telemetry;
 pub mod twin;

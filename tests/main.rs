@@ -12,6 +12,7 @@ mod collision;
 mod kinematics;
 mod models;
 mod planner;
+mod scenarios;
 mod telemetry;
 mod twin;
 

@@ -85,7 +85,7 @@ fn rfc_plans_are_collision_free_by_their_checker() {
     let opts = PlannerOptions::default();
     for seed in 0..15u64 {
         for method in [Method::Rfc, Method::Ga] {
-            let (p, _) = random_real_problem(v, &cv, seed);
+            let (p, _) = random_real_problem(v, &cv, seed).unwrap();
             let plan = dahm::planner::bench::plan_with(
                 v,
                 &cv,
@@ -104,7 +104,7 @@ fn rfc_plans_are_collision_free_by_their_checker() {
                     w[1]
                 );
             }
-            let (p, _) = random_real_problem(r, &cr, seed);
+            let (p, _) = random_real_problem(r, &cr, seed).unwrap();
             let plan = dahm::planner::bench::plan_with(
                 r,
                 &cr,

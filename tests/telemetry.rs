@@ -137,3 +137,80 @@ fn no_record_writes_nothing() {
     assert!(!String::from_utf8_lossy(&out.stderr).contains("recording:"));
     assert!(!dir.exists());
 }
+
+#[test]
+fn twin_recording_has_100_hz_frames_and_the_final_lengths() {
+    let dir = std::env::temp_dir().join(format!("dahm-twin-rrd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("twin.rrd");
+    let out = crate::cli::dahm(&[
+        "twin",
+        "transition",
+        "--from",
+        "333",
+        "--to",
+        "666",
+        "--duration-s",
+        "1.5",
+        "--json",
+        "--series",
+        "--save",
+        rrd.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (entities, frames) = read_translations(&rrd, "sim_time");
+    for e in [
+        "/world/arm/frames/m3",
+        "/world/arm/body",
+        "/cylinders/m1/c2/length",
+        "/cylinders/m1/c2/ideal",
+        "/cylinders/m1/c2/p_cap",
+        "/cylinders/m3/c1/valve",
+    ] {
+        assert!(entities.iter().any(|x| x == e), "missing {e}");
+    }
+    // Module frames at >= 100 Hz over the run's 1.5 s.
+    let rows = &frames["/world/arm/frames/m3"];
+    assert!(rows.len() as f64 >= 100.0 * 1.5, "{} frames", rows.len());
+    // The last logged length of cylinder m1/c2 is the twin's final length.
+    let file = std::fs::File::open(&rrd).unwrap();
+    let stores = rerun::ChunkStore::from_rrd_reader(
+        &rerun::ChunkStoreConfig::default(),
+        &mut std::io::BufReader::new(file),
+    )
+    .unwrap();
+    let scalar = rerun::Scalars::descriptor_scalars().component;
+    let mut samples: Vec<(i64, f64)> = Vec::new();
+    for store in stores.values() {
+        for chunk in store.iter_physical_chunks() {
+            if chunk.entity_path().to_string() != "/cylinders/m1/c2/length" {
+                continue;
+            }
+            let Some(times) = chunk.timelines().get(&"sim_time".into()) else {
+                continue;
+            };
+            for (t, batch) in times
+                .times_raw()
+                .iter()
+                .zip(chunk.iter_component::<rerun::components::Scalar>(scalar))
+            {
+                if let Some(v) = batch.first() {
+                    samples.push((*t, v.0.0));
+                }
+            }
+        }
+    }
+    let last_logged = samples.iter().max_by_key(|s| s.0).unwrap().1;
+    let series = run["series"]["lengths_m"][1].as_array().unwrap();
+    let final_len = series.last().unwrap().as_f64().unwrap();
+    assert_eq!(
+        last_logged.to_bits(),
+        final_len.to_bits(),
+        "{last_logged} vs {final_len}"
+    );
+}

@@ -34,6 +34,34 @@ pub enum Command {
     /// The rapier3d digital twin of the pneumatic prototype.
     #[command(subcommand)]
     Twin(TwinCommand),
+    /// Scenario files: print the schema, validate a file.
+    #[command(subcommand)]
+    Scenario(ScenarioCommand),
+    /// Run scenarios: plan, simulate, audit, write recording/plots/JSON, check [expect].
+    Run(RunArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ScenarioCommand {
+    /// Print the JSON schema of scenario files.
+    Schema,
+    /// Validate a scenario without running it.
+    Check {
+        /// Scenario file (TOML).
+        file: PathBuf,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Scenario files (TOML).
+    #[arg(required = true)]
+    pub scenarios: Vec<PathBuf>,
+    /// Folder for JSON results and plots.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub record: RecordArgs,
 }
 
 /// The twin's model and parameter files.

@@ -17,7 +17,9 @@ pub const CROSS_SPACING_CELLS: usize = 17;
 pub const DEFAULT_CROSS_OFFSET_CELLS: [usize; 2] = [10, 12];
 
 /// An obstacle box: centre, half extents and roll-pitch-yaw, in the base frame (3D).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(deny_unknown_fields)]
 pub struct ObstacleBox {
     pub centre_m: [f64; 3],

@@ -166,7 +166,24 @@ pub fn run_problem_set<M: Module + PartialEq>(
     (0..count)
         .into_par_iter()
         .map(|i| {
-            let (problem, goal) = random_real_problem(chain, checker, problem_seed(seed, i));
+            let Some((problem, goal)) = random_real_problem(chain, checker, problem_seed(seed, i))
+            else {
+                // No real problem exists: every change from the start collides.
+                progress();
+                let start = Code::uniform(chain.module_count(), 7).to_string();
+                return Ok(ProblemRecord {
+                    index: i,
+                    start: start.clone(),
+                    target_config: String::new(),
+                    status: PlanStatus::InvalidStart,
+                    sequence: vec![start],
+                    error1: f64::NAN,
+                    error2: f64::NAN,
+                    seconds: 0.0,
+                    collision_checks: 0,
+                    exact_collision_free: None,
+                });
+            };
             let t0 = Instant::now();
             let mut p = plan_with(
                 chain,

@@ -34,16 +34,18 @@ impl<P: Pose> Problem<P> {
 
 /// A random real problem (section 4.4): start `88...8`; the target is the end-frame of
 /// a random configuration whose direct change from the start the checker calls free.
-/// Returns the problem and the configuration that defined its target.
+/// Returns the problem and the configuration that defined its target, or `None` when
+/// [`REAL_PROBLEM_DRAWS`] random configurations all collide (e.g. a start inside an
+/// obstacle).
 pub fn random_real_problem<M: Module>(
     chain: &Chain<M>,
     checker: &GridChecker<M::Pose>,
     seed: u64,
-) -> (Problem<M::Pose>, Code) {
+) -> Option<(Problem<M::Pose>, Code)> {
     let n = chain.module_count();
     let start = Code::uniform(n, 7);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    loop {
+    for _ in 0..REAL_PROBLEM_DRAWS {
         let states: Vec<u8> = (0..n)
             .map(|_| rng.random_range(0..STATES_PER_MODULE as u8))
             .collect();
@@ -51,13 +53,17 @@ pub fn random_real_problem<M: Module>(
             continue;
         };
         if !checker.check(&start, &goal).is_collision() {
-            return (
+            return Some((
                 Problem {
                     start,
                     target: chain.tip(&goal),
                 },
                 goal,
-            );
+            ));
         }
     }
+    None
 }
+
+/// Random configurations drawn before a real problem is declared impossible.
+pub const REAL_PROBLEM_DRAWS: usize = 10_000;

@@ -389,6 +389,9 @@ pub struct TwinRecorder<'a> {
     count: usize,
     /// Offset added to the twin's clock (for several runs on one timeline).
     pub time_offset_s: f64,
+    /// Prefix of every entity path (default: none; the demo puts the prototype under
+    /// `prototype/` beside a planar plan).
+    pub prefix: String,
     times: Vec<f64>,
     frames: Vec<(Vec<[f32; 3]>, Vec<rerun::Quaternion>)>,
     scalars: Vec<(String, Vec<f64>)>,
@@ -412,6 +415,7 @@ impl<'a> TwinRecorder<'a> {
             every: ((1.0 / REPLAY_HZ) / dt_s).round().max(1.0) as usize,
             count: 0,
             time_offset_s: 0.0,
+            prefix: String::new(),
             times: Vec::new(),
             frames: Vec::new(),
             scalars: Vec::new(),
@@ -442,7 +446,11 @@ impl<'a> TwinRecorder<'a> {
                     .with_many_translation(translations)
                     .with_many_quaternion(quats)
                     .columns_of_unit_batches()?;
-                s.send_columns(format!("world/arm/frames/m{}", k + 1), [index()], columns)?;
+                s.send_columns(
+                    format!("{}world/arm/frames/m{}", self.prefix, k + 1),
+                    [index()],
+                    columns,
+                )?;
             }
             for (name, values) in scalars {
                 s.send_columns(
@@ -481,7 +489,8 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
         }
         let mut slot = 0;
         for (i, c) in twin.cylinders.iter().enumerate() {
-            let base = || format!("cylinders/m{}/c{}", c.module + 1, c.leg + 1);
+            let prefix = self.prefix.clone();
+            let base = || format!("{prefix}cylinders/m{}/c{}", c.module + 1, c.leg + 1);
             let (len, _) = twin.cylinder_length(c);
             let valve = if c.state.valve == crate::twin::pneumatic::ValveState::Extend {
                 1.0

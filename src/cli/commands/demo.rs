@@ -1,7 +1,7 @@
 //! The default demo (`cargo run --release`): forward kinematics of the prototype in 333
 //! (fully bent) and 666 (its opposite), and an RFC plan of the 2D case study among the
 //! paper's crosses (a random real problem), recorded for the rerun viewer and drawn as
-//! the paper's Fig. 10.
+//! the paper's Fig. 10, and the twin's 333 -> 666 beside the constant-speed ideal (Fig. 13).
 
 use super::plan::grid_checker;
 use super::{finish_recorder, fk, load_model, open_recorder, shipped_model, write_atomic};
@@ -38,7 +38,8 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     };
     let field = ObstacleField::paper_crosses();
     let checker = grid_checker(chain, &field, CheckMode::Paper)?;
-    let (problem, goal) = random_real_problem(chain, &checker, 1);
+    let (problem, goal) = random_real_problem(chain, &checker, 1)
+        .ok_or_else(|| Failure::run("no real problem: 88...8 collides with the crosses"))?;
     let opts = PlannerOptions::default();
     let mut plan = plan_with(
         chain,
@@ -79,8 +80,52 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     )
     .map_err(Failure::run)?;
     rerun_log::log_plan(&rec, chain, &checker, &plan, "demo").map_err(Failure::run)?;
+    // The twin's 333 -> 666 with the calibrated valves (paper Fig. 13), under prototype/.
+    let inputs = super::twin::load_inputs(&crate::cli::args::TwinModelArgs {
+        model: shipped_model("prototype.urdf"),
+        pneumatics: None,
+        calibration: None,
+    })?;
+    let (from, to) = (
+        Code::parse_for("333", 3).map_err(Failure::bad)?,
+        Code::parse_for("666", 3).map_err(Failure::bad)?,
+    );
+    let mut twin = inputs.twin(&from, &inputs.flows)?;
+    let run = {
+        let mut sink = crate::telemetry::rerun_log::TwinRecorder::new(&rec, twin.settings.dt_s);
+        sink.prefix = "prototype/".into();
+        crate::twin::replay::run_transition(
+            &mut twin,
+            &from,
+            &to,
+            inputs.stroke_time_s,
+            2.5 * inputs.stroke_time_s,
+            &mut sink,
+        )
+    };
+    println!(
+        "\nTwin of the prototype, 333 -> 666 with the valves calibrated on 111 -> 888 (stroke time {} s):",
+        inputs.stroke_time_s
+    );
+    println!("  module cylinder  max dev   start delay s");
+    for c in &run.cylinders {
+        println!(
+            "  {:>6} {:>8}  {:>6.1}%   {:>6.3}",
+            c.module,
+            c.cylinder,
+            100.0 * c.max_dev,
+            c.start_delay_s.unwrap_or(f64::NAN)
+        );
+    }
+    let fig13 = args.out.join("twin_333_666.svg");
+    crate::telemetry::plot::plot_cylinders(&fig13, &run).map_err(Failure::run)?;
     let recording = finish_recorder(rec)?;
-    println!("\noutputs:\n  {}\n  {}", fk_path.display(), svg.display());
+    println!(
+        "\noutputs:\n  {}\n  {}\n  {}",
+        fk_path.display(),
+        svg.display(),
+        fig13.display()
+    );
     match recording {
         Some(path) => println!(
             "  {}  (open it with: rerun {})",

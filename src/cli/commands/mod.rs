@@ -6,12 +6,15 @@ mod demo;
 mod fk;
 mod model;
 mod plan;
-mod twin;
+mod scenario;
+pub(crate) mod twin;
 
 use std::path::{Path, PathBuf};
 
 use super::Failure;
-use super::args::{BenchCommand, CheckCommand, Cli, Command, ModelCommand, TwinCommand};
+use super::args::{
+    BenchCommand, CheckCommand, Cli, Command, ModelCommand, ScenarioCommand, TwinCommand,
+};
 use crate::model::{Arm, Model};
 
 pub fn dispatch(cli: Cli) -> Result<(), Failure> {
@@ -40,6 +43,9 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Twin(TwinCommand::Static(args))) => twin::static_fidelity(&args),
         Some(Command::Twin(TwinCommand::Trace(args))) => twin::trace(&args),
         Some(Command::Twin(TwinCommand::Audit(args))) => twin::audit(&args),
+        Some(Command::Scenario(ScenarioCommand::Schema)) => scenario::schema(),
+        Some(Command::Scenario(ScenarioCommand::Check { file })) => scenario::check(&file),
+        Some(Command::Run(args)) => scenario::run(&args),
     }
 }
 

@@ -1,0 +1,252 @@
+//! Reading and validating scenario files: TOML syntax and types with file, line, column
+//! and key; then values (NaN, negative lengths, codes against the model, grid cells,
+//! ramp, obstacles inside the case space) so that a run never starts on bad input.
+
+use std::path::{Path, PathBuf};
+
+use super::schema::{Obstacles, Scenario, Target};
+use crate::collision::{Grid, ObstacleField, obstacles};
+use crate::kinematics::{Code, Pose as _};
+use crate::model::{Arm, Model};
+use crate::with_chain;
+
+/// A scenario that failed to load; one line naming file, place and problem.
+#[derive(Debug, thiserror::Error)]
+#[error("{file}{at}: {message}")]
+pub struct ScenarioError {
+    pub file: String,
+    /// `:line:column` when known.
+    pub at: String,
+    pub message: String,
+}
+
+/// A validated scenario with its resolved model.
+#[derive(Debug)]
+pub struct Loaded {
+    pub path: PathBuf,
+    pub scenario: Scenario,
+    pub model_path: PathBuf,
+    pub model: Model,
+    pub field: ObstacleField,
+    pub start: Code,
+}
+
+fn err(path: &Path, at: String, message: impl Into<String>) -> ScenarioError {
+    ScenarioError {
+        file: path.display().to_string(),
+        at,
+        message: message.into(),
+    }
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before
+        .rfind('\n')
+        .map_or(before.len(), |i| before.len() - i - 1)
+        + 1;
+    (line, col)
+}
+
+/// Parse and validate a scenario file.
+pub fn load(path: &Path) -> Result<Loaded, ScenarioError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| err(path, String::new(), format!("cannot read: {e}")))?;
+    let scenario: Scenario = toml::from_str(&text).map_err(|e| {
+        let at = e.span().map(|s| {
+            let (l, c) = line_col(&text, s.start);
+            format!(":{l}:{c}")
+        });
+        err(path, at.unwrap_or_default(), e.message().replace('\n', " "))
+    })?;
+    validate(path, scenario)
+}
+
+fn finite_nonneg(path: &Path, key: &str, v: f64) -> Result<(), ScenarioError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(err(
+            path,
+            String::new(),
+            format!("{key}: expected a finite number >= 0, found {v}"),
+        ))
+    }
+}
+
+fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let model_path = dir.join(&scenario.model);
+    if !model_path.exists() {
+        return Err(err(
+            path,
+            String::new(),
+            format!("model: file {} does not exist", model_path.display()),
+        ));
+    }
+    let model = crate::model::load(&model_path)
+        .map_err(|e| err(path, String::new(), format!("model: {e}")))?;
+    let n = model.arm.module_count();
+    let code = |key: &str, text: &str| {
+        Code::parse_for(text, n).map_err(|e| err(path, String::new(), format!("{key}: {e}")))
+    };
+    let start = match &scenario.start {
+        Some(s) => code("start", s)?,
+        None => Code::uniform(n, 7),
+    };
+    match &scenario.target {
+        Some(Target::Config(c)) => {
+            code("target.config", c)?;
+        }
+        Some(Target::Frame {
+            position_m,
+            rpy_rad,
+        }) => {
+            if position_m.iter().chain(rpy_rad).any(|v| !v.is_finite()) {
+                return Err(err(
+                    path,
+                    String::new(),
+                    "target.frame: position_m and rpy_rad must be finite",
+                ));
+            }
+        }
+        Some(Target::RandomProblem(_)) | None => {}
+    }
+    let p = &scenario.planner;
+    if p.precision_frames < 2 {
+        return Err(err(
+            path,
+            String::new(),
+            format!(
+                "planner.precision_frames: expected at least 2, found {}",
+                p.precision_frames
+            ),
+        ));
+    }
+    if p.ramp == 0 {
+        return Err(err(
+            path,
+            String::new(),
+            "planner.ramp: expected at least 1, found 0",
+        ));
+    }
+    if p.tbt_iterations_per_module == 0 {
+        return Err(err(
+            path,
+            String::new(),
+            "planner.tbt_iterations_per_module: expected at least 1",
+        ));
+    }
+    finite_nonneg(path, "planner.allowable_error", p.allowable_error)?;
+    finite_nonneg(path, "planner.w_rot_m_per_rad", p.w_rot_m_per_rad)?;
+    finite_nonneg(path, "planner.collision_weight", p.collision_weight)?;
+    if let Some(0) = p.cells_per_axis {
+        return Err(err(
+            path,
+            String::new(),
+            "planner.cells_per_axis: expected at least 1 cell per axis, found 0",
+        ));
+    }
+    let field = match &scenario.obstacles {
+        Obstacles::None => ObstacleField::None,
+        Obstacles::Crosses {
+            spacing_cells,
+            offset_cells,
+        } => ObstacleField::Crosses {
+            spacing_cells: *spacing_cells,
+            offset_cells: *offset_cells,
+        },
+        Obstacles::Boxes { boxes } => ObstacleField::Boxes {
+            boxes: boxes.clone(),
+        },
+    };
+    let cells = p.cells_per_axis.unwrap_or(4 * n);
+    let dim = match &model.arm {
+        Arm::Planar(_) => 2,
+        Arm::Spatial(_) => 3,
+    };
+    let grid = Grid::new(dim, cells, model.arm.length_max_m())
+        .map_err(|e| err(path, String::new(), format!("planner.cells_per_axis: {e}")))?;
+    obstacles::validate(&field, &grid)
+        .map_err(|e| err(path, String::new(), format!("obstacles: {e}")))?;
+    if let Some(t) = &scenario.twin.transition {
+        if !matches!(model.arm, Arm::Spatial(_)) {
+            return Err(err(
+                path,
+                String::new(),
+                "twin.transition: the twin needs a 3-RPS model",
+            ));
+        }
+        code("twin.transition.from", &t.from)?;
+        code("twin.transition.to", &t.to)?;
+        if let Some(d) = t.duration_s
+            && !(d.is_finite() && d > 0.0 && d <= 600.0)
+        {
+            return Err(err(
+                path,
+                String::new(),
+                format!("twin.transition.duration_s: expected 0..600 s, found {d}"),
+            ));
+        }
+    }
+    if let Some(m) = scenario
+        .expect
+        .error1_max
+        .into_iter()
+        .chain(scenario.expect.error2_max)
+        .find(|v| !v.is_finite())
+    {
+        return Err(err(
+            path,
+            String::new(),
+            format!("expect: bounds must be finite, found {m}"),
+        ));
+    }
+    if let Some(s) = &scenario.expect.status
+        && !["exact", "approximate", "invalid_start", "infeasible"].contains(&s.as_str())
+    {
+        return Err(err(
+            path,
+            String::new(),
+            format!(
+                "expect.status: expected exact, approximate, invalid_start or infeasible, found {s:?}"
+            ),
+        ));
+    }
+    if scenario.name.is_empty()
+        || !scenario
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(err(
+            path,
+            String::new(),
+            format!(
+                "name: expected letters, digits, '_' or '-', found {:?}",
+                scenario.name
+            ),
+        ));
+    }
+    // The target frame must be a frame of this arm's kind.
+    if let Some(Target::Frame { position_m, .. }) = &scenario.target
+        && dim == 2
+        && position_m[1].abs() > 1e-12
+    {
+        return Err(err(
+            path,
+            String::new(),
+            "target.frame.position_m: a planar arm's frames have y = 0",
+        ));
+    }
+    let _ = with_chain!(&model.arm, c => c.tip(&start).origin_m());
+    Ok(Loaded {
+        path: path.to_owned(),
+        scenario,
+        model_path,
+        model,
+        field,
+        start,
+    })
+}

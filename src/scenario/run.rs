@@ -1,0 +1,361 @@
+//! Running a scenario: plan (RFC, GA or both), audit the plan with the exact checker,
+//! simulate a twin change or execute the plan in the twin, write the recording, plots and
+//! JSON, and check the `[expect]` table.
+
+use nalgebra::{Isometry2, Isometry3, Translation3, UnitQuaternion, Vector2};
+use serde::Serialize;
+
+use super::load::Loaded;
+use super::schema::Target;
+use crate::collision::{ExactChecker, Grid, GridChecker, obstacles};
+use crate::kinematics::{Chain, Code, Module, Pose};
+use crate::model::Arm;
+use crate::planner::bench::{Method, plan_with};
+use crate::planner::{
+    GaOptions, PlanStatus, PlannerOptions, Problem, TbtOptions, evaluate, random_real_problem,
+};
+use crate::telemetry::Recorder;
+use crate::telemetry::rerun_log::{self, TwinRecorder};
+use crate::twin::pneumatic::{CalibrationFile, PneumaticsFile};
+use crate::twin::replay::{AuditStep, CylinderReport, run_transition};
+use crate::twin::world::{Twin, TwinSettings};
+
+/// The checker and the first plan's sequence, for executing it in the twin.
+type Executed<P> = (GridChecker<P>, Vec<Code>);
+
+/// The plans of a scenario and what the twin may execute.
+type Planned<P> = (Vec<PlanOutcome>, Option<Executed<P>>);
+
+/// One planner's outcome.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanOutcome {
+    pub method: Method,
+    pub status: PlanStatus,
+    pub sequence: Vec<String>,
+    pub error1: f64,
+    pub error2: f64,
+    pub collision_checks: usize,
+    pub exact_collision_free: Option<bool>,
+    pub seconds: f64,
+}
+
+/// The twin's outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct TwinOutcome {
+    pub transition: Option<Vec<CylinderReport>>,
+    pub audit: Option<Vec<AuditStep>>,
+}
+
+/// Everything a run produced.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ScenarioResult {
+    pub name: String,
+    pub plans: Vec<PlanOutcome>,
+    pub twin: TwinOutcome,
+    /// `[expect]` entries the run violated (empty: as expected).
+    pub violations: Vec<String>,
+}
+
+/// Frames from a scenario's position and roll-pitch-yaw.
+pub trait FromSpec: Sized {
+    fn from_spec(position_m: [f64; 3], rpy_rad: [f64; 3]) -> Self;
+}
+
+impl FromSpec for Isometry2<f64> {
+    fn from_spec(p: [f64; 3], rpy: [f64; 3]) -> Self {
+        // Planar (x, y) is 3D (x, 0, y); a planar angle theta is a pitch of -theta.
+        Isometry2::new(Vector2::new(p[0], p[2]), -rpy[1])
+    }
+}
+
+impl FromSpec for Isometry3<f64> {
+    fn from_spec(p: [f64; 3], rpy: [f64; 3]) -> Self {
+        Isometry3::from_parts(
+            Translation3::new(p[0], p[1], p[2]),
+            UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+        )
+    }
+}
+
+fn twin_inputs(l: &Loaded) -> Result<(PneumaticsFile, CalibrationFile), String> {
+    let pn = PneumaticsFile::read(
+        &l.model_path
+            .with_extension("")
+            .with_extension("pneumatics.toml"),
+    )?;
+    let cal_path = l
+        .model_path
+        .with_extension("")
+        .with_extension("calibration.toml");
+    let cal = CalibrationFile::read(&cal_path)
+        .map_err(|e| format!("{e} (run `dahm twin calibrate` first)"))?;
+    Ok((pn, cal))
+}
+
+fn plan_all<M: Module + PartialEq>(
+    l: &Loaded,
+    chain: &Chain<M>,
+    rec: &Recorder,
+) -> Result<Planned<M::Pose>, String>
+where
+    M::Pose: FromSpec,
+{
+    let s = &l.scenario;
+    let p = &s.planner;
+    let cells = p.cells_per_axis.unwrap_or(4 * chain.module_count());
+    let grid =
+        Grid::new(<M::Pose as Pose>::DIM, cells, chain.length_max_m).map_err(|e| e.to_string())?;
+    let obstacle_cells = obstacles::rasterise(&l.field, &grid).map_err(|e| e.to_string())?;
+    let checker = GridChecker::new(chain, grid, obstacle_cells, p.collision_mode, 2)
+        .map_err(|e| e.to_string())?;
+    let shapes = obstacles::shapes(&l.field, &grid);
+    rerun_log::log_scene(rec, &grid, &checker.obstacles, &shapes).map_err(|e| e.to_string())?;
+    let Some(target) = &s.target else {
+        return Ok((Vec::new(), None));
+    };
+    let (start, target) = match target {
+        Target::Config(c) => (
+            l.start.clone(),
+            chain.tip(&Code::parse_for(c, chain.module_count()).map_err(|e| e.to_string())?),
+        ),
+        Target::Frame {
+            position_m,
+            rpy_rad,
+        } => (l.start.clone(), M::Pose::from_spec(*position_m, *rpy_rad)),
+        Target::RandomProblem(seed) => {
+            let (prob, _) = random_real_problem(chain, &checker, *seed)
+                .ok_or_else(|| format!("target.random_problem: every one of {} random configurations collides on the way from the start", crate::planner::problem::REAL_PROBLEM_DRAWS))?;
+            (prob.start, prob.target)
+        }
+    };
+    let opts = PlannerOptions {
+        precision_frames: p.precision_frames,
+        ramp: p.ramp,
+        allowable_error: p.allowable_error,
+        collision_weight: p.collision_weight,
+        tbt: TbtOptions {
+            iterations_per_module: p.tbt_iterations_per_module,
+            w_rot_m_per_rad: p.w_rot_m_per_rad,
+        },
+        rfc_restarts: p.rfc_restarts,
+        ..PlannerOptions::default()
+    };
+    let exact = if p.exact_audit {
+        Some(ExactChecker::new(chain, &shapes).map_err(|e| e.to_string())?)
+    } else {
+        None
+    };
+    let problem = Problem { start, target };
+    let mut outcomes = Vec::new();
+    let mut first_sequence = None;
+    for method in p.method.methods() {
+        let t0 = std::time::Instant::now();
+        let mut plan = plan_with(
+            chain,
+            &checker,
+            &problem,
+            &opts,
+            method,
+            &GaOptions::default(),
+            p.seed,
+        );
+        let seconds = t0.elapsed().as_secs_f64();
+        evaluate(chain, &mut plan, &opts).map_err(|e| e.to_string())?;
+        let exact_free = match &exact {
+            Some(e) => {
+                let mut free = true;
+                for w in plan.sequence.windows(2) {
+                    if e.check(&w[0], &w[1])
+                        .map_err(|e| e.to_string())?
+                        .is_collision()
+                    {
+                        free = false;
+                    }
+                }
+                Some(free)
+            }
+            None => None,
+        };
+        if first_sequence.is_none() {
+            rerun_log::log_plan(rec, chain, &checker, &plan, &s.name).map_err(|e| e.to_string())?;
+            first_sequence = Some(plan.sequence.clone());
+        }
+        outcomes.push(PlanOutcome {
+            method,
+            status: plan.status,
+            sequence: plan.sequence.iter().map(Code::to_string).collect(),
+            error1: plan.errors.error1.distance,
+            error2: plan.errors.error2.distance,
+            collision_checks: plan.collision_checks,
+            exact_collision_free: exact_free,
+            seconds,
+        });
+    }
+    Ok((outcomes, first_sequence.map(|s| (checker, s))))
+}
+
+/// Run a loaded scenario.
+pub fn run(l: &Loaded, rec: &Recorder) -> Result<ScenarioResult, String> {
+    let s = &l.scenario;
+    let mut twin_out = TwinOutcome::default();
+    let plans = match &l.model.arm {
+        Arm::Planar(c) => {
+            if s.twin.execute_plan || s.twin.transition.is_some() {
+                return Err("twin: the twin needs a 3-RPS model".into());
+            }
+            plan_all(l, c, rec)?.0
+        }
+        Arm::Spatial(c) => {
+            let (plans, executed) = plan_all(l, c, rec)?;
+            if s.twin.transition.is_some() || s.twin.execute_plan {
+                let (pn, cal) = twin_inputs(l)?;
+                if let Some(t) = &s.twin.transition {
+                    let n = c.module_count();
+                    let from = Code::parse_for(&t.from, n).map_err(|e| e.to_string())?;
+                    let to = Code::parse_for(&t.to, n).map_err(|e| e.to_string())?;
+                    let mut twin = Twin::new(
+                        &l.model,
+                        pn.cylinder,
+                        &cal.flow,
+                        &from,
+                        TwinSettings::default(),
+                    )
+                    .map_err(|e| e.to_string())?;
+                    let mut sink = TwinRecorder::new(rec, twin.settings.dt_s);
+                    let run = run_transition(
+                        &mut twin,
+                        &from,
+                        &to,
+                        cal.stroke_time_s,
+                        t.duration_s.unwrap_or(2.5 * cal.stroke_time_s),
+                        &mut sink,
+                    );
+                    twin_out.transition = Some(run.cylinders);
+                }
+                if s.twin.execute_plan
+                    && let Some((checker, sequence)) = executed
+                {
+                    let grid_free: Vec<bool> = sequence
+                        .windows(2)
+                        .map(|w| !checker.check(&w[0], &w[1]).is_collision())
+                        .collect();
+                    let mut twin = Twin::new(
+                        &l.model,
+                        pn.cylinder,
+                        &cal.flow,
+                        &sequence[0],
+                        TwinSettings::default(),
+                    )
+                    .map_err(|e| e.to_string())?;
+                    twin.add_obstacles(&l.model, &obstacles::shapes(&l.field, &checker.grid));
+                    let mut sink = TwinRecorder::new(rec, twin.settings.dt_s);
+                    sink.time_offset_s = 1000.0;
+                    twin_out.audit = Some(crate::twin::replay::audit(
+                        &mut twin,
+                        &sequence,
+                        &grid_free,
+                        5.0 * cal.stroke_time_s,
+                        &mut sink,
+                    ));
+                }
+            }
+            plans
+        }
+    };
+    let mut result = ScenarioResult {
+        name: s.name.clone(),
+        plans,
+        twin: twin_out,
+        violations: Vec::new(),
+    };
+    result.violations = check_expectations(l, &result);
+    Ok(result)
+}
+
+fn status_name(s: PlanStatus) -> &'static str {
+    match s {
+        PlanStatus::Exact => "exact",
+        PlanStatus::Approximate => "approximate",
+        PlanStatus::InvalidStart => "invalid_start",
+        PlanStatus::Infeasible => "infeasible",
+    }
+}
+
+fn check_expectations(l: &Loaded, r: &ScenarioResult) -> Vec<String> {
+    let e = &l.scenario.expect;
+    let mut v = Vec::new();
+    for p in &r.plans {
+        let m = format!("{:?}", p.method).to_lowercase();
+        if let Some(s) = &e.status
+            && status_name(p.status) != s
+        {
+            v.push(format!(
+                "{m}: status {} (expected {s})",
+                status_name(p.status)
+            ));
+        }
+        if let Some(b) = e.error1_max
+            && (p.error1.is_nan() || p.error1 > b)
+        {
+            v.push(format!("{m}: error I {:.6} above {b}", p.error1));
+        }
+        if let Some(b) = e.error2_max
+            && (p.error2.is_nan() || p.error2 > b)
+        {
+            v.push(format!("{m}: error II {:.6} above {b}", p.error2));
+        }
+        if let Some(want) = e.exact_collision_free
+            && p.exact_collision_free != Some(want)
+        {
+            v.push(format!(
+                "{m}: exact collision-free {:?} (expected {want})",
+                p.exact_collision_free
+            ));
+        }
+    }
+    if let Some(cyl) = &r.twin.transition {
+        if let Some(b) = e.twin_max_dev_max {
+            for c in cyl.iter().filter(|c| c.moves && c.max_dev > b) {
+                v.push(format!(
+                    "twin: module {} cylinder {} deviates {:.3} of stroke, above {b}",
+                    c.module, c.cylinder, c.max_dev
+                ));
+            }
+        }
+        if e.twin_paper_orderings == Some(true) {
+            let worst = cyl.iter().max_by(|a, b| a.max_dev.total_cmp(&b.max_dev));
+            if worst.map(|w| (w.module, w.cylinder)) != Some((1, 2)) {
+                v.push("twin: module 1 cylinder 2 does not deviate most".into());
+            }
+            for m in 1..=cyl.len() / 3 {
+                let get = |c: usize| &cyl[3 * (m - 1) + c - 1];
+                let (c1, c2, c3) = (get(1), get(2), get(3));
+                if !(c2.max_dev > c1.max_dev && c2.max_dev > c3.max_dev) {
+                    v.push(format!(
+                        "twin: cylinder 2 of module {m} does not deviate most"
+                    ));
+                }
+                if !(c2.start_delay_s > c1.start_delay_s && c2.start_delay_s > c3.start_delay_s) {
+                    v.push(format!(
+                        "twin: cylinder 2 of module {m} does not start last"
+                    ));
+                }
+            }
+        }
+    } else if e.twin_max_dev_max.is_some() || e.twin_paper_orderings.is_some() {
+        v.push("twin: expectations given but no twin.transition".into());
+    }
+    if let Some(want) = e.twin_contact_free {
+        let free = r
+            .twin
+            .audit
+            .as_ref()
+            .map(|a| a.iter().all(|s| s.contact_steps == 0));
+        if free != Some(want) {
+            v.push(format!(
+                "twin audit: contact-free {free:?} (expected {want})"
+            ));
+        }
+    }
+    v
+}

@@ -1,0 +1,208 @@
+//! What a scenario file says: this arm, these obstacles, this path, these planner and
+//! twin settings, these outputs, and what the run is expected to show. TOML, unknown keys
+//! rejected, a documented default per field, units in key names.
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::collision::{CheckMode, ObstacleBox};
+use crate::planner::bench::Method;
+
+/// A scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Name of the run (recordings/<name>.rrd, out/<name>.json).
+    pub name: String,
+    /// URDF model, relative to the scenario file's folder.
+    pub model: String,
+    /// Start configuration (default: all extended, 88...8).
+    #[serde(default)]
+    pub start: Option<String>,
+    /// What to reach (default: no plan, e.g. a twin-only scenario).
+    #[serde(default)]
+    pub target: Option<Target>,
+    #[serde(default)]
+    pub obstacles: Obstacles,
+    #[serde(default)]
+    pub planner: PlannerSection,
+    #[serde(default)]
+    pub twin: TwinSection,
+    #[serde(default)]
+    pub outputs: Outputs,
+    #[serde(default)]
+    pub expect: Expect,
+}
+
+/// The trajectory's end.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
+pub enum Target {
+    /// The end-frame of a configuration.
+    Config(String),
+    /// A frame: position in metres, orientation as roll-pitch-yaw in radians (planar arms
+    /// use position [x, 0, z] and pitch -theta).
+    Frame {
+        position_m: [f64; 3],
+        rpy_rad: [f64; 3],
+    },
+    /// The paper's random real problem with this seed (section 4.4).
+    RandomProblem(u64),
+}
+
+/// Obstacles (default: none).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
+pub enum Obstacles {
+    #[default]
+    None,
+    /// The paper's cross field.
+    Crosses {
+        /// Cells between cross centres (default: 17).
+        #[serde(default = "default_spacing")]
+        spacing_cells: usize,
+        /// Offset [x, z] of the first centre, cells (default: [10, 12]).
+        #[serde(default = "default_offset")]
+        offset_cells: [usize; 2],
+    },
+    /// Boxes in metres.
+    Boxes { boxes: Vec<ObstacleBox> },
+}
+
+fn default_spacing() -> usize {
+    crate::collision::obstacles::CROSS_SPACING_CELLS
+}
+fn default_offset() -> [usize; 2] {
+    crate::collision::obstacles::DEFAULT_CROSS_OFFSET_CELLS
+}
+
+/// Which planner runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannerChoice {
+    #[default]
+    Rfc,
+    Ga,
+    Both,
+}
+
+impl PlannerChoice {
+    pub fn methods(&self) -> Vec<Method> {
+        match self {
+            PlannerChoice::Rfc => vec![Method::Rfc],
+            PlannerChoice::Ga => vec![Method::Ga],
+            PlannerChoice::Both => vec![Method::Rfc, Method::Ga],
+        }
+    }
+}
+
+/// Planner settings (defaults: the paper's Table I settings and dahm's documented ones).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerSection {
+    /// rfc | ga | both (default: rfc).
+    pub method: PlannerChoice,
+    /// Precision frames including both ends (default: 2).
+    pub precision_frames: usize,
+    /// Changeable-module increment (default: 2).
+    pub ramp: usize,
+    /// Allowable error epsilon in the frame metric (default: 0.005).
+    pub allowable_error: f64,
+    /// Angle weight of the frame distance, m/rad (default: 0.05).
+    pub w_rot_m_per_rad: f64,
+    /// W of E = D + W C and F = D + W C (default: 10).
+    pub collision_weight: f64,
+    /// Two-by-two iterations per changeable module (default: 2).
+    pub tbt_iterations_per_module: usize,
+    /// Seed of the planner (default: 1).
+    pub seed: u64,
+    /// paper | certified (default: paper).
+    pub collision_mode: CheckMode,
+    /// Grid cells per axis (default: 4 x modules).
+    pub cells_per_axis: Option<usize>,
+    /// Extra RFC attempts (default: 2; 0 = the paper).
+    pub rfc_restarts: usize,
+    /// Audit the plan's changes with the exact checker (default: true).
+    pub exact_audit: bool,
+}
+
+impl Default for PlannerSection {
+    fn default() -> Self {
+        Self {
+            method: PlannerChoice::Rfc,
+            precision_frames: 2,
+            ramp: 2,
+            allowable_error: 0.005,
+            w_rot_m_per_rad: 0.05,
+            collision_weight: 10.0,
+            tbt_iterations_per_module: 2,
+            seed: 1,
+            collision_mode: CheckMode::Paper,
+            cells_per_axis: None,
+            rfc_restarts: crate::planner::rfc::DEFAULT_RFC_RESTARTS,
+            exact_audit: true,
+        }
+    }
+}
+
+/// A twin change to simulate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TwinTransition {
+    pub from: String,
+    pub to: String,
+    /// Simulated time, s (default: 2.5 x the calibrated stroke time).
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+}
+
+/// Twin settings (default: no twin run).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct TwinSection {
+    /// Simulate this change (twin.transition = { from = "333", to = "666" }).
+    pub transition: Option<TwinTransition>,
+    /// Execute the plan in the twin and audit it against the obstacles (default: false).
+    pub execute_plan: bool,
+}
+
+/// Outputs (defaults: recording recordings/<name>.rrd, JSON out/<name>.json).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Outputs {
+    /// Write the rerun recording (default: true).
+    pub recording: bool,
+    /// Write the JSON result (default: true).
+    pub json: bool,
+    /// Write the SVG plots (default: true).
+    pub plots: bool,
+}
+
+impl Default for Outputs {
+    fn default() -> Self {
+        Self {
+            recording: true,
+            json: true,
+            plots: true,
+        }
+    }
+}
+
+/// What the run must show; checked by `dahm run` (exit 1 when violated) and the
+/// regression tests. Every field is optional.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Expect {
+    /// exact | approximate | invalid_start | infeasible.
+    pub status: Option<String>,
+    pub error1_max: Option<f64>,
+    pub error2_max: Option<f64>,
+    /// Every commanded change collision-free by the exact checker.
+    pub exact_collision_free: Option<bool>,
+    /// Twin: every moving cylinder's max deviation (fraction of stroke) below this.
+    pub twin_max_dev_max: Option<f64>,
+    /// Twin: module 1 deviates most, cylinder 2 most in each module and starts last.
+    pub twin_paper_orderings: Option<bool>,
+    /// Twin audit: no change touches an obstacle.
+    pub twin_contact_free: Option<bool>,
+}

@@ -1,0 +1,134 @@
+//! Scenario regression tests: every file in `scenarios/` runs, meets its `[expect]`
+//! table and matches its committed golden result (`scenarios/golden/<name>.json`; after a
+//! deliberate change, regenerate with `DAHM_UPDATE_GOLDEN=1 cargo test --release`).
+//! Every malformed scenario in `tests/scenarios_bad/` is refused with exit code 2 and its
+//! one-line message.
+
+use serde_json::{Value, json};
+
+fn round(x: f64, digits: i32) -> Value {
+    let s = 10f64.powi(digits);
+    json!((x * s).round() / s)
+}
+
+/// The parts of a result that must not change silently (no timings).
+fn golden_of(r: &dahm::scenario::ScenarioResult) -> Value {
+    json!({
+        "plans": r.plans.iter().map(|p| json!({
+            "method": p.method,
+            "status": p.status,
+            "sequence": p.sequence,
+            "error1": round(p.error1, 6),
+            "error2": round(p.error2, 6),
+            "exact_collision_free": p.exact_collision_free,
+        })).collect::<Vec<_>>(),
+        "twin_transition": r.twin.transition.as_ref().map(|c| c.iter().map(|c| json!({
+            "module": c.module, "cylinder": c.cylinder,
+            "max_dev": round(c.max_dev, 4),
+            "start_delay_s": c.start_delay_s.map(|v| round(v, 3)),
+            "arrival_s": c.arrival_s.map(|v| round(v, 3)),
+        })).collect::<Vec<_>>()),
+        "twin_audit": r.twin.audit.as_ref().map(|a| a.iter().map(|s| json!({
+            "from": s.from, "to": s.to, "contact_steps": s.contact_steps, "grid_free": s.grid_collision_free,
+        })).collect::<Vec<_>>()),
+    })
+}
+
+#[test]
+fn every_scenario_meets_its_expectations_and_golden() {
+    let dir = crate::repo("scenarios");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 12, "scenario set: {files:?}");
+    let update = std::env::var("DAHM_UPDATE_GOLDEN").is_ok();
+    let mut failures = Vec::new();
+    for f in &files {
+        let loaded = dahm::scenario::load(f).unwrap_or_else(|e| panic!("{e}"));
+        let result = dahm::scenario::run(&loaded, &dahm::telemetry::Recorder::disabled())
+            .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        if !result.violations.is_empty() {
+            failures.push(format!("{}: {:?}", result.name, result.violations));
+        }
+        let golden = golden_of(&result);
+        let path = dir.join("golden").join(format!("{}.json", result.name));
+        if update {
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            std::fs::write(&path, serde_json::to_string_pretty(&golden).unwrap() + "\n").unwrap();
+            continue;
+        }
+        let committed: Value = serde_json::from_str(
+            &std::fs::read_to_string(&path)
+                .unwrap_or_else(|_| panic!("missing golden {}", path.display())),
+        )
+        .unwrap();
+        if committed != golden {
+            failures.push(format!(
+                "{}: result differs from {}:\n{}",
+                result.name,
+                path.display(),
+                serde_json::to_string_pretty(&golden).unwrap()
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn malformed_scenarios_exit_2_with_their_message() {
+    let dir = crate::repo("tests/scenarios_bad");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 25, "{} malformed scenarios", files.len());
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        let expect = text
+            .lines()
+            .next()
+            .and_then(|l| l.strip_prefix("# expect: "))
+            .unwrap_or_else(|| panic!("{}: first line must be '# expect: ...'", f.display()));
+        let out = crate::cli::dahm(&["scenario", "check", f.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {err}", f.display());
+        assert_eq!(err.trim_end().lines().count(), 1, "{}: {err}", f.display());
+        assert!(
+            err.contains(expect),
+            "{}: {err:?} should contain {expect:?}",
+            f.display()
+        );
+        assert!(
+            err.contains(f.file_name().unwrap().to_str().unwrap()),
+            "{}: names the file: {err}",
+            f.display()
+        );
+        assert!(!err.contains("panicked"));
+    }
+}
+
+#[test]
+fn the_schema_names_every_section() {
+    let out = crate::cli::dahm(&["scenario", "schema"]);
+    assert!(out.status.success());
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let props = &v["properties"];
+    for key in [
+        "name",
+        "model",
+        "start",
+        "target",
+        "obstacles",
+        "planner",
+        "twin",
+        "outputs",
+        "expect",
+    ] {
+        assert!(props.get(key).is_some(), "schema lacks {key}");
+    }
+}
