@@ -48,7 +48,7 @@ fn every_scenario_meets_its_expectations_and_golden() {
     let mut failures = Vec::new();
     for f in &files {
         let loaded = dahm::scenario::load(f).unwrap_or_else(|e| panic!("{e}"));
-        let result = dahm::scenario::run(&loaded, &dahm::telemetry::Recorder::disabled())
+        let result = dahm::scenario::run(&loaded, &dahm::telemetry::Recorder::disabled(), None)
             .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
         if !result.violations.is_empty() {
             failures.push(format!("{}: {:?}", result.name, result.violations));

@@ -26,6 +26,10 @@ type Executed<P> = (GridChecker<P>, Vec<Code>);
 /// The plans of a scenario and what the twin may execute.
 type Planned<P> = (Vec<PlanOutcome>, Option<Executed<P>>);
 
+/// Called with every finished plan (the planar branch draws it).
+type PlanHook<'a, P> =
+    dyn FnMut(&GridChecker<P>, &crate::planner::Plan<P>, Method) -> Result<(), String> + 'a;
+
 /// One planner's outcome.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlanOutcome {
@@ -96,6 +100,7 @@ fn plan_all<M: Module + PartialEq>(
     l: &Loaded,
     chain: &Chain<M>,
     rec: &Recorder,
+    on_plan: &mut PlanHook<'_, M::Pose>,
 ) -> Result<Planned<M::Pose>, String>
 where
     M::Pose: FromSpec,
@@ -176,6 +181,7 @@ where
             }
             None => None,
         };
+        on_plan(&checker, &plan, method)?;
         if first_sequence.is_none() {
             rerun_log::log_plan(rec, chain, &checker, &plan, &s.name).map_err(|e| e.to_string())?;
             first_sequence = Some(plan.sequence.clone());
@@ -195,7 +201,13 @@ where
 }
 
 /// Run a loaded scenario.
-pub fn run(l: &Loaded, rec: &Recorder) -> Result<ScenarioResult, String> {
+/// Run a loaded scenario; plots go to `plots_dir` when given and `outputs.plots` is set.
+pub fn run(
+    l: &Loaded,
+    rec: &Recorder,
+    plots_dir: Option<&std::path::Path>,
+) -> Result<ScenarioResult, String> {
+    let plots_dir = plots_dir.filter(|_| l.scenario.outputs.plots);
     let s = &l.scenario;
     let mut twin_out = TwinOutcome::default();
     let plans = match &l.model.arm {
@@ -203,10 +215,30 @@ pub fn run(l: &Loaded, rec: &Recorder) -> Result<ScenarioResult, String> {
             if s.twin.execute_plan || s.twin.transition.is_some() {
                 return Err("twin: the twin needs a 3-RPS model".into());
             }
-            plan_all(l, c, rec)?.0
+            let name = s.name.clone();
+            let mut plot = |checker: &GridChecker<Isometry2<f64>>,
+                            plan: &crate::planner::Plan<Isometry2<f64>>,
+                            method: Method|
+             -> Result<(), String> {
+                match plots_dir {
+                    Some(dir) => crate::telemetry::plot::plot_planar_plan(
+                        &dir.join(format!(
+                            "{name}_{}.svg",
+                            format!("{method:?}").to_lowercase()
+                        )),
+                        c,
+                        &checker.grid,
+                        &checker.obstacles,
+                        plan,
+                        &format!("{name}: {method:?}"),
+                    ),
+                    None => Ok(()),
+                }
+            };
+            plan_all(l, c, rec, &mut plot)?.0
         }
         Arm::Spatial(c) => {
-            let (plans, executed) = plan_all(l, c, rec)?;
+            let (plans, executed) = plan_all(l, c, rec, &mut |_, _, _| Ok(()))?;
             if s.twin.transition.is_some() || s.twin.execute_plan {
                 let (pn, cal) = twin_inputs(l)?;
                 if let Some(t) = &s.twin.transition {
@@ -230,6 +262,12 @@ pub fn run(l: &Loaded, rec: &Recorder) -> Result<ScenarioResult, String> {
                         t.duration_s.unwrap_or(2.5 * cal.stroke_time_s),
                         &mut sink,
                     );
+                    if let Some(dir) = plots_dir {
+                        crate::telemetry::plot::plot_cylinders(
+                            &dir.join(format!("{}_twin.svg", s.name)),
+                            &run,
+                        )?;
+                    }
                     twin_out.transition = Some(run.cylinders);
                 }
                 if s.twin.execute_plan

@@ -509,6 +509,17 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
                 slot += 1;
             }
         }
+        if !twin.world.colliders.is_empty() {
+            // An audit: the deepest arm-obstacle penetration and the contact count.
+            let (points, depth) = twin.obstacle_contacts();
+            let prefix = self.prefix.clone();
+            self.push_scalar(slot, || format!("{prefix}audit/penetration_m"), depth);
+            self.push_scalar(
+                slot + 1,
+                || format!("{prefix}audit/contact_points"),
+                points as f64,
+            );
+        }
         if self.times.len() % 5 == 1 {
             let legs = twin.leg_segments();
             let _ = self.rec.with(|s| {

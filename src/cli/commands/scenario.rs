@@ -47,8 +47,8 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             record.save = None;
         }
         let rec = open_recorder(&record, &format!("recordings/{}.rrd", s.name))?;
-        let result =
-            sc::run(l, &rec).map_err(|e| Failure::run(format!("{}: {e}", l.path.display())))?;
+        let result = sc::run(l, &rec, Some(&args.out))
+            .map_err(|e| Failure::run(format!("{}: {e}", l.path.display())))?;
         let recording = finish_recorder(rec)?;
         if s.outputs.json {
             write_atomic(
