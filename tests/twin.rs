@@ -317,3 +317,33 @@ fn audit_reports_contacts_with_an_obstacle_on_the_path() {
     let steps = dahm::twin::replay::audit(&mut free, &seq, &[true], 3.0, &mut NoSink);
     assert_eq!(steps[0].contact_steps, 0);
 }
+
+#[test]
+fn the_committed_calibration_is_what_calibrate_computes() {
+    let i = inputs();
+    let build = |code: &Code, flows: &[FlowSettings]| {
+        Twin::new(
+            &i.model,
+            i.file.cylinder,
+            flows,
+            code,
+            TwinSettings::default(),
+        )
+    };
+    let start = vec![i.file.default_flow; 9];
+    let cal = dahm::twin::replay::calibrate(
+        &build,
+        3,
+        &start,
+        i.calibration.stroke_time_s,
+        i.calibration.iterations,
+    )
+    .unwrap();
+    assert_eq!(
+        cal.flows, i.calibration.flow,
+        "re-run `dahm twin calibrate` after changing the twin"
+    );
+    for c in &cal.extension.cylinders {
+        assert!((c.arrival_s.unwrap() - i.calibration.stroke_time_s).abs() < 0.02);
+    }
+}

@@ -165,7 +165,6 @@ pub fn parse(text: &str, path: &Path) -> Result<Model, ModelErrorKind> {
         }
         (false, false) => return Err(ModelErrorKind::NoModules),
     };
-    let _ = path;
     Ok(Model {
         path: path.to_owned(),
         arm,

@@ -6,9 +6,8 @@ use std::path::{Path, PathBuf};
 
 use super::schema::{Obstacles, Scenario, Target};
 use crate::collision::{Grid, ObstacleField, obstacles};
-use crate::kinematics::{Code, Pose as _};
+use crate::kinematics::Code;
 use crate::model::{Arm, Model};
-use crate::with_chain;
 
 /// A scenario that failed to load; one line naming file, place and problem.
 #[derive(Debug, thiserror::Error)]
@@ -240,7 +239,6 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
             "target.frame.position_m: a planar arm's frames have y = 0",
         ));
     }
-    let _ = with_chain!(&model.arm, c => c.tip(&start).origin_m());
     Ok(Loaded {
         path: path.to_owned(),
         scenario,

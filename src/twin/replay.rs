@@ -182,10 +182,9 @@ pub fn calibrate(
     let extended = Code::uniform(modules, 7);
     let mut flows = start.to_vec();
     let duration = 2.5 * stroke_time_s;
-    let mut ext = None;
-    let mut ret = None;
-    for _ in 0..iterations.max(1) {
-        let mut twin = build(&retracted, &flows)?;
+    // Both calibration changes with given settings.
+    let runs = |flows: &[FlowSettings]| -> Result<(TransitionRun, TransitionRun), TwinError> {
+        let mut twin = build(&retracted, flows)?;
         let e = run_transition(
             &mut twin,
             &retracted,
@@ -194,7 +193,7 @@ pub fn calibrate(
             duration,
             &mut NoSink,
         );
-        let mut twin = build(&extended, &flows)?;
+        let mut twin = build(&extended, flows)?;
         let r = run_transition(
             &mut twin,
             &extended,
@@ -203,36 +202,19 @@ pub fn calibrate(
             duration,
             &mut NoSink,
         );
-        for (i, f) in flows.iter_mut().enumerate() {
-            let scale = |arrival: Option<f64>| {
-                arrival.map_or(2.0, |a| (a / stroke_time_s).clamp(0.25, 4.0))
-            };
-            f.rod_out_m3_per_s_pa *= scale(e.cylinders[i].arrival_s);
-            f.cap_out_m3_per_s_pa *= scale(r.cylinders[i].arrival_s);
+        Ok((e, r))
+    };
+    for _ in 0..iterations.max(1) {
+        let (e, r) = runs(&flows)?;
+        let scale =
+            |arrival: Option<f64>| arrival.map_or(2.0, |a| (a / stroke_time_s).clamp(0.25, 4.0));
+        for ((f, ce), cr) in flows.iter_mut().zip(&e.cylinders).zip(&r.cylinders) {
+            f.rod_out_m3_per_s_pa *= scale(ce.arrival_s);
+            f.cap_out_m3_per_s_pa *= scale(cr.arrival_s);
         }
-        ext = Some(e);
-        ret = Some(r);
     }
     // Report runs with the final settings.
-    let mut twin = build(&retracted, &flows)?;
-    let e = run_transition(
-        &mut twin,
-        &retracted,
-        &extended,
-        stroke_time_s,
-        duration,
-        &mut NoSink,
-    );
-    let mut twin = build(&extended, &flows)?;
-    let r = run_transition(
-        &mut twin,
-        &extended,
-        &retracted,
-        stroke_time_s,
-        duration,
-        &mut NoSink,
-    );
-    let _ = (ext, ret);
+    let (e, r) = runs(&flows)?;
     Ok(Calibration {
         stroke_time_s,
         flows,
