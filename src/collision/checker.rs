@@ -61,6 +61,17 @@ pub struct GridChecker<P> {
     counts: CellCounts,
 }
 
+/// Why a checker could not be set up for an obstacle field.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    #[error(transparent)]
+    Grid(#[from] super::grid::GridError),
+    #[error(transparent)]
+    Obstacles(#[from] super::obstacles::ObstacleError),
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+}
+
 /// Segment counts and inflations chosen for one change (certified mode).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentPlan {
@@ -89,6 +100,20 @@ impl<P: Pose> GridChecker<P> {
             mode,
             table: MotionTable::new(chain, table_steps)?,
         })
+    }
+
+    /// A checker on `chain`'s case space with `cells` per axis (default: 4 x modules,
+    /// the paper's) and `field` rasterised into it; paper mode uses 2 segments.
+    pub fn for_field<M: Module<Pose = P> + PartialEq>(
+        chain: &Chain<M>,
+        field: &super::obstacles::ObstacleField,
+        mode: CheckMode,
+        cells: Option<usize>,
+    ) -> Result<Self, SetupError> {
+        let n = cells.unwrap_or(4 * chain.module_count());
+        let grid = Grid::new(P::DIM, n, chain.length_max_m)?;
+        let obstacles = super::obstacles::rasterise(field, &grid)?;
+        Ok(Self::new(chain, grid, obstacles, mode, 2)?)
     }
 
     pub fn table(&self) -> &MotionTable<P> {

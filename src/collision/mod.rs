@@ -9,7 +9,7 @@ pub mod grid;
 pub mod motion;
 pub mod obstacles;
 
-pub use checker::{CheckMode, GridChecker, Verdict};
+pub use checker::{CheckMode, GridChecker, SetupError, Verdict};
 pub use exact::{ExactChecker, ExactVerdict};
 pub use grid::{CellSet, Grid, GridError};
 pub use obstacles::{ObstacleBox, ObstacleError, ObstacleField, ObstacleShape};

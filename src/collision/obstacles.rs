@@ -40,17 +40,23 @@ impl ObstacleBox {
     }
 }
 
-/// The obstacles of a case space.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+/// The obstacles of a case space (also the `[obstacles]` table of scenario files;
+/// default: none).
+#[derive(
+    Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ObstacleField {
     /// No obstacles.
+    #[default]
     None,
     /// 5-cell crosses, centres `spacing_cells` apart from `offset_cells` (x, z); in 3D
     /// extruded along y through the whole cube.
     Crosses {
+        /// Cells between cross centres (default: 17).
         #[serde(default = "default_spacing")]
         spacing_cells: usize,
+        /// Offset [x, z] of the first centre, cells (default: [10, 12]).
         #[serde(default = "default_offset")]
         offset_cells: [usize; 2],
     },

@@ -4,8 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use super::schema::{Obstacles, Scenario, Target};
-use crate::collision::{Grid, ObstacleField, obstacles};
+use super::schema::{Scenario, Target};
+use crate::collision::{Grid, obstacles};
 use crate::kinematics::Code;
 use crate::model::{Arm, Model};
 
@@ -26,7 +26,6 @@ pub struct Loaded {
     pub scenario: Scenario,
     pub model_path: PathBuf,
     pub model: Model,
-    pub field: ObstacleField,
     pub start: Code,
 }
 
@@ -147,19 +146,6 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
             "planner.cells_per_axis: expected at least 1 cell per axis, found 0",
         ));
     }
-    let field = match &scenario.obstacles {
-        Obstacles::None => ObstacleField::None,
-        Obstacles::Crosses {
-            spacing_cells,
-            offset_cells,
-        } => ObstacleField::Crosses {
-            spacing_cells: *spacing_cells,
-            offset_cells: *offset_cells,
-        },
-        Obstacles::Boxes { boxes } => ObstacleField::Boxes {
-            boxes: boxes.clone(),
-        },
-    };
     let cells = p.cells_per_axis.unwrap_or(4 * n);
     let dim = match &model.arm {
         Arm::Planar(_) => 2,
@@ -167,7 +153,7 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
     };
     let grid = Grid::new(dim, cells, model.arm.length_max_m())
         .map_err(|e| err(path, String::new(), format!("planner.cells_per_axis: {e}")))?;
-    obstacles::validate(&field, &grid)
+    obstacles::validate(&scenario.obstacles, &grid)
         .map_err(|e| err(path, String::new(), format!("obstacles: {e}")))?;
     if let Some(t) = &scenario.twin.transition {
         if !matches!(model.arm, Arm::Spatial(_)) {
@@ -244,7 +230,6 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
         scenario,
         model_path,
         model,
-        field,
         start,
     })
 }

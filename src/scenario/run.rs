@@ -7,8 +7,8 @@ use serde::Serialize;
 
 use super::load::Loaded;
 use super::schema::Target;
-use crate::collision::{ExactChecker, Grid, GridChecker, obstacles};
-use crate::kinematics::{Chain, Code, Module, Pose};
+use crate::collision::{ExactChecker, GridChecker, obstacles};
+use crate::kinematics::{Chain, Code, Module};
 use crate::model::Arm;
 use crate::planner::bench::{Method, plan_with};
 use crate::planner::{
@@ -107,13 +107,15 @@ where
 {
     let s = &l.scenario;
     let p = &s.planner;
-    let cells = p.cells_per_axis.unwrap_or(4 * chain.module_count());
-    let grid =
-        Grid::new(<M::Pose as Pose>::DIM, cells, chain.length_max_m).map_err(|e| e.to_string())?;
-    let obstacle_cells = obstacles::rasterise(&l.field, &grid).map_err(|e| e.to_string())?;
-    let checker = GridChecker::new(chain, grid, obstacle_cells, p.collision_mode, 2)
-        .map_err(|e| e.to_string())?;
-    let shapes = obstacles::shapes(&l.field, &grid);
+    let checker = GridChecker::for_field(
+        chain,
+        &l.scenario.obstacles,
+        p.collision_mode,
+        p.cells_per_axis,
+    )
+    .map_err(|e| e.to_string())?;
+    let grid = checker.grid;
+    let shapes = obstacles::shapes(&l.scenario.obstacles, &grid);
     rerun_log::log_scene(rec, &grid, &checker.obstacles, &shapes).map_err(|e| e.to_string())?;
     let Some(target) = &s.target else {
         return Ok((Vec::new(), None));
@@ -285,7 +287,10 @@ pub fn run(
                         TwinSettings::default(),
                     )
                     .map_err(|e| e.to_string())?;
-                    twin.add_obstacles(&l.model, &obstacles::shapes(&l.field, &checker.grid));
+                    twin.add_obstacles(
+                        &l.model,
+                        &obstacles::shapes(&l.scenario.obstacles, &checker.grid),
+                    );
                     let mut sink = TwinRecorder::new(rec, twin.settings.dt_s);
                     sink.time_offset_s = 1000.0;
                     twin_out.audit = Some(crate::twin::replay::audit(

@@ -5,7 +5,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::collision::{CheckMode, ObstacleBox};
+use crate::collision::{CheckMode, ObstacleField};
 use crate::planner::bench::Method;
 
 /// A scenario.
@@ -23,7 +23,7 @@ pub struct Scenario {
     #[serde(default)]
     pub target: Option<Target>,
     #[serde(default)]
-    pub obstacles: Obstacles,
+    pub obstacles: ObstacleField,
     #[serde(default)]
     pub planner: PlannerSection,
     #[serde(default)]
@@ -48,32 +48,6 @@ pub enum Target {
     },
     /// The paper's random real problem with this seed (section 4.4).
     RandomProblem(u64),
-}
-
-/// Obstacles (default: none).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
-#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
-pub enum Obstacles {
-    #[default]
-    None,
-    /// The paper's cross field.
-    Crosses {
-        /// Cells between cross centres (default: 17).
-        #[serde(default = "default_spacing")]
-        spacing_cells: usize,
-        /// Offset [x, z] of the first centre, cells (default: [10, 12]).
-        #[serde(default = "default_offset")]
-        offset_cells: [usize; 2],
-    },
-    /// Boxes in metres.
-    Boxes { boxes: Vec<ObstacleBox> },
-}
-
-fn default_spacing() -> usize {
-    crate::collision::obstacles::CROSS_SPACING_CELLS
-}
-fn default_offset() -> [usize; 2] {
-    crate::collision::obstacles::DEFAULT_CROSS_OFFSET_CELLS
 }
 
 /// Which planner runs.

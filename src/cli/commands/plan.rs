@@ -5,7 +5,7 @@ use serde::Serialize;
 use super::{load_model, parse_code, parse_obstacles};
 use crate::cli::Failure;
 use crate::cli::args::{PlanArgs, PlannerArgs};
-use crate::collision::{CheckMode, Grid, GridChecker, ObstacleField, obstacles};
+use crate::collision::{CheckMode, GridChecker, ObstacleField, SetupError, obstacles};
 use crate::kinematics::{Chain, Code, Module, Pose};
 use crate::planner::bench::{Method, plan_with};
 use crate::planner::{
@@ -69,12 +69,11 @@ pub fn grid_checker_with<M: Module + PartialEq>(
     mode: CheckMode,
     cells: Option<usize>,
 ) -> Result<GridChecker<M::Pose>, Failure> {
-    let n = cells.unwrap_or(4 * chain.module_count());
-    let grid = Grid::new(<M::Pose as Pose>::DIM, n, chain.length_max_m)
-        .map_err(|e| Failure::bad(format!("--cells: {e}")))?;
-    let cells = obstacles::rasterise(field, &grid)
-        .map_err(|e| Failure::bad(format!("--obstacles: {e}")))?;
-    GridChecker::new(chain, grid, cells, mode, 2).map_err(Failure::run)
+    GridChecker::for_field(chain, field, mode, cells).map_err(|e| match e {
+        SetupError::Grid(e) => Failure::bad(format!("--cells: {e}")),
+        SetupError::Obstacles(e) => Failure::bad(format!("--obstacles: {e}")),
+        SetupError::Kinematics(e) => Failure::run(e),
+    })
 }
 
 #[derive(Debug, Serialize)]
