@@ -7,8 +7,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use dahm::collision::obstacles::rasterise;
 use dahm::collision::{CheckMode, Grid, GridChecker, ObstacleField};
 use dahm::kinematics::{Chain, Module, Pose, RpsModule, VgtModule};
-use dahm::planner::bench::{Method, plan_with};
-use dahm::planner::{GaOptions, PlannerOptions, random_real_problem};
+use dahm::planner::{Method, PlannerOptions, plan, random_real_problem};
 
 fn bench_kind<M: Module + PartialEq>(c: &mut Criterion, name: &str, module: M) {
     let chain = Chain::new(name, vec![module; 20]).expect("chain");
@@ -28,15 +27,7 @@ fn bench_kind<M: Module + PartialEq>(c: &mut Criterion, name: &str, module: M) {
             |b| {
                 b.iter(|| {
                     i = (i + 1) % problems.len();
-                    plan_with(
-                        &chain,
-                        &checker,
-                        &problems[i],
-                        &opts,
-                        method,
-                        &GaOptions::default(),
-                        i as u64,
-                    )
+                    plan(&chain, &checker, &problems[i], &opts, method, i as u64)
                 })
             },
         );

@@ -17,7 +17,9 @@ fn benches(c: &mut Criterion) {
     let inputs =
         TwinInputs::load(model, &path, None, None, MissingCalibration::Fail).expect("twin inputs");
     let (from, to): (Code, Code) = ("333".parse().expect("code"), "666".parse().expect("code"));
-    let build = || inputs.twin(&from).expect("twin");
+    // The model is built once; every iteration runs a fresh state of it.
+    let model = inputs.model().expect("twin model");
+    let build = || dahm::twin::world::Twin::new(model.clone(), &from).expect("twin");
     let mut group = c.benchmark_group("twin");
     group.sample_size(10);
     group.bench_function("full_run_2_5_s_333_666_no_record", |b| {
@@ -39,7 +41,7 @@ fn benches(c: &mut Criterion) {
             .expect("recorder");
             let mut t = build();
             let run = {
-                let mut sink = TwinRecorder::new(&rec, t.settings.dt_s);
+                let mut sink = TwinRecorder::new(&rec, t.settings().dt_s);
                 run_transition(&mut t, &from, &to, 1.0, 2.5, &mut sink)
             };
             rec.finish().expect("finish");

@@ -4,10 +4,10 @@ use dahm::collision::obstacles::rasterise;
 use dahm::collision::{CheckMode, Grid, GridChecker, ObstacleBox, ObstacleField, Verdict};
 use dahm::kinematics::pose::planar;
 use dahm::kinematics::{Chain, Code, Module, Pose, RpsModule, VgtModule};
-use dahm::planner::bench::{Method, run_problem_set};
+use dahm::planner::bench::run_problem_set;
 use dahm::planner::{
-    Ga, GaOptions, PlanContext, PlanStatus, PlannerOptions, Problem, Rfc, SubSubSolver, TbtOptions,
-    evaluate, plan, random_real_problem, two_by_two,
+    Ga, GaOptions, Method, PlanContext, PlanStatus, PlannerOptions, Problem, Rfc, SubSubSolver,
+    TbtOptions, evaluate, plan, plan_with_solver, random_real_problem, two_by_two,
 };
 use proptest::prelude::*;
 use rand::SeedableRng;
@@ -86,16 +86,8 @@ fn rfc_plans_are_collision_free_by_their_checker() {
     for seed in 0..15u64 {
         for method in [Method::Rfc, Method::Ga] {
             let (p, _) = random_real_problem(v, &cv, seed).unwrap();
-            let plan = dahm::planner::bench::plan_with(
-                v,
-                &cv,
-                &p,
-                &opts,
-                method,
-                &GaOptions::default(),
-                seed,
-            );
-            for w in plan.sequence.windows(2) {
+            let planned = plan(v, &cv, &p, &opts, method, seed);
+            for w in planned.sequence.windows(2) {
                 assert_eq!(
                     cv.check(&w[0], &w[1]),
                     Verdict::Free,
@@ -105,23 +97,15 @@ fn rfc_plans_are_collision_free_by_their_checker() {
                 );
             }
             let (p, _) = random_real_problem(r, &cr, seed).unwrap();
-            let plan = dahm::planner::bench::plan_with(
-                r,
-                &cr,
-                &p,
-                &opts,
-                method,
-                &GaOptions::default(),
-                seed,
-            );
-            for w in plan.sequence.windows(2) {
+            let planned = plan(r, &cr, &p, &opts, method, seed);
+            for w in planned.sequence.windows(2) {
                 assert_eq!(
                     cr.check(&w[0], &w[1]),
                     Verdict::Free,
                     "3D {method:?} seed {seed}"
                 );
             }
-            assert_ne!(plan.status, PlanStatus::InvalidStart);
+            assert_ne!(planned.status, PlanStatus::InvalidStart);
         }
     }
 }
@@ -221,7 +205,7 @@ fn errors_of_hand_made_plans() {
     let target = planar(-0.025, (0.05f64.powi(2) - 0.025f64.powi(2)).sqrt(), 0.0);
     let e1 =
         (0.075f64.powi(2) - 0.025f64.powi(2)).sqrt() - (0.05f64.powi(2) - 0.025f64.powi(2)).sqrt();
-    let mut p = plan(
+    let mut p = plan_with_solver(
         &v,
         &c,
         &Problem {
@@ -243,7 +227,7 @@ fn errors_of_hand_made_plans() {
     assert!((e.error2.distance - e1 / 2.0).abs() < 1e-12);
     // Commanding "1": equal lengths keep the module a parallelogram, the end-frame
     // slides straight down x = -w/2 with theta = 0: on the desired trajectory.
-    let mut p = plan(
+    let mut p = plan_with_solver(
         &v,
         &c,
         &Problem { start, target },
@@ -292,18 +276,7 @@ fn same_seed_same_plans_on_one_and_two_threads() {
         pool.install(|| {
             let mut out = Vec::new();
             for method in [Method::Rfc, Method::Ga] {
-                let recs = run_problem_set(
-                    v,
-                    &c,
-                    None,
-                    &opts,
-                    &GaOptions::default(),
-                    method,
-                    8,
-                    11,
-                    &|| {},
-                )
-                .unwrap();
+                let recs = run_problem_set(v, &c, None, &opts, method, 8, 11, &|| {}).unwrap();
                 out.extend(
                     recs.into_iter()
                         .map(|r| (r.sequence, r.error1.to_bits(), r.error2.to_bits())),
@@ -326,7 +299,7 @@ fn hard_problems_end_with_a_status() {
         start: Code::uniform(20, 7),
         target: planar(5.0, 5.0, 1.0),
     };
-    let p = plan(
+    let p = plan_with_solver(
         &v,
         &c,
         &far,
@@ -348,7 +321,7 @@ fn hard_problems_end_with_a_status() {
         }],
     };
     let ci = checker(&v, &inside);
-    let p = plan(
+    let p = plan_with_solver(
         &v,
         &ci,
         &far,

@@ -183,6 +183,7 @@ fn transition(from: &str, to: &str, duration_s: f64) -> TransitionRun {
         duration_s,
         &mut NoSink,
     )
+    .unwrap()
 }
 
 #[test]
@@ -192,7 +193,7 @@ fn settled_pose_matches_forward_kinematics() {
             .map(|k| char::from(b'1' + ((index >> (3 * (2 - k))) & 7) as u8))
             .collect();
         let mut t = twin(&code);
-        let f = settle(&mut t, &code.parse().unwrap(), 0.5);
+        let f = settle(&mut t, &code.parse().unwrap(), 0.5).unwrap();
         assert!(
             f.frame_error_m < 1e-3 && f.frame_error_rad < 0.5f64.to_radians(),
             "{code}: {f:?}"
@@ -273,7 +274,7 @@ fn a_released_platform_falls_freely() {
         .remove_joints_attached_to_rigid_body(top);
     let z0 = t.link_pose("m3_top").unwrap().translation.vector.z;
     for _ in 0..300 {
-        t.step();
+        t.step().unwrap();
     }
     let body = t.world.bodies.get(top).unwrap();
     let (dt, g) = (0.3, 9.81);
@@ -297,16 +298,16 @@ fn a_thousand_random_commands_stay_finite_and_closed() {
         let code = Code::from_states((0..3).map(|_| rng.random_range(0..8u8)).collect()).unwrap();
         t.command(&code);
         for _ in 0..100 {
-            t.step();
+            t.step().unwrap();
         }
-        worst = worst.max(t.closure_drift_m());
-        for c in &t.cylinders {
-            let (len, rate) = t.cylinder_length(c);
+        worst = worst.max(t.closure_drift_m().unwrap());
+        for (i, c) in t.cylinders.iter().enumerate() {
+            let r = t.cylinder_length(i).unwrap();
             assert!(
-                len.is_finite()
-                    && rate.is_finite()
-                    && c.state.p_cap_pa.is_finite()
-                    && c.state.p_rod_pa.is_finite()
+                r.length_m.is_finite()
+                    && r.rate_m_per_s.is_finite()
+                    && c.p_cap_pa.is_finite()
+                    && c.p_rod_pa.is_finite()
             );
         }
     }
@@ -315,22 +316,21 @@ fn a_thousand_random_commands_stay_finite_and_closed() {
 
 #[test]
 fn audit_reports_contacts_with_an_obstacle_on_the_path() {
-    let i = inputs();
     let seq: Vec<Code> = ["383", "686"].iter().map(|c| c.parse().unwrap()).collect();
     // The end frame's position half-way through the twin's own motion.
     let mut probe = twin("383");
     probe.command(&seq[1]);
     for _ in 0..500 {
-        probe.step();
+        probe.step().unwrap();
     }
-    let mid = probe.module_frames()[2].translation.vector;
+    let mid = probe.module_frames().unwrap()[2].translation.vector;
     let obstacle = dahm::collision::ObstacleShape {
         pose: nalgebra::Isometry3::translation(mid.x, mid.y, mid.z),
         half_extents_m: nalgebra::Vector3::repeat(0.02),
     };
     let mut with = twin("383");
-    with.add_obstacles(&i.model, &[obstacle]);
-    let steps = dahm::twin::replay::audit(&mut with, &seq, &[true], 3.0, &mut NoSink);
+    with.add_obstacles(&[obstacle]);
+    let steps = dahm::twin::replay::audit(&mut with, &seq, &[true], 3.0, &mut NoSink).unwrap();
     assert_eq!(steps.len(), 1);
     assert!(
         steps[0].contact_steps > 0 && steps[0].max_penetration_m > 0.0,
@@ -343,19 +343,17 @@ fn audit_reports_contacts_with_an_obstacle_on_the_path() {
     );
     // Without obstacles nothing touches.
     let mut free = twin("383");
-    free.add_obstacles(&i.model, &[]);
-    let steps = dahm::twin::replay::audit(&mut free, &seq, &[true], 3.0, &mut NoSink);
+    free.add_obstacles(&[]);
+    let steps = dahm::twin::replay::audit(&mut free, &seq, &[true], 3.0, &mut NoSink).unwrap();
     assert_eq!(steps[0].contact_steps, 0);
 }
 
 #[test]
 fn the_committed_calibration_is_what_calibrate_computes() {
     let i = inputs();
-    let build = |code: &Code, flows: &[FlowSettings]| i.twin_with(code, flows);
     let start = vec![i.pneumatics.default_flow; 9];
     let cal = dahm::twin::replay::calibrate(
-        &build,
-        3,
+        &i.model().unwrap(),
         &start,
         i.stroke_time_s,
         i.calibration_iterations.unwrap(),

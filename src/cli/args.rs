@@ -108,26 +108,16 @@ impl Default for TwinSolverArgs {
 }
 
 impl TwinSolverArgs {
-    /// The settings, or a one-line error naming the flag.
+    /// The validated settings, or a one-line error naming the flag.
     pub fn settings(&self) -> Result<crate::twin::world::TwinSettings, crate::cli::Failure> {
-        if !(1..=64).contains(&self.solver_iterations) {
-            return Err(crate::cli::Failure::bad(format!(
-                "--solver-iterations: expected 1..64, found {}",
-                self.solver_iterations
-            )));
-        }
-        if !(1..=16).contains(&self.pgs_iterations) {
-            return Err(crate::cli::Failure::bad(format!(
-                "--pgs-iterations: expected 1..16, found {}",
-                self.pgs_iterations
-            )));
-        }
-        Ok(crate::twin::world::TwinSettings {
+        let s = crate::twin::world::TwinSettings {
             solver_iterations: self.solver_iterations,
             pgs_iterations: self.pgs_iterations,
             warmstart_joints: self.warmstart_joints,
             ..crate::twin::world::TwinSettings::default()
-        })
+        };
+        s.validate().map_err(crate::cli::Failure::bad)?;
+        Ok(s)
     }
 }
 
@@ -320,12 +310,33 @@ pub struct PlannerArgs {
     /// no closer collision-free change; 0 = the paper's single attempt.
     #[arg(long, default_value_t = 2)]
     pub rfc_restarts: usize,
-    /// Collision checker used by the planner.
-    #[arg(long, value_enum, default_value_t = crate::collision::CheckMode::Paper)]
+    /// Collision checker used by the planner: paper | certified.
+    #[arg(long, default_value = "paper")]
     pub collision: crate::collision::CheckMode,
     /// Grid cells per axis (default: 4 x modules, the paper's choice).
     #[arg(long)]
     pub cells: Option<usize>,
+}
+
+impl PlannerArgs {
+    /// The validated planner options, or a one-line error naming the flag.
+    pub fn options(&self) -> Result<crate::planner::PlannerOptions, crate::cli::Failure> {
+        crate::planner::PlannerOptions {
+            precision_frames: self.precision_frames,
+            ramp: self.ramp,
+            allowable_error: self.epsilon,
+            collision_weight: self.collision_weight,
+            tbt: crate::planner::TbtOptions {
+                iterations_per_module: self.tbt_iterations,
+                w_rot_m_per_rad: self.w_rot,
+            },
+            passes: self.passes,
+            rfc_restarts: self.rfc_restarts,
+            ..crate::planner::PlannerOptions::default()
+        }
+        .validated()
+        .map_err(|e| crate::cli::Failure::bad(e.with_name(e.field.flag())))
+    }
 }
 
 #[derive(Debug, Args)]
@@ -342,9 +353,9 @@ pub struct PlanArgs {
     /// Target configuration: the trajectory ends at its end-frame.
     #[arg(long)]
     pub target: String,
-    /// Planner.
-    #[arg(long, value_enum, default_value_t = crate::planner::bench::Method::Rfc)]
-    pub method: crate::planner::bench::Method,
+    /// Planner: rfc | ga.
+    #[arg(long, default_value = "rfc")]
+    pub method: crate::planner::Method,
     /// Seed of the planner's random choices.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,

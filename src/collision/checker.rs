@@ -16,15 +16,7 @@ pub const CERTIFIED_TABLE_STEPS: usize = 64;
 
 /// How a checker approximates the swept body.
 #[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    serde::Serialize,
-    serde::Deserialize,
-    clap::ValueEnum,
-    schemars::JsonSchema,
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
 )]
 #[serde(rename_all = "snake_case")]
 pub enum CheckMode {
@@ -32,6 +24,45 @@ pub enum CheckMode {
     Paper,
     /// Segments and inflation from a body speed bound: never misses a collision.
     Certified,
+}
+
+impl CheckMode {
+    /// The name files and flags use.
+    pub fn name(self) -> &'static str {
+        match self {
+            CheckMode::Paper => "paper",
+            CheckMode::Certified => "certified",
+        }
+    }
+}
+
+/// A name that is not one of a setting's choices (`--collision paperr`).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("expected {expected}, found {found:?}")]
+pub struct UnknownName {
+    /// The choices, e.g. `paper or certified`.
+    pub expected: &'static str,
+    pub found: String,
+}
+
+impl std::str::FromStr for CheckMode {
+    type Err = UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "paper" => Ok(CheckMode::Paper),
+            "certified" => Ok(CheckMode::Certified),
+            _ => Err(UnknownName {
+                expected: "paper or certified",
+                found: s.to_owned(),
+            }),
+        }
+    }
+}
+
+impl std::fmt::Display for CheckMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Result of one check.

@@ -74,6 +74,43 @@ pub struct CrossCheckReport {
     pub paper_misses: Vec<[String; 2]>,
 }
 
+impl CrossCheckReport {
+    /// The confusion table as `dahm check collision` prints it.
+    pub fn markdown(&self) -> String {
+        let row = |name: &str, s: &ModeStats| {
+            format!(
+                "| {name:<9} | {:>6} | {:>6} | {:>6} | {:>6} | {:>8.4} | {:>8.4} | {:>10.2e} | {:>9.2} |",
+                s.tp,
+                s.fp,
+                s.tn,
+                s.fn_,
+                s.miss_rate,
+                s.false_positive_rate,
+                s.worst_missed_penetration_m,
+                s.seconds_per_check * 1e6
+            )
+        };
+        format!(
+            "{}: {} changes (seed {}), {} cells per axis, {} obstacle cells; exact collisions {}\n\
+             | mode      |     tp |     fp |     tn |     fn | miss rate | fp rate | worst miss [m] | µs/check |\n\
+             |-----------|--------|--------|--------|--------|----------|----------|------------|-----------|\n\
+             {}\n{}\n\
+             exact: {:.1} µs/check, {:.1} distance queries per change; certified mode used {:.1} segments per change on average",
+            self.model,
+            self.transitions,
+            self.seed,
+            self.cells_per_axis,
+            self.obstacle_cells,
+            self.exact.collisions,
+            row("paper", &self.modes.paper),
+            row("certified", &self.modes.certified),
+            self.exact.seconds_per_check * 1e6,
+            self.exact.mean_queries,
+            self.certified_mean_segments
+        )
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum CrossCheckError {
     #[error(transparent)]

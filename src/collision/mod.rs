@@ -8,8 +8,10 @@ pub mod exact;
 pub mod grid;
 pub mod motion;
 pub mod obstacles;
+pub mod validity;
 
-pub use checker::{CheckMode, GridChecker, SetupError, Verdict};
+pub use checker::{CheckMode, GridChecker, SetupError, UnknownName, Verdict};
 pub use exact::{ExactChecker, ExactVerdict};
 pub use grid::{CellSet, Grid, GridError};
 pub use obstacles::{ObstacleBox, ObstacleError, ObstacleField, ObstacleShape};
+pub use validity::ValidityChecker;

@@ -2,7 +2,9 @@
 //! room reads them into kinematic chains and writes them from dimensions.
 
 pub mod generate;
+pub mod report;
 pub mod urdf;
 
 pub use generate::{CylinderSpec, ModelSpec, urdf_text};
-pub use urdf::{Arm, BallConstraint, Model, ModelError, ModelErrorKind, load};
+pub use report::{FkFrame, FkReport};
+pub use urdf::{Arm, BallConstraint, Model, ModelError, ModelErrorKind, load, parse};

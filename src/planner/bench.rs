@@ -1,7 +1,8 @@
-//! The paper's experiments as library code (OMPL: benchmarking belongs to the library):
-//! Table I (RFC vs GA on random real problems), Fig. 8 (precision frames), Fig. 9
-//! (ramp) and the two-by-two optimality gap. Problems run in parallel with one seeded
-//! generator each, so results do not depend on the thread count.
+//! The benchmark harness (OMPL: benchmarking belongs to the library): a set of random
+//! real problems planned with one method and audited, their aggregates, and the
+//! two-by-two optimality gap against exhaustive search. Problems run in parallel with
+//! one seeded generator each, so results do not depend on the thread count. The
+//! paper's experiments built on it are in [`super::experiments`].
 
 use std::time::Instant;
 
@@ -9,23 +10,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use super::ga::{Ga, GaOptions};
-use super::motion::{Plan, PlanStatus, PlannerOptions, evaluate, plan};
+use super::motion::{PlanStatus, evaluate};
+use super::options::PlannerOptions;
 use super::problem::random_real_problem;
-use super::rfc::Rfc;
 use super::tbt::{TbtOptions, two_by_two};
-use crate::collision::{ExactChecker, GridChecker};
+use super::{Method, plan};
+use crate::collision::ValidityChecker;
 use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose, STATES_PER_MODULE};
-
-/// Which planner.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
-)]
-#[serde(rename_all = "snake_case")]
-pub enum Method {
-    Rfc,
-    Ga,
-}
 
 /// One planned problem, with what anyone needs to re-check it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -113,51 +104,13 @@ fn planner_seed(seed: u64, i: usize, method: Method) -> u64 {
         }
 }
 
-/// Plan one problem with one method.
-pub fn plan_with<M: Module>(
-    chain: &Chain<M>,
-    checker: &GridChecker<M::Pose>,
-    problem: &super::problem::Problem<M::Pose>,
-    opts: &PlannerOptions,
-    method: Method,
-    ga: &GaOptions,
-    seed: u64,
-) -> Plan<M::Pose> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    match method {
-        Method::Rfc => plan(
-            chain,
-            checker,
-            problem,
-            opts,
-            &mut Rfc {
-                restarts: opts.rfc_restarts,
-                ..Rfc::default()
-            },
-            &mut rng,
-        ),
-        Method::Ga => plan(
-            chain,
-            checker,
-            problem,
-            opts,
-            &mut Ga {
-                opts: *ga,
-                ..Ga::default()
-            },
-            &mut rng,
-        ),
-    }
-}
-
 /// Plan `count` random real problems of `seed` with `method`.
 #[allow(clippy::too_many_arguments)]
-pub fn run_problem_set<M: Module + PartialEq>(
+pub fn run_problem_set<M: Module>(
     chain: &Chain<M>,
-    checker: &GridChecker<M::Pose>,
-    exact: Option<&ExactChecker<M>>,
+    checker: &dyn ValidityChecker,
+    exact: Option<&dyn ValidityChecker>,
     opts: &PlannerOptions,
-    ga: &GaOptions,
     method: Method,
     count: usize,
     seed: u64,
@@ -185,30 +138,17 @@ pub fn run_problem_set<M: Module + PartialEq>(
                 });
             };
             let t0 = Instant::now();
-            let mut p = plan_with(
+            let mut p = plan(
                 chain,
                 checker,
                 &problem,
                 opts,
                 method,
-                ga,
                 planner_seed(seed, i, method),
             );
             let seconds = t0.elapsed().as_secs_f64();
             evaluate(chain, &mut p, opts)?;
-            let exact_collision_free = match exact {
-                Some(e) => {
-                    let mut free = true;
-                    for w in p.sequence.windows(2) {
-                        if e.check(&w[0], &w[1])?.is_collision() {
-                            free = false;
-                            break;
-                        }
-                    }
-                    Some(free)
-                }
-                None => None,
-            };
+            let exact_collision_free = exact.map(|e| sequence_is_free(e, &p.sequence));
             progress();
             Ok(ProblemRecord {
                 index: i,
@@ -224,6 +164,13 @@ pub fn run_problem_set<M: Module + PartialEq>(
             })
         })
         .collect()
+}
+
+/// Is every change of `sequence` free by `checker`?
+pub fn sequence_is_free(checker: &dyn ValidityChecker, sequence: &[Code]) -> bool {
+    sequence
+        .windows(2)
+        .all(|w| !checker.check_motion(&w[0], &w[1]).is_collision())
 }
 
 /// Optimality gap of two-by-two on one arm: mean and 95th percentile of

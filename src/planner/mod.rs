@@ -1,19 +1,112 @@
 //! Planners: two-by-two IK, RFC and the GA baseline inside the paper's precision-frame
-//! decomposition, error measures, random problems and the benchmark harness.
+//! decomposition, error measures, random problems, the paper's experiments and their
+//! benchmark harness.
+//!
+//! The front door is [`plan`]: a chain, any [`ValidityChecker`], a [`Problem`], validated
+//! [`PlannerOptions`], a [`Method`] and a seed give a [`Plan`]. Errors I and II are
+//! filled by [`evaluate`] afterwards, so planning time measures planning.
 
 pub mod bench;
+pub mod experiments;
 pub mod ga;
 pub mod metrics;
 pub mod motion;
+pub mod options;
+pub mod plan_file;
 pub mod problem;
 pub mod rfc;
 pub mod tbt;
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
 pub use ga::{Ga, GaOptions};
 pub use metrics::{DistanceParts, ErrorSampling, PlanErrors};
 pub use motion::{
-    Plan, PlanContext, PlanStatus, PlannerOptions, SubProblemReport, SubSubSolver, evaluate, plan,
+    Plan, PlanContext, PlanStatus, SubProblemReport, SubSubSolver, evaluate, plan_with_solver,
 };
+pub use options::{OptionsError, PlannerField, PlannerOptions};
 pub use problem::{Problem, random_real_problem};
 pub use rfc::{Rfc, rfc_reach};
 pub use tbt::{TbtOptions, TbtResult, two_by_two};
+
+use crate::collision::{UnknownName, ValidityChecker};
+use crate::kinematics::{Chain, Module};
+
+/// Which planner solves the sub-sub-problems.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Removing the first collision (the paper's method).
+    Rfc,
+    /// The genetic-algorithm baseline.
+    Ga,
+}
+
+impl Method {
+    /// The name files and flags use (`rfc`, `ga`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Rfc => "rfc",
+            Method::Ga => "ga",
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "rfc" => Ok(Method::Rfc),
+            "ga" => Ok(Method::Ga),
+            _ => Err(UnknownName {
+                expected: "rfc or ga",
+                found: s.to_owned(),
+            }),
+        }
+    }
+}
+
+/// Plan `problem` with `method`; the planner's random choices come from `seed` alone, so
+/// a plan is reproducible whatever thread runs it. `opts` should be validated
+/// ([`PlannerOptions::validate`]); out-of-range values are not re-checked here.
+pub fn plan<M: Module>(
+    chain: &Chain<M>,
+    checker: &dyn ValidityChecker,
+    problem: &Problem<M::Pose>,
+    opts: &PlannerOptions,
+    method: Method,
+    seed: u64,
+) -> Plan<M::Pose> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    match method {
+        Method::Rfc => plan_with_solver(
+            chain,
+            checker,
+            problem,
+            opts,
+            &mut Rfc {
+                restarts: opts.rfc_restarts,
+                ..Rfc::default()
+            },
+            &mut rng,
+        ),
+        Method::Ga => plan_with_solver(
+            chain,
+            checker,
+            problem,
+            opts,
+            &mut Ga {
+                opts: opts.ga,
+                ..Ga::default()
+            },
+            &mut rng,
+        ),
+    }
+}

@@ -8,54 +8,11 @@ use std::cell::Cell;
 
 use rand::RngCore;
 
-use super::metrics::{DistanceParts, ErrorSampling, PlanErrors, plan_errors};
+use super::metrics::{DistanceParts, PlanErrors, plan_errors};
+use super::options::PlannerOptions;
 use super::problem::Problem;
-use super::tbt::TbtOptions;
-use crate::collision::{GridChecker, Verdict};
+use crate::collision::{ValidityChecker, Verdict};
 use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose};
-
-/// Planner settings shared by RFC and GA.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlannerOptions {
-    /// Number of precision frames including both ends (default: 2).
-    pub precision_frames: usize,
-    /// Increment of the changeable-module count per sub-sub-problem (default: 2).
-    pub ramp: usize,
-    /// Allowable error epsilon in the frame metric (default: 0.005).
-    pub allowable_error: f64,
-    /// Weight W of a collision in the costs E = D + W C and F = D + W C (default: 10).
-    pub collision_weight: f64,
-    pub tbt: TbtOptions,
-    pub sampling: ErrorSampling,
-    /// Passes of the ramp per sub-problem (default: 1, the paper's algorithm); a further
-    /// pass runs only while the previous one got closer.
-    pub passes: usize,
-    /// Extra RFC attempts from random configurations when an attempt finds no closer
-    /// collision-free change (default: 2; 0 = the paper).
-    pub rfc_restarts: usize,
-    /// Re-solves of a sub-problem that ends farther than `retry_error_m` (default: 2).
-    pub sub_problem_retries: usize,
-    /// Distance beyond which a sub-problem counts as lost and is re-solved (default:
-    /// 0.05, one nominal module length).
-    pub retry_error_m: f64,
-}
-
-impl Default for PlannerOptions {
-    fn default() -> Self {
-        Self {
-            precision_frames: 2,
-            ramp: 2,
-            allowable_error: 0.005,
-            collision_weight: 10.0,
-            tbt: TbtOptions::default(),
-            sampling: ErrorSampling::default(),
-            passes: 1,
-            rfc_restarts: super::rfc::DEFAULT_RFC_RESTARTS,
-            sub_problem_retries: 2,
-            retry_error_m: 0.05,
-        }
-    }
-}
 
 /// What happened, in OMPL's sense.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -124,7 +81,7 @@ pub fn evaluate<M: Module>(
 /// checks) and the options.
 pub struct PlanContext<'a, M: Module> {
     pub chain: &'a Chain<M>,
-    pub checker: &'a GridChecker<M::Pose>,
+    pub checker: &'a dyn ValidityChecker,
     pub opts: &'a PlannerOptions,
     checks: Cell<usize>,
 }
@@ -138,7 +95,7 @@ impl<M: Module> std::fmt::Debug for PlanContext<'_, M> {
 impl<'a, M: Module> PlanContext<'a, M> {
     pub fn new(
         chain: &'a Chain<M>,
-        checker: &'a GridChecker<M::Pose>,
+        checker: &'a dyn ValidityChecker,
         opts: &'a PlannerOptions,
     ) -> Self {
         Self {
@@ -152,7 +109,7 @@ impl<'a, M: Module> PlanContext<'a, M> {
     /// `ColDet(from, to)`, counted.
     pub fn check(&self, from: &Code, to: &Code) -> Verdict {
         self.checks.set(self.checks.get() + 1);
-        self.checker.check(from, to)
+        self.checker.check_motion(from, to)
     }
 
     pub fn checks(&self) -> usize {
@@ -180,10 +137,11 @@ pub trait SubSubSolver<M: Module> {
     ) -> Option<Code>;
 }
 
-/// Plan a problem with a sub-sub-solver.
-pub fn plan<M: Module, S: SubSubSolver<M>>(
+/// Plan a problem with a sub-sub-solver (the decomposition every method shares;
+/// [`super::plan`] picks the solver).
+pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
     chain: &Chain<M>,
-    checker: &GridChecker<M::Pose>,
+    checker: &dyn ValidityChecker,
     problem: &Problem<M::Pose>,
     opts: &PlannerOptions,
     solver: &mut S,
@@ -310,4 +268,35 @@ fn solve_sub_problem<M: Module, S: SubSubSolver<M>>(
         }
     }
     (current, commanded, last_tried)
+}
+
+impl<P> Plan<P> {
+    /// The commanded sequence, each sub-problem's error and errors I and II, one per line
+    /// (as `dahm plan` prints them).
+    pub fn markdown(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        for (k, c) in self.sequence.iter().enumerate() {
+            let _ = writeln!(s, "  {k:>3}  {c}");
+        }
+        for p in &self.sub_problems {
+            let _ = writeln!(
+                s,
+                "  P{}: error {:.5} (position {:.5} m, angle {:.5} rad), {} changeable modules, {} checks",
+                p.precision_frame,
+                p.error.distance,
+                p.error.position_m,
+                p.error.angle_rad,
+                p.changeable_modules,
+                p.collision_checks
+            );
+        }
+        let e = &self.errors;
+        let _ = write!(
+            s,
+            "  error I {:.5}  error II {:.5}  (deviation {:.5})",
+            e.error1.distance, e.error2.distance, e.deviation.distance
+        );
+        s
+    }
 }

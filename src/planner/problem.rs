@@ -5,7 +5,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::collision::GridChecker;
+use crate::collision::ValidityChecker;
 use crate::kinematics::{Chain, Code, Module, Pose, STATES_PER_MODULE};
 
 /// A motion-planning problem.
@@ -39,7 +39,7 @@ impl<P: Pose> Problem<P> {
 /// obstacle).
 pub fn random_real_problem<M: Module>(
     chain: &Chain<M>,
-    checker: &GridChecker<M::Pose>,
+    checker: &dyn ValidityChecker,
     seed: u64,
 ) -> Option<(Problem<M::Pose>, Code)> {
     let n = chain.module_count();
@@ -52,7 +52,7 @@ pub fn random_real_problem<M: Module>(
         let Some(goal) = Code::from_states(states) else {
             continue;
         };
-        if !checker.check(&start, &goal).is_collision() {
+        if !checker.check_motion(&start, &goal).is_collision() {
             return Some((
                 Problem {
                     start,

@@ -30,9 +30,6 @@ pub struct Rfc {
     pub last_rounds: usize,
 }
 
-/// Default extra attempts of [`Rfc`].
-pub const DEFAULT_RFC_RESTARTS: usize = 2;
-
 /// Keep the closest fully collision-free configuration seen.
 fn remember(best: &mut Option<(f64, Code)>, d: f64, code: &Code) {
     if best.as_ref().is_none_or(|(bd, _)| d < *bd) {

@@ -8,6 +8,7 @@ use super::schema::{Scenario, Target};
 use crate::collision::{Grid, obstacles};
 use crate::kinematics::Code;
 use crate::model::{Arm, Model};
+use crate::planner::PlannerOptions;
 
 /// A scenario that failed to load; one line naming file, place and problem.
 #[derive(Debug, thiserror::Error)]
@@ -27,6 +28,8 @@ pub struct Loaded {
     pub model_path: PathBuf,
     pub model: Model,
     pub start: Code,
+    /// The `[planner]` table as validated planner options.
+    pub opts: PlannerOptions,
 }
 
 fn err(path: &Path, at: String, message: impl Into<String>) -> ScenarioError {
@@ -59,18 +62,6 @@ pub fn load(path: &Path) -> Result<Loaded, ScenarioError> {
         err(path, at.unwrap_or_default(), e.message().replace('\n', " "))
     })?;
     validate(path, scenario)
-}
-
-fn finite_nonneg(path: &Path, key: &str, v: f64) -> Result<(), ScenarioError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(err(
-            path,
-            String::new(),
-            format!("{key}: expected a finite number >= 0, found {v}"),
-        ))
-    }
 }
 
 fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
@@ -112,33 +103,10 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
         Some(Target::RandomProblem(_)) | None => {}
     }
     let p = &scenario.planner;
-    if p.precision_frames < 2 {
-        return Err(err(
-            path,
-            String::new(),
-            format!(
-                "planner.precision_frames: expected at least 2, found {}",
-                p.precision_frames
-            ),
-        ));
-    }
-    if p.ramp == 0 {
-        return Err(err(
-            path,
-            String::new(),
-            "planner.ramp: expected at least 1, found 0",
-        ));
-    }
-    if p.tbt_iterations_per_module == 0 {
-        return Err(err(
-            path,
-            String::new(),
-            "planner.tbt_iterations_per_module: expected at least 1",
-        ));
-    }
-    finite_nonneg(path, "planner.allowable_error", p.allowable_error)?;
-    finite_nonneg(path, "planner.w_rot_m_per_rad", p.w_rot_m_per_rad)?;
-    finite_nonneg(path, "planner.collision_weight", p.collision_weight)?;
+    let opts = p
+        .options()
+        .validated()
+        .map_err(|e| err(path, String::new(), e.to_string()))?;
     if let Some(0) = p.cells_per_axis {
         return Err(err(
             path,
@@ -231,5 +199,6 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
         model_path,
         model,
         start,
+        opts,
     })
 }

@@ -7,17 +7,42 @@ use serde::Serialize;
 
 use super::load::Loaded;
 use super::schema::Target;
-use crate::collision::{ExactChecker, GridChecker, obstacles};
-use crate::kinematics::{Chain, Code, Module};
+use crate::collision::{ExactChecker, GridChecker, SetupError, obstacles};
+use crate::kinematics::{Chain, Code, CodeError, KinematicsError, Module};
 use crate::model::Arm;
-use crate::planner::bench::{Method, plan_with};
-use crate::planner::{
-    GaOptions, PlanStatus, PlannerOptions, Problem, TbtOptions, evaluate, random_real_problem,
-};
-use crate::telemetry::Recorder;
+use crate::planner::bench::sequence_is_free;
+use crate::planner::{Method, PlanStatus, Problem, evaluate, plan, random_real_problem};
+use crate::telemetry::plot::PlotError;
 use crate::telemetry::rerun_log::{self, TwinRecorder};
-use crate::twin::inputs::{MissingCalibration, TwinInputs};
+use crate::telemetry::{Recorder, TelemetryError};
+use crate::twin::inputs::{InputsError, MissingCalibration, TwinInputs};
 use crate::twin::replay::{AuditStep, CylinderReport, run_transition};
+use crate::twin::world::{Twin, TwinError};
+
+/// Why a validated scenario failed while running.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{0}")]
+    Setup(#[from] SetupError),
+    #[error("{0}")]
+    Code(#[from] CodeError),
+    #[error(
+        "target.random_problem: every one of {draws} random configurations collides on the way from the start"
+    )]
+    NoRealProblem { draws: usize },
+    #[error("{0}")]
+    Kinematics(#[from] KinematicsError),
+    #[error("{0}")]
+    Telemetry(#[from] TelemetryError),
+    #[error("{0}")]
+    Plot(#[from] PlotError),
+    #[error("{0}")]
+    Inputs(#[from] InputsError),
+    #[error("{0}")]
+    Twin(#[from] TwinError),
+    #[error("twin: the twin needs a 3-RPS model")]
+    PlanarTwin,
+}
 
 /// The checker and the first plan's sequence, for executing it in the twin.
 type Executed<P> = (GridChecker<P>, Vec<Code>);
@@ -27,7 +52,7 @@ type Planned<P> = (Vec<PlanOutcome>, Option<Executed<P>>);
 
 /// Called with every finished plan (the planar branch draws it).
 type PlanHook<'a, P> =
-    dyn FnMut(&GridChecker<P>, &crate::planner::Plan<P>, Method) -> Result<(), String> + 'a;
+    dyn FnMut(&GridChecker<P>, &crate::planner::Plan<P>, Method) -> Result<(), PlotError> + 'a;
 
 /// One planner's outcome.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -80,7 +105,7 @@ impl FromSpec for Isometry3<f64> {
     }
 }
 
-fn twin_inputs(l: &Loaded) -> Result<TwinInputs, String> {
+fn twin_inputs(l: &Loaded) -> Result<TwinInputs, InputsError> {
     TwinInputs::load(
         l.model.clone(),
         &l.model_path,
@@ -95,7 +120,7 @@ fn plan_all<M: Module + PartialEq>(
     chain: &Chain<M>,
     rec: &Recorder,
     on_plan: &mut PlanHook<'_, M::Pose>,
-) -> Result<Planned<M::Pose>, String>
+) -> Result<Planned<M::Pose>, RunError>
 where
     M::Pose: FromSpec,
 {
@@ -106,43 +131,33 @@ where
         &l.scenario.obstacles,
         p.collision_mode,
         p.cells_per_axis,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let grid = checker.grid;
     let shapes = obstacles::shapes(&l.scenario.obstacles, &grid);
-    rerun_log::log_scene(rec, &grid, &checker.obstacles, &shapes).map_err(|e| e.to_string())?;
+    rerun_log::log_scene(rec, &grid, &checker.obstacles, &shapes)?;
     let Some(target) = &s.target else {
         return Ok((Vec::new(), None));
     };
     let (start, target) = match target {
         Target::Config(c) => (
             l.start.clone(),
-            chain.tip(&Code::parse_for(c, chain.module_count()).map_err(|e| e.to_string())?),
+            chain.tip(&Code::parse_for(c, chain.module_count())?),
         ),
         Target::Frame {
             position_m,
             rpy_rad,
         } => (l.start.clone(), M::Pose::from_spec(*position_m, *rpy_rad)),
         Target::RandomProblem(seed) => {
-            let (prob, _) = random_real_problem(chain, &checker, *seed)
-                .ok_or_else(|| format!("target.random_problem: every one of {} random configurations collides on the way from the start", crate::planner::problem::REAL_PROBLEM_DRAWS))?;
+            let (prob, _) =
+                random_real_problem(chain, &checker, *seed).ok_or(RunError::NoRealProblem {
+                    draws: crate::planner::problem::REAL_PROBLEM_DRAWS,
+                })?;
             (prob.start, prob.target)
         }
     };
-    let opts = PlannerOptions {
-        precision_frames: p.precision_frames,
-        ramp: p.ramp,
-        allowable_error: p.allowable_error,
-        collision_weight: p.collision_weight,
-        tbt: TbtOptions {
-            iterations_per_module: p.tbt_iterations_per_module,
-            w_rot_m_per_rad: p.w_rot_m_per_rad,
-        },
-        rfc_restarts: p.rfc_restarts,
-        ..PlannerOptions::default()
-    };
+    let opts = l.opts;
     let exact = if p.exact_audit {
-        Some(ExactChecker::new(chain, &shapes).map_err(|e| e.to_string())?)
+        Some(ExactChecker::new(chain, &shapes)?)
     } else {
         None
     };
@@ -151,35 +166,13 @@ where
     let mut first_sequence = None;
     for method in p.method.methods() {
         let t0 = std::time::Instant::now();
-        let mut plan = plan_with(
-            chain,
-            &checker,
-            &problem,
-            &opts,
-            method,
-            &GaOptions::default(),
-            p.seed,
-        );
+        let mut plan = plan(chain, &checker, &problem, &opts, method, p.seed);
         let seconds = t0.elapsed().as_secs_f64();
-        evaluate(chain, &mut plan, &opts).map_err(|e| e.to_string())?;
-        let exact_free = match &exact {
-            Some(e) => {
-                let mut free = true;
-                for w in plan.sequence.windows(2) {
-                    if e.check(&w[0], &w[1])
-                        .map_err(|e| e.to_string())?
-                        .is_collision()
-                    {
-                        free = false;
-                    }
-                }
-                Some(free)
-            }
-            None => None,
-        };
+        evaluate(chain, &mut plan, &opts)?;
+        let exact_free = exact.as_ref().map(|e| sequence_is_free(e, &plan.sequence));
         on_plan(&checker, &plan, method)?;
         if first_sequence.is_none() {
-            rerun_log::log_plan(rec, chain, &checker, &plan, &s.name).map_err(|e| e.to_string())?;
+            rerun_log::log_plan(rec, chain, &checker, &plan, &s.name)?;
             first_sequence = Some(plan.sequence.clone());
         }
         outcomes.push(PlanOutcome {
@@ -196,26 +189,25 @@ where
     Ok((outcomes, first_sequence.map(|s| (checker, s))))
 }
 
-/// Run a loaded scenario.
 /// Run a loaded scenario; plots go to `plots_dir` when given and `outputs.plots` is set.
 pub fn run(
     l: &Loaded,
     rec: &Recorder,
     plots_dir: Option<&std::path::Path>,
-) -> Result<ScenarioResult, String> {
+) -> Result<ScenarioResult, RunError> {
     let plots_dir = plots_dir.filter(|_| l.scenario.outputs.plots);
     let s = &l.scenario;
     let mut twin_out = TwinOutcome::default();
     let plans = match &l.model.arm {
         Arm::Planar(c) => {
             if s.twin.execute_plan || s.twin.transition.is_some() {
-                return Err("twin: the twin needs a 3-RPS model".into());
+                return Err(RunError::PlanarTwin);
             }
             let name = s.name.clone();
             let mut plot = |checker: &GridChecker<Isometry2<f64>>,
                             plan: &crate::planner::Plan<Isometry2<f64>>,
                             method: Method|
-             -> Result<(), String> {
+             -> Result<(), PlotError> {
                 match plots_dir {
                     Some(dir) => crate::telemetry::plot::plot_planar_plan(
                         &dir.join(format!(
@@ -237,12 +229,13 @@ pub fn run(
             let (plans, executed) = plan_all(l, c, rec, &mut |_, _, _| Ok(()))?;
             if s.twin.transition.is_some() || s.twin.execute_plan {
                 let inputs = twin_inputs(l)?;
+                let model = inputs.model()?;
                 if let Some(t) = &s.twin.transition {
                     let n = c.module_count();
-                    let from = Code::parse_for(&t.from, n).map_err(|e| e.to_string())?;
-                    let to = Code::parse_for(&t.to, n).map_err(|e| e.to_string())?;
-                    let mut twin = inputs.twin(&from).map_err(|e| e.to_string())?;
-                    let mut sink = TwinRecorder::new(rec, twin.settings.dt_s);
+                    let from = Code::parse_for(&t.from, n)?;
+                    let to = Code::parse_for(&t.to, n)?;
+                    let mut twin = Twin::new(model.clone(), &from)?;
+                    let mut sink = TwinRecorder::new(rec, twin.settings().dt_s);
                     let run = run_transition(
                         &mut twin,
                         &from,
@@ -250,7 +243,7 @@ pub fn run(
                         inputs.stroke_time_s,
                         t.duration_s.unwrap_or(2.5 * inputs.stroke_time_s),
                         &mut sink,
-                    );
+                    )?;
                     if let Some(dir) = plots_dir {
                         crate::telemetry::plot::plot_cylinders(
                             &dir.join(format!("{}_twin.svg", s.name)),
@@ -266,12 +259,9 @@ pub fn run(
                         .windows(2)
                         .map(|w| !checker.check(&w[0], &w[1]).is_collision())
                         .collect();
-                    let mut twin = inputs.twin(&sequence[0]).map_err(|e| e.to_string())?;
-                    twin.add_obstacles(
-                        &l.model,
-                        &obstacles::shapes(&l.scenario.obstacles, &checker.grid),
-                    );
-                    let mut sink = TwinRecorder::new(rec, twin.settings.dt_s);
+                    let mut twin = Twin::new(model.clone(), &sequence[0])?;
+                    twin.add_obstacles(&obstacles::shapes(&l.scenario.obstacles, &checker.grid));
+                    let mut sink = TwinRecorder::new(rec, twin.settings().dt_s);
                     sink.time_offset_s = 1000.0;
                     twin_out.audit = Some(crate::twin::replay::audit(
                         &mut twin,
@@ -279,7 +269,7 @@ pub fn run(
                         &grid_free,
                         5.0 * inputs.stroke_time_s,
                         &mut sink,
-                    ));
+                    )?);
                 }
             }
             plans
@@ -381,4 +371,52 @@ fn check_expectations(l: &Loaded, r: &ScenarioResult) -> Vec<String> {
         }
     }
     v
+}
+
+/// The header of the table `dahm run` prints, one [`ScenarioResult::rows`] per scenario.
+pub const RESULT_TABLE_HEADER: &str = "| scenario | method | status | commanded | error I | error II | exact collision-free | twin | expectations |\n|---|---|---|---|---|---|---|---|---|";
+
+impl ScenarioResult {
+    /// This result's rows of the `dahm run` table: one per plan (or one without plans).
+    pub fn rows(&self) -> String {
+        let twin = match (&self.twin.transition, &self.twin.audit) {
+            (Some(c), _) => format!(
+                "max dev {:.3}",
+                c.iter().map(|c| c.max_dev).fold(0.0, f64::max)
+            ),
+            (None, Some(a)) => format!(
+                "{} contact changes",
+                a.iter().filter(|s| s.contact_steps > 0).count()
+            ),
+            _ => "-".into(),
+        };
+        let verdict = if self.violations.is_empty() {
+            "ok".to_owned()
+        } else {
+            format!("VIOLATED: {}", self.violations.join("; "))
+        };
+        if self.plans.is_empty() {
+            return format!(
+                "| {} | - | - | - | - | - | - | {twin} | {verdict} |",
+                self.name
+            );
+        }
+        let rows: Vec<String> = self
+            .plans
+            .iter()
+            .map(|p| {
+                format!(
+                    "| {} | {:?} | {:?} | {} | {:.5} | {:.5} | {} | {twin} | {verdict} |",
+                    self.name,
+                    p.method,
+                    p.status,
+                    p.sequence.len() - 1,
+                    p.error1,
+                    p.error2,
+                    p.exact_collision_free.map_or("-".into(), |b| b.to_string())
+                )
+            })
+            .collect();
+        rows.join("\n")
+    }
 }

@@ -6,7 +6,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::collision::{CheckMode, ObstacleField};
-use crate::planner::bench::Method;
+use crate::planner::{Method, PlannerOptions, TbtOptions};
 
 /// A scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -70,6 +70,24 @@ impl PlannerChoice {
     }
 }
 
+impl PlannerSection {
+    /// The planner options these settings give (validate them before planning).
+    pub fn options(&self) -> PlannerOptions {
+        PlannerOptions {
+            precision_frames: self.precision_frames,
+            ramp: self.ramp,
+            allowable_error: self.allowable_error,
+            collision_weight: self.collision_weight,
+            tbt: TbtOptions {
+                iterations_per_module: self.tbt_iterations_per_module,
+                w_rot_m_per_rad: self.w_rot_m_per_rad,
+            },
+            rfc_restarts: self.rfc_restarts,
+            ..PlannerOptions::default()
+        }
+    }
+}
+
 /// Planner settings (defaults: the paper's Table I settings and dahm's documented ones).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -113,7 +131,7 @@ impl Default for PlannerSection {
             seed: 1,
             collision_mode: CheckMode::Paper,
             cells_per_axis: None,
-            rfc_restarts: crate::planner::rfc::DEFAULT_RFC_RESTARTS,
+            rfc_restarts: crate::planner::options::DEFAULT_RFC_RESTARTS,
             exact_audit: true,
         }
     }

@@ -4,11 +4,63 @@
 
 use std::path::Path;
 
+use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::collision::{CellSet, Grid};
 use crate::kinematics::{Chain, Code, Pose, VgtModule};
 use crate::planner::Plan;
+
+/// A picture that could not be written; one line naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: cannot draw: {message}", path.display())]
+    Draw {
+        path: std::path::PathBuf,
+        message: String,
+    },
+}
+
+/// A drawing step that failed (plotters' errors are generic over the backend).
+#[derive(Debug)]
+struct DrawFailure(String);
+
+fn draw(e: impl std::fmt::Display) -> DrawFailure {
+    DrawFailure(e.to_string())
+}
+
+type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+
+/// Draw an SVG of `size` into a temporary sibling of `path`, then rename it into place.
+fn write_svg(
+    path: &Path,
+    size: (u32, u32),
+    paint: impl FnOnce(&Area<'_>) -> Result<(), DrawFailure>,
+) -> Result<(), PlotError> {
+    let io = |source| PlotError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(io)?;
+    }
+    let tmp = path.with_extension("svg.tmp");
+    {
+        let root = SVGBackend::new(&tmp, size).into_drawing_area();
+        paint(&root)
+            .and_then(|()| root.present().map_err(draw))
+            .map_err(|DrawFailure(message)| PlotError::Draw {
+                path: path.to_owned(),
+                message,
+            })?;
+    }
+    std::fs::rename(&tmp, path).map_err(io)
+}
 
 /// Draw a planar plan to `path` (written to a temporary file, then renamed).
 pub fn plot_planar_plan(
@@ -18,29 +70,24 @@ pub fn plot_planar_plan(
     obstacles: &CellSet,
     plan: &Plan<nalgebra::Isometry2<f64>>,
     title: &str,
-) -> Result<(), String> {
-    let tmp = path.with_extension("svg.tmp");
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
-    }
-    {
-        let root = SVGBackend::new(&tmp, (800, 800)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+) -> Result<(), PlotError> {
+    write_svg(path, (800, 800), |root| {
+        root.fill(&WHITE).map_err(draw)?;
         let l = grid.half_side_m;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(title, ("sans-serif", 20))
             .margin(15)
             .x_label_area_size(35)
             .y_label_area_size(45)
             .build_cartesian_2d(-l..l, -l..l)
-            .map_err(|e| e.to_string())?;
+            .map_err(draw)?;
         chart
             .configure_mesh()
             .x_desc("x [m]")
             .y_desc("y [m]")
             .disable_mesh()
             .draw()
-            .map_err(|e| e.to_string())?;
+            .map_err(draw)?;
         let h = grid.cell_m;
         chart
             .draw_series(obstacles.iter().map(|i| {
@@ -53,7 +100,7 @@ pub fn plot_planar_plan(
                     RGBColor(200, 80, 60).filled(),
                 )
             }))
-            .map_err(|e| e.to_string())?;
+            .map_err(draw)?;
         let n = plan.sequence.len();
         for (k, code) in plan.sequence.iter().enumerate() {
             let colour = if k == 0 || k + 1 == n {
@@ -67,7 +114,7 @@ pub fn plot_planar_plan(
                         .into_iter()
                         .map(|s| PathElement::new(s, colour.stroke_width(1))),
                 )
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
         }
         if let (Some(a), Some(b)) = (plan.precision_frames.first(), plan.precision_frames.last()) {
             let (pa, pb) = (a.origin_m(), b.origin_m());
@@ -78,7 +125,7 @@ pub fn plot_planar_plan(
                     4,
                     BLUE.stroke_width(2),
                 ))
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
         }
         let mut traced = Vec::new();
         for w in plan.sequence.windows(2) {
@@ -91,10 +138,9 @@ pub fn plot_planar_plan(
         }
         chart
             .draw_series(LineSeries::new(traced, RED.stroke_width(2)))
-            .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| e.to_string())
+            .map_err(draw)?;
+        Ok(())
+    })
 }
 
 /// Link segments of a planar configuration in the (x, y) plane.
@@ -119,14 +165,12 @@ fn arm_segments(chain: &Chain<VgtModule>, code: &Code) -> Vec<Vec<(f64, f64)>> {
 
 /// The paper's Fig. 13 for one change: per cylinder (rows: modules, columns: cylinders)
 /// the twin's length (blue) beside the constant-speed ideal (black).
-pub fn plot_cylinders(path: &Path, run: &crate::twin::replay::TransitionRun) -> Result<(), String> {
-    let tmp = path.with_extension("svg.tmp");
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
-    }
-    {
-        let root = SVGBackend::new(&tmp, (1200, 900)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+pub fn plot_cylinders(
+    path: &Path,
+    run: &crate::twin::replay::TransitionRun,
+) -> Result<(), PlotError> {
+    write_svg(path, (1200, 900), |root| {
+        root.fill(&WHITE).map_err(draw)?;
         let rows = run.cylinders.len().div_ceil(3).max(1);
         let panels = root.split_evenly((rows, 3));
         let t_max = run.times_s.last().copied().unwrap_or(1.0);
@@ -160,42 +204,53 @@ pub fn plot_cylinders(path: &Path, run: &crate::twin::replay::TransitionRun) -> 
                 .x_label_area_size(30)
                 .y_label_area_size(50)
                 .build_cartesian_2d(0.0..t_max, lo..hi)
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
             chart
                 .configure_mesh()
                 .x_desc("t [s]")
                 .y_desc("length [m]")
                 .draw()
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
             chart
                 .draw_series(LineSeries::new(
                     run.times_s.iter().copied().zip(ideal.iter().copied()),
                     BLACK.stroke_width(2),
                 ))
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
             chart
                 .draw_series(LineSeries::new(
                     run.times_s.iter().copied().zip(len.iter().copied()),
                     BLUE.stroke_width(2),
                 ))
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
         }
-        root.present().map_err(|e| e.to_string())?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| e.to_string())
+        Ok(())
+    })
 }
 
 /// The paper's Fig. 15: error I (left) and error II (right) against the number of
 /// precision frames, under the constant-speed assumption (dashed) and in the twin
-/// (solid). `points`: (precision frames, [e1 ideal, e1 twin, e2 ideal, e2 twin]).
-pub fn plot_trace_errors(path: &Path, points: &[(usize, [f64; 4])]) -> Result<(), String> {
-    let tmp = path.with_extension("svg.tmp");
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
-    }
-    {
-        let root = SVGBackend::new(&tmp, (1000, 450)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+/// (solid).
+pub fn plot_trace_errors(
+    path: &Path,
+    rows: &[crate::twin::experiments::TraceRow],
+) -> Result<(), PlotError> {
+    let points: Vec<(usize, [f64; 4])> = rows
+        .iter()
+        .map(|r| {
+            (
+                r.precision_frames,
+                [
+                    r.constant_speed.error1.distance,
+                    r.twin.error1.distance,
+                    r.constant_speed.error2.distance,
+                    r.twin.error2.distance,
+                ],
+            )
+        })
+        .collect();
+    write_svg(path, (1000, 450), |root| {
+        root.fill(&WHITE).map_err(draw)?;
         let panels = root.split_evenly((1, 2));
         let x_max = points.iter().map(|p| p.0).max().unwrap_or(2) as f64 + 0.5;
         for (panel, (name, ideal_i, twin_i)) in panels
@@ -215,12 +270,12 @@ pub fn plot_trace_errors(path: &Path, points: &[(usize, [f64; 4])]) -> Result<()
                 .x_label_area_size(35)
                 .y_label_area_size(55)
                 .build_cartesian_2d(1.5..x_max, 0.0..y_max)
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
             chart
                 .configure_mesh()
                 .x_desc("precision frames")
                 .draw()
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
             let ideal: Vec<(f64, f64)> = points
                 .iter()
                 .map(|p| (p.0 as f64, p.1[ideal_i] * 1e3))
@@ -236,18 +291,80 @@ pub fn plot_trace_errors(path: &Path, points: &[(usize, [f64; 4])]) -> Result<()
                     4,
                     BLACK.stroke_width(2),
                 ))
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
             chart
                 .draw_series(LineSeries::new(twin.clone(), BLUE.stroke_width(2)))
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
             chart
                 .draw_series(twin.iter().map(|p| Circle::new(*p, 4, BLUE.filled())))
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
             chart
                 .draw_series(ideal.iter().map(|p| Circle::new(*p, 4, BLACK.filled())))
-                .map_err(|e| e.to_string())?;
+                .map_err(draw)?;
         }
-        root.present().map_err(|e| e.to_string())?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| e.to_string())
+        Ok(())
+    })
+}
+
+/// Fig. 8 or 9: per case (rows) error I and II and the mean time (columns) against the
+/// swept setting.
+pub fn plot_figure(
+    path: &Path,
+    points: &[crate::planner::experiments::FigPoint],
+    xname: &str,
+) -> Result<(), PlotError> {
+    write_svg(path, (1000, 700), |root| {
+        root.fill(&WHITE).map_err(draw)?;
+        let panels = root.split_evenly((2, 2));
+        for (row, case) in ["2d_crosses", "3d_crosses"].iter().enumerate() {
+            let pts: Vec<_> = points.iter().filter(|p| p.case == *case).collect();
+            let x_max = pts.iter().map(|p| p.x).max().unwrap_or(1) as f64;
+            for (col, (label, value)) in [("error", 0usize), ("mean time [ms]", 1)]
+                .iter()
+                .enumerate()
+            {
+                let series: Vec<Vec<(f64, f64)>> = if *value == 0 {
+                    vec![
+                        pts.iter().map(|p| (p.x as f64, p.error1)).collect(),
+                        pts.iter().map(|p| (p.x as f64, p.error2)).collect(),
+                    ]
+                } else {
+                    vec![pts.iter().map(|p| (p.x as f64, p.mean_ms)).collect()]
+                };
+                let y_max = series.iter().flatten().map(|p| p.1).fold(0.0, f64::max) * 1.15 + 1e-9;
+                let area = &panels[row * 2 + col];
+                let mut chart = ChartBuilder::on(area)
+                    .caption(format!("{case}: {label}"), ("sans-serif", 18))
+                    .margin(10)
+                    .x_label_area_size(35)
+                    .y_label_area_size(60)
+                    .build_cartesian_2d(0.0..x_max + 1.0, 0.0..y_max)
+                    .map_err(draw)?;
+                chart.configure_mesh().x_desc(xname).draw().map_err(draw)?;
+                let colours = [BLUE, RED];
+                let names = if *value == 0 {
+                    vec!["error I", "error II"]
+                } else {
+                    vec!["RFC"]
+                };
+                for (k, s) in series.iter().enumerate() {
+                    let colour = colours[k % 2];
+                    chart
+                        .draw_series(LineSeries::new(s.clone(), colour.stroke_width(2)))
+                        .map_err(draw)?
+                        .label(names[k])
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+                    chart
+                        .draw_series(s.iter().map(|p| Circle::new(*p, 3, colour.filled())))
+                        .map_err(draw)?;
+                }
+                chart
+                    .configure_series_labels()
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(draw)?;
+            }
+        }
+        Ok(())
+    })
 }

@@ -471,6 +471,10 @@ impl Drop for TwinRecorder<'_> {
 }
 
 impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
+    fn set_time_offset(&mut self, offset_s: f64) {
+        self.time_offset_s = offset_s;
+    }
+
     fn step(&mut self, twin: &crate::twin::world::Twin, ideal_lengths_m: &[f64]) {
         self.count += 1;
         if !self.rec.is_enabled() || !self.count.is_multiple_of(self.every) {
@@ -478,7 +482,9 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
         }
         let t = twin.time_s + self.time_offset_s;
         self.times.push(t);
-        for (k, f) in twin.module_frames().iter().enumerate() {
+        // A state whose bodies are gone has nothing to show; its run reports the error.
+        let frames = twin.module_frames().unwrap_or_default();
+        for (k, f) in frames.iter().enumerate() {
             if k == self.frames.len() {
                 self.frames.push((Vec::new(), Vec::new()));
             }
@@ -488,11 +494,17 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
             }
         }
         let mut slot = 0;
-        for (i, c) in twin.cylinders.iter().enumerate() {
+        for (i, (spec, state)) in twin
+            .model()
+            .cylinders
+            .iter()
+            .zip(&twin.cylinders)
+            .enumerate()
+        {
             let prefix = self.prefix.clone();
-            let base = || format!("{prefix}cylinders/m{}/c{}", c.module + 1, c.leg + 1);
-            let (len, _) = twin.cylinder_length(c);
-            let valve = if c.state.valve == crate::twin::pneumatic::ValveState::Extend {
+            let base = || format!("{prefix}cylinders/m{}/c{}", spec.module + 1, spec.leg + 1);
+            let len = twin.cylinder_length(i).map_or(f64::NAN, |r| r.length_m);
+            let valve = if state.valve == crate::twin::pneumatic::ValveState::Extend {
                 1.0
             } else {
                 0.0
@@ -501,8 +513,8 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
             for (suffix, value) in [
                 ("length", len),
                 ("ideal", ideal),
-                ("p_cap", c.state.p_cap_pa),
-                ("p_rod", c.state.p_rod_pa),
+                ("p_cap", state.p_cap_pa),
+                ("p_rod", state.p_rod_pa),
                 ("valve", valve),
             ] {
                 self.push_scalar(slot, || format!("{}/{suffix}", base()), value);
@@ -511,21 +523,27 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
         }
         if !twin.world.colliders.is_empty() {
             // An audit: the deepest arm-obstacle penetration and the contact count.
-            let (points, depth) = twin.obstacle_contacts();
+            let contacts = twin.obstacle_contacts();
             let prefix = self.prefix.clone();
-            self.push_scalar(slot, || format!("{prefix}audit/penetration_m"), depth);
+            self.push_scalar(
+                slot,
+                || format!("{prefix}audit/penetration_m"),
+                contacts.max_penetration_m,
+            );
             self.push_scalar(
                 slot + 1,
                 || format!("{prefix}audit/contact_points"),
-                points as f64,
+                contacts.points as f64,
             );
         }
         if self.times.len() % 5 == 1 {
-            let legs = twin.leg_segments();
+            let legs = twin.leg_segments().unwrap_or_default();
             let _ = self.rec.with(|s| {
                 s.set_duration_secs("sim_time", t);
-                let strips: Vec<Vec<[f32; 3]>> =
-                    legs.iter().map(|(a, b)| vec![v3(a), v3(b)]).collect();
+                let strips: Vec<Vec<[f32; 3]>> = legs
+                    .iter()
+                    .map(|l| vec![v3(&l.base_m), v3(&l.top_m)])
+                    .collect();
                 s.log(
                     "world/arm/body",
                     &rerun::LineStrips3D::new(strips)

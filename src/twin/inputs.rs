@@ -5,10 +5,43 @@
 
 use std::path::{Path, PathBuf};
 
-use super::pneumatic::{CalibrationFile, FlowSettings, PneumaticsFile};
-use super::world::{Twin, TwinError, TwinSettings};
+use std::sync::Arc;
+
+use super::pneumatic::{CalibrationFile, FlowSettings, ParamsFileError, PneumaticsFile};
+use super::world::{Twin, TwinError, TwinModel, TwinSettings};
 use crate::kinematics::Code;
 use crate::model::{Arm, Model};
+
+/// Twin inputs that do not fit together; one line naming the file at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum InputsError {
+    #[error("{}: the twin needs a 3-RPS arm, found {arm}", path.display())]
+    NotSpatial { path: PathBuf, arm: String },
+    #[error("{}: expected a <dahm:cylinder> on each of the {expected} prismatic joints, found {found}", path.display())]
+    Cylinders {
+        path: PathBuf,
+        expected: usize,
+        found: usize,
+    },
+    #[error(transparent)]
+    File(#[from] ParamsFileError),
+    #[error("{}: cylinder {joint} is bore {} rod {} stroke {} m in the URDF but {} {} {} m in the pneumatics file", path.display(), urdf[0], urdf[1], urdf[2], file[0], file[1], file[2])]
+    Dimensions {
+        path: PathBuf,
+        joint: String,
+        urdf: [f64; 3],
+        file: [f64; 3],
+    },
+    #[error("{}: flow: expected {expected} [[flow]] entries with positive conductances", path.display())]
+    Flows { path: PathBuf, expected: usize },
+    #[error("{}: stroke_time_s: expected a positive number of seconds, found {found}", path.display())]
+    StrokeTime { path: PathBuf, found: f64 },
+    #[error("{}: cannot read: no such file (run `dahm twin calibrate` first)", path.display())]
+    NoCalibration { path: PathBuf },
+    /// The model cannot be simulated (a link or joint the twin needs is missing).
+    #[error("{}: {source}", path.display())]
+    Model { path: PathBuf, source: TwinError },
+}
 
 /// What to do when the calibration file does not exist.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -49,21 +82,20 @@ impl TwinInputs {
         pneumatics: Option<&Path>,
         calibration: Option<&Path>,
         missing: MissingCalibration,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, InputsError> {
         if !matches!(model.arm, Arm::Spatial(_)) {
-            return Err(format!(
-                "{}: the twin needs a 3-RPS arm, found {}",
-                model_path.display(),
-                model.arm.name()
-            ));
+            return Err(InputsError::NotSpatial {
+                path: model_path.to_owned(),
+                arm: model.arm.name().to_owned(),
+            });
         }
         let cylinders = 3 * model.arm.module_count();
         if model.cylinders.len() != cylinders {
-            return Err(format!(
-                "{}: expected a <dahm:cylinder> on each of the {cylinders} prismatic joints, found {}",
-                model_path.display(),
-                model.cylinders.len()
-            ));
+            return Err(InputsError::Cylinders {
+                path: model_path.to_owned(),
+                expected: cylinders,
+                found: model.cylinders.len(),
+            });
         }
         let pn_path =
             pneumatics.map_or_else(|| beside(model_path, "pneumatics.toml"), Path::to_path_buf);
@@ -76,16 +108,12 @@ impl TwinInputs {
                 || (c.rod_m - p.rod_m).abs() > 1e-12
                 || (c.stroke_m - p.stroke_m).abs() > 1e-9
             {
-                return Err(format!(
-                    "{}: cylinder {joint} is bore {} rod {} stroke {} m in the URDF but {} {} {} m in the pneumatics file",
-                    pn_path.display(),
-                    c.bore_m,
-                    c.rod_m,
-                    c.stroke_m,
-                    p.bore_m,
-                    p.rod_m,
-                    p.stroke_m
-                ));
+                return Err(InputsError::Dimensions {
+                    path: pn_path,
+                    joint: joint.clone(),
+                    urdf: [c.bore_m, c.rod_m, c.stroke_m],
+                    file: [p.bore_m, p.rod_m, p.stroke_m],
+                });
             }
         }
         let calibration_path =
@@ -100,28 +128,26 @@ impl TwinInputs {
                         && f.rod_out_m3_per_s_pa > 0.0)
                 })
             {
-                return Err(format!(
-                    "{}: flow: expected {cylinders} [[flow]] entries with positive conductances",
-                    calibration_path.display()
-                ));
+                return Err(InputsError::Flows {
+                    path: calibration_path,
+                    expected: cylinders,
+                });
             }
             if !(c.stroke_time_s.is_finite() && c.stroke_time_s > 0.0) {
-                return Err(format!(
-                    "{}: stroke_time_s: expected a positive number of seconds, found {}",
-                    calibration_path.display(),
-                    c.stroke_time_s
-                ));
+                return Err(InputsError::StrokeTime {
+                    path: calibration_path,
+                    found: c.stroke_time_s,
+                });
             }
             (c.flow, c.stroke_time_s, Some(c.iterations))
         } else if missing == MissingCalibration::UseDefaults {
             (vec![pneumatics.default_flow; cylinders], 1.0, None)
         } else {
-            return Err(format!(
-                "{}: cannot read: no such file (run `dahm twin calibrate` first)",
-                calibration_path.display()
-            ));
+            return Err(InputsError::NoCalibration {
+                path: calibration_path,
+            });
         };
-        Ok(Self {
+        let inputs = Self {
             model,
             pneumatics,
             flows,
@@ -129,7 +155,13 @@ impl TwinInputs {
             calibration_path,
             calibration_iterations: iterations,
             settings: TwinSettings::default(),
-        })
+        };
+        // Everything the simulation needs is checked now, not at the first step.
+        inputs.model().map_err(|source| InputsError::Model {
+            path: model_path.to_owned(),
+            source,
+        })?;
+        Ok(inputs)
     }
 
     /// Were the flow settings read from a calibration file?
@@ -137,19 +169,25 @@ impl TwinInputs {
         self.calibration_iterations.is_some()
     }
 
-    /// A twin assembled in `code` with the loaded (calibrated) flow settings.
-    pub fn twin(&self, code: &Code) -> Result<Twin, TwinError> {
-        self.twin_with(code, &self.flows)
+    /// The immutable twin model (bodies, joints, cylinders, settings): build it once
+    /// and create as many running states from it as needed ([`Twin::new`]).
+    pub fn model(&self) -> Result<Arc<TwinModel>, TwinError> {
+        self.model_with(&self.flows)
     }
 
-    /// A twin assembled in `code` with other flow settings (calibration runs).
-    pub fn twin_with(&self, code: &Code, flows: &[FlowSettings]) -> Result<Twin, TwinError> {
-        Twin::new(
+    /// The model with other flow settings (calibration runs).
+    pub fn model_with(&self, flows: &[FlowSettings]) -> Result<Arc<TwinModel>, TwinError> {
+        Ok(Arc::new(TwinModel::new(
             &self.model,
             self.pneumatics.cylinder,
             flows,
-            code,
             self.settings,
-        )
+        )?))
+    }
+
+    /// One twin assembled in `code` (builds the model; loops should build it once with
+    /// [`TwinInputs::model`] and call [`Twin::new`]).
+    pub fn twin(&self, code: &Code) -> Result<Twin, TwinError> {
+        Twin::new(self.model()?, code)
     }
 }

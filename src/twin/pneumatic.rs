@@ -325,17 +325,51 @@ pub struct CalibrationFile {
     pub flow: Vec<FlowSettings>,
 }
 
-fn read_toml<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-    toml::from_str(&text)
-        .map_err(|e| format!("{}: {}", path.display(), e.to_string().replace('\n', " ")))
+/// A pneumatics or calibration file that cannot be used; one line naming the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {kind}", path.display())]
+pub struct ParamsFileError {
+    pub path: std::path::PathBuf,
+    pub kind: ParamsErrorKind,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsErrorKind {
+    #[error("cannot read: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("{}", .0.to_string().replace('\n', " "))]
+    Toml(#[from] toml::de::Error),
+    #[error("{key} must be {expected}, found {found}")]
+    Field {
+        key: String,
+        expected: &'static str,
+        found: f64,
+    },
+    #[error("rod_m must be below bore_m and critical_pressure_ratio in [0, 1)")]
+    Geometry,
+}
+
+fn read_toml<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, ParamsFileError> {
+    let fail = |kind| ParamsFileError {
+        path: path.to_owned(),
+        kind,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| fail(e.into()))?;
+    toml::from_str(&text).map_err(|e| fail(e.into()))
 }
 
 impl PneumaticsFile {
-    pub fn read(path: &std::path::Path) -> Result<Self, String> {
+    pub fn read(path: &std::path::Path) -> Result<Self, ParamsFileError> {
         let f: Self = read_toml(path)?;
         let c = &f.cylinder;
+        let field = |key: String, expected, found| ParamsFileError {
+            path: path.to_owned(),
+            kind: ParamsErrorKind::Field {
+                key,
+                expected,
+                found,
+            },
+        };
         let positive = [
             ("bore_m", c.bore_m),
             ("rod_m", c.rod_m),
@@ -361,10 +395,7 @@ impl PneumaticsFile {
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!(
-                    "{}: {key} must be a positive number, found {v}",
-                    path.display()
-                ));
+                return Err(field(key.to_owned(), "a positive number", v));
             }
         }
         for (key, v) in [
@@ -375,43 +406,40 @@ impl PneumaticsFile {
             ("viscous_friction_n_s_per_m", c.viscous_friction_n_s_per_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!(
-                    "{}: cylinder.{key} must be a non-negative number, found {v}",
-                    path.display()
-                ));
+                return Err(field(format!("cylinder.{key}"), "a non-negative number", v));
             }
         }
         if !(c.cushion_length_m.is_finite()
             && (0.0..=0.5 * c.stroke_m).contains(&c.cushion_length_m))
         {
-            return Err(format!(
-                "{}: cylinder.cushion_length_m must be in [0, stroke_m / 2], found {}",
-                path.display(),
-                c.cushion_length_m
+            return Err(field(
+                "cylinder.cushion_length_m".into(),
+                "in [0, stroke_m / 2]",
+                c.cushion_length_m,
             ));
         }
         if c.cushion_length_m > 0.0
             && !(c.cushion_conductance_m3_per_s_pa.is_finite()
                 && c.cushion_conductance_m3_per_s_pa > 0.0)
         {
-            return Err(format!(
-                "{}: cylinder.cushion_conductance_m3_per_s_pa must be a positive number when cushion_length_m > 0, found {}",
-                path.display(),
-                c.cushion_conductance_m3_per_s_pa
+            return Err(field(
+                "cylinder.cushion_conductance_m3_per_s_pa".into(),
+                "a positive number when cushion_length_m > 0",
+                c.cushion_conductance_m3_per_s_pa,
             ));
         }
         if !(c.rod_m < c.bore_m && (0.0..1.0).contains(&c.critical_pressure_ratio)) {
-            return Err(format!(
-                "{}: rod_m must be below bore_m and critical_pressure_ratio in [0, 1)",
-                path.display()
-            ));
+            return Err(ParamsFileError {
+                path: path.to_owned(),
+                kind: ParamsErrorKind::Geometry,
+            });
         }
         Ok(f)
     }
 }
 
 impl CalibrationFile {
-    pub fn read(path: &std::path::Path) -> Result<Self, String> {
+    pub fn read(path: &std::path::Path) -> Result<Self, ParamsFileError> {
         read_toml(path)
     }
 }

@@ -5,8 +5,10 @@
 use nalgebra::Isometry3;
 use serde::Serialize;
 
+use std::sync::Arc;
+
 use super::pneumatic::FlowSettings;
-use super::world::{Twin, TwinError};
+use super::world::{Twin, TwinError, TwinModel};
 use crate::kinematics::{Code, Pose as _, actuator_bits};
 
 /// Fraction of the stroke that counts as "started" and "arrived".
@@ -15,6 +17,8 @@ pub const MOTION_THRESHOLD: f64 = 0.02;
 /// What a twin run reports to a recorder, every rigid-body step.
 pub trait TwinSink {
     fn step(&mut self, _twin: &Twin, _ideal_lengths_m: &[f64]) {}
+    /// Runs that follow one another on the sink's clock start at this offset, s.
+    fn set_time_offset(&mut self, _offset_s: f64) {}
 }
 
 /// A sink that records nothing.
@@ -64,8 +68,9 @@ fn ideal(l0: f64, l1: f64, t: f64, stroke_time_s: f64) -> f64 {
 
 /// Node-to-node length of every cylinder at the stroke end `code` commands, m.
 fn commanded_lengths_m(twin: &Twin, code: &Code) -> Vec<f64> {
-    let stroke = twin.params.stroke_m;
-    twin.cylinders
+    let stroke = twin.model().params.stroke_m;
+    twin.model()
+        .cylinders
         .iter()
         .map(|c| {
             c.retracted_m
@@ -79,12 +84,14 @@ fn commanded_lengths_m(twin: &Twin, code: &Code) -> Vec<f64> {
 }
 
 /// Is every cylinder within 2 % of the stroke of its commanded length `ends_m`?
-fn arrived(twin: &Twin, ends_m: &[f64]) -> bool {
-    let tolerance_m = MOTION_THRESHOLD * twin.params.stroke_m;
-    twin.cylinders
-        .iter()
-        .zip(ends_m)
-        .all(|(c, end)| (twin.cylinder_length(c).0 - end).abs() <= tolerance_m)
+fn arrived(twin: &Twin, ends_m: &[f64]) -> Result<bool, TwinError> {
+    let tolerance_m = MOTION_THRESHOLD * twin.model().params.stroke_m;
+    for (i, end) in ends_m.iter().enumerate() {
+        if (twin.cylinder_length(i)?.length_m - end).abs() > tolerance_m {
+            return Ok(false);
+        }
+    }
+    Ok(true)
 }
 
 /// Command `to` and simulate for `duration_s`.
@@ -95,15 +102,15 @@ pub fn run_transition(
     stroke_time_s: f64,
     duration_s: f64,
     sink: &mut dyn TwinSink,
-) -> TransitionRun {
-    let stroke = twin.params.stroke_m;
+) -> Result<TransitionRun, TwinError> {
+    let stroke = twin.model().params.stroke_m;
     let ends: Vec<(f64, f64)> = commanded_lengths_m(twin, from)
         .into_iter()
         .zip(commanded_lengths_m(twin, to))
         .collect();
     let t0 = twin.time_s;
     twin.command(to);
-    let steps = (duration_s / twin.settings.dt_s).round() as usize;
+    let steps = (duration_s / twin.settings().dt_s).round() as usize;
     let n = twin.cylinders.len();
     let mut lengths = vec![Vec::with_capacity(steps); n];
     let mut ideals = vec![Vec::with_capacity(steps); n];
@@ -114,7 +121,7 @@ pub fn run_transition(
     let mut start = vec![None; n];
     let mut arrival = vec![None; n];
     for _ in 0..steps {
-        twin.step();
+        twin.step()?;
         let t = twin.time_s - t0;
         let ideal_now: Vec<f64> = ends
             .iter()
@@ -122,8 +129,8 @@ pub fn run_transition(
             .collect();
         sink.step(twin, &ideal_now);
         times.push(t);
-        for (i, c) in twin.cylinders.iter().enumerate() {
-            let (len, _) = twin.cylinder_length(c);
+        for i in 0..n {
+            let len = twin.cylinder_length(i)?.length_m;
             let (l0, l1) = ends[i];
             let dev = (len - ideal_now[i]).abs() / stroke;
             max_dev[i] = max_dev[i].max(dev);
@@ -137,14 +144,15 @@ pub fn run_transition(
             lengths[i].push(len);
             ideals[i].push(ideal_now[i]);
         }
-        drift = drift.max(twin.closure_drift_m());
+        drift = drift.max(twin.closure_drift_m()?);
     }
-    let (tip_m, tip_rad) = twin.tip_error(to);
-    TransitionRun {
+    let tip = twin.tip_error(to)?;
+    Ok(TransitionRun {
         from: from.to_string(),
         to: to.to_string(),
         stroke_time_s,
         cylinders: twin
+            .model()
             .cylinders
             .iter()
             .enumerate()
@@ -162,9 +170,9 @@ pub fn run_transition(
         lengths_m: lengths,
         ideal_m: ideals,
         max_closure_drift_m: drift,
-        final_tip_error_m: tip_m,
-        final_tip_error_rad: tip_rad,
-    }
+        final_tip_error_m: tip.distance_m,
+        final_tip_error_rad: tip.angle_rad,
+    })
 }
 
 /// How far a settled twin sits from forward kinematics.
@@ -179,12 +187,12 @@ pub struct StaticFidelity {
 
 /// Hold the valves in `code` (the twin is assembled there) for `settle_s` and compare
 /// every module frame with forward kinematics.
-pub fn settle(twin: &mut Twin, code: &Code, settle_s: f64) -> StaticFidelity {
-    for _ in 0..(settle_s / twin.settings.dt_s).round() as usize {
-        twin.step();
+pub fn settle(twin: &mut Twin, code: &Code, settle_s: f64) -> Result<StaticFidelity, TwinError> {
+    for _ in 0..(settle_s / twin.settings().dt_s).round() as usize {
+        twin.step()?;
     }
-    let fk = twin.chain.frames(code);
-    let frames = twin.module_frames();
+    let fk = twin.model().chain.frames(code);
+    let frames = twin.module_frames()?;
     let (mut frame_error_m, mut frame_error_rad) = if frames.len() == fk.len() {
         (0.0_f64, 0.0_f64)
     } else {
@@ -194,15 +202,12 @@ pub fn settle(twin: &mut Twin, code: &Code, settle_s: f64) -> StaticFidelity {
         frame_error_m = frame_error_m.max(f.position_distance_m(t));
         frame_error_rad = frame_error_rad.max(f.angle_to_rad(t));
     }
-    StaticFidelity {
+    Ok(StaticFidelity {
         frame_error_m,
         frame_error_rad,
-        closure_drift_m: twin.closure_drift_m(),
-    }
+        closure_drift_m: twin.closure_drift_m()?,
+    })
 }
-
-/// Builds a twin assembled in a configuration with given flow settings.
-pub type TwinBuilder<'a> = dyn Fn(&Code, &[FlowSettings]) -> Result<Twin, TwinError> + 'a;
 
 /// Calibration result: the settings and the last runs of both directions.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -220,27 +225,20 @@ pub struct Calibration {
 /// proportional to the orifice's conductance, so each iteration scales it by the ratio
 /// of measured to wanted arrival time.
 pub fn calibrate(
-    build: &TwinBuilder<'_>,
-    modules: usize,
+    model: &TwinModel,
     start: &[FlowSettings],
     stroke_time_s: f64,
     iterations: usize,
 ) -> Result<Calibration, TwinError> {
+    let modules = model.chain.module_count();
     let retracted = Code::uniform(modules, 0);
     let extended = Code::uniform(modules, 7);
     let mut flows = start.to_vec();
     let duration = 2.5 * stroke_time_s;
     // Both calibration changes with given settings.
     let run = |from: &Code, to: &Code, flows: &[FlowSettings]| -> Result<_, TwinError> {
-        let mut twin = build(from, flows)?;
-        Ok(run_transition(
-            &mut twin,
-            from,
-            to,
-            stroke_time_s,
-            duration,
-            &mut NoSink,
-        ))
+        let mut twin = Twin::new(Arc::new(model.with_flows(flows)?), from)?;
+        run_transition(&mut twin, from, to, stroke_time_s, duration, &mut NoSink)
     };
     let runs = |flows: &[FlowSettings]| -> Result<(TransitionRun, TransitionRun), TwinError> {
         Ok((
@@ -289,22 +287,22 @@ pub fn execute(
     commanded: &[Vec<Code>],
     timeout_s: f64,
     sink: &mut dyn TwinSink,
-) -> Execution {
+) -> Result<Execution, TwinError> {
     let t0 = twin.time_s;
-    let dt = twin.settings.dt_s;
+    let dt = twin.settings().dt_s;
     let sample_every = (0.01 / dt).round().max(1.0) as usize;
     let hold = (STOPPED_HOLD_S / dt).round() as usize;
     let mut reached = Vec::new();
     let mut traced = Vec::new();
     let mut drift = 0.0_f64;
-    let tip = |t: &Twin| {
-        t.module_frames()
+    let tip = |t: &Twin| -> Result<Isometry3<f64>, TwinError> {
+        Ok(t.module_frames()?
             .last()
             .copied()
-            .unwrap_or_else(Isometry3::identity)
+            .unwrap_or_else(Isometry3::identity))
     };
     for cmds in commanded {
-        let mut path = vec![tip(twin)];
+        let mut path = vec![tip(twin)?];
         for code in cmds {
             twin.command(code);
             let ends = commanded_lengths_m(twin, code);
@@ -312,28 +310,28 @@ pub fn execute(
             let mut k = 0usize;
             let min_steps = (0.1 / dt) as usize;
             while (k as f64) * dt < timeout_s {
-                twin.step();
+                twin.step()?;
                 k += 1;
                 sink.step(twin, &[]);
                 if k.is_multiple_of(sample_every) {
-                    path.push(tip(twin));
-                    drift = drift.max(twin.closure_drift_m());
+                    path.push(tip(twin)?);
+                    drift = drift.max(twin.closure_drift_m()?);
                 }
-                still = if arrived(twin, &ends) { still + 1 } else { 0 };
+                still = if arrived(twin, &ends)? { still + 1 } else { 0 };
                 if k > min_steps && still >= hold {
                     break;
                 }
             }
         }
-        reached.push(tip(twin));
+        reached.push(tip(twin)?);
         traced.push(path);
     }
-    Execution {
+    Ok(Execution {
         reached,
         traced,
         duration_s: twin.time_s - t0,
         max_closure_drift_m: drift,
-    }
+    })
 }
 
 /// One commanded change of an audited plan.
@@ -358,8 +356,8 @@ pub fn audit(
     grid_free: &[bool],
     timeout_s: f64,
     sink: &mut dyn TwinSink,
-) -> Vec<AuditStep> {
-    let dt = twin.settings.dt_s;
+) -> Result<Vec<AuditStep>, TwinError> {
+    let dt = twin.settings().dt_s;
     let hold = (STOPPED_HOLD_S / dt).round() as usize;
     let mut out = Vec::new();
     for (i, w) in sequence.windows(2).enumerate() {
@@ -367,15 +365,15 @@ pub fn audit(
         let ends = commanded_lengths_m(twin, &w[1]);
         let (mut contact_steps, mut depth, mut still, mut k) = (0, 0.0_f64, 0, 0usize);
         while (k as f64) * dt < timeout_s {
-            twin.step();
+            twin.step()?;
             k += 1;
             sink.step(twin, &ends);
-            let (points, d) = twin.obstacle_contacts();
-            if points > 0 {
+            let contacts = twin.obstacle_contacts();
+            if contacts.points > 0 {
                 contact_steps += 1;
-                depth = depth.max(d);
+                depth = depth.max(contacts.max_penetration_m);
             }
-            still = if arrived(twin, &ends) { still + 1 } else { 0 };
+            still = if arrived(twin, &ends)? { still + 1 } else { 0 };
             if still >= hold {
                 break;
             }
@@ -390,5 +388,102 @@ pub fn audit(
             missed_by_grid: free && contact_steps > 0,
         });
     }
-    out
+    Ok(out)
+}
+
+impl TransitionRun {
+    /// The per-cylinder table as `dahm twin transition` prints it.
+    pub fn markdown(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = format!(
+            "{} -> {} (stroke time {} s): final tip error {:.3} mm, {:.3} deg; max closure drift {:.3} mm\n",
+            self.from,
+            self.to,
+            self.stroke_time_s,
+            self.final_tip_error_m * 1e3,
+            self.final_tip_error_rad.to_degrees(),
+            self.max_closure_drift_m * 1e3
+        );
+        s.push_str("| module | cylinder | moves | max dev (stroke) | rms dev | start delay s | arrival s |\n|---|---|---|---|---|---|---|");
+        let opt = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{x:.3}"));
+        for c in &self.cylinders {
+            let _ = write!(
+                s,
+                "\n| {} | {} | {} | {:.3} | {:.3} | {} | {} |",
+                c.module,
+                c.cylinder,
+                if c.moves { "yes" } else { "no" },
+                c.max_dev,
+                c.rms_dev,
+                opt(c.start_delay_s),
+                opt(c.arrival_s)
+            );
+        }
+        s
+    }
+
+    /// The JSON `dahm twin transition --json` prints (with the time series if asked).
+    pub fn json(&self, series: bool) -> serde_json::Value {
+        let mut j = serde_json::json!({
+            "from": self.from, "to": self.to, "stroke_time_s": self.stroke_time_s,
+            "cylinders": self.cylinders,
+            "max_closure_drift_m": self.max_closure_drift_m,
+            "final_tip_error_m": self.final_tip_error_m,
+        });
+        if series {
+            j["series"] = serde_json::json!({
+                "times_s": self.times_s, "lengths_m": self.lengths_m, "ideal_m": self.ideal_m,
+            });
+        }
+        j
+    }
+}
+
+impl Calibration {
+    /// The calibration file's text for the model at `model_path`.
+    pub fn file_text(&self, model_path: &std::path::Path) -> Result<String, toml::ser::Error> {
+        let file = super::pneumatic::CalibrationFile {
+            stroke_time_s: self.stroke_time_s,
+            iterations: self.iterations,
+            flow: self.flows.clone(),
+        };
+        Ok(format!(
+            "# Meter-out settings of {} written by `dahm twin calibrate --stroke-time-s {}` ({} iterations).\n# One [[flow]] per cylinder, module-major, leg-minor; conductances in m^3/(s Pa).\n{}",
+            model_path.display(),
+            self.stroke_time_s,
+            self.iterations,
+            toml::to_string(&file)?
+        ))
+    }
+}
+
+/// The audit table as `dahm twin audit` prints it.
+pub fn audit_markdown(steps: &[AuditStep]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::from(
+        "| change | grid (constant speed) | twin contact steps | max penetration mm | missed by the grid |\n|---|---|---|---|---|",
+    );
+    for a in steps {
+        let _ = write!(
+            s,
+            "\n| {} -> {} | {} | {} | {:.2} | {} |",
+            a.from,
+            a.to,
+            if a.grid_collision_free {
+                "free"
+            } else {
+                "collision"
+            },
+            a.contact_steps,
+            a.max_penetration_m * 1e3,
+            if a.missed_by_grid { "YES" } else { "no" }
+        );
+    }
+    let missed = steps.iter().filter(|a| a.missed_by_grid).count();
+    let _ = write!(
+        s,
+        "\n{missed} of {} changes touch an obstacle in the twin although the grid called them free",
+        steps.len()
+    );
+    s
 }

@@ -1,15 +1,23 @@
-//! The rapier3d world of a 3-RPS arm built from its URDF: every link a rigid body with
-//! the URDF inertial, every tree joint an impulse joint (rapier's advice for closed
-//! loops; no multibodies), every `<drake:ball_constraint>` a spherical impulse joint,
-//! floating joints free. No colliders on the arm, so no contacts inside a module; no
-//! sleeping; gravity along -z. Planning kinematics stay f64 nalgebra; this is the edge
-//! where poses become rapier's f32 glam types.
+//! The rapier3d world of a 3-RPS arm built from its URDF, split as MuJoCo splits
+//! `mjModel` from `mjData`: a [`TwinModel`] holds what never changes during a run (the
+//! chain, cylinder parameters and valve settings, solver settings, every body, joint and
+//! closure read from the URDF, validated once), and a [`Twin`] is one running state of
+//! it (the rapier world, the clock, the chamber states). States are created from a
+//! shared model as often as needed, cloned, and stepped independently, so twins run in
+//! parallel.
+//!
+//! Every link is a rigid body with the URDF inertial, every tree joint an impulse joint
+//! (rapier's advice for closed loops; no multibodies), every `<drake:ball_constraint>` a
+//! spherical impulse joint, floating joints free. No colliders on the arm, so no
+//! contacts inside a module; no sleeping; gravity along -z. Planning kinematics stay f64
+//! nalgebra; this is the edge where poses become rapier's f32 glam types.
 //!
 //! Each pneumatic cylinder drives its prismatic joint with the force its chamber
 //! pressures deliver (`pneumatic`), applied as an equal and opposite pair on barrel and
 //! rod along the joint axis; the stroke ends are the prismatic joint's limits.
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
@@ -20,7 +28,7 @@ use crate::kinematics::{
 };
 use crate::model::{Arm, Model};
 
-/// Why a twin could not be built.
+/// Why a twin could not be built or read.
 #[derive(Debug, thiserror::Error)]
 pub enum TwinError {
     #[error("the twin simulates 3-RPS arms; {0} is planar")]
@@ -35,6 +43,12 @@ pub enum TwinError {
         stroke_m: f64,
         limits_m: f64,
     },
+    #[error("expected flow settings for {expected} cylinders, found {found}")]
+    Flows { expected: usize, found: usize },
+    #[error("the rigid body of link {0:?} is not in the world")]
+    MissingBody(String),
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
     #[error(transparent)]
     Kinematics(#[from] KinematicsError),
 }
@@ -69,31 +83,394 @@ impl Default for TwinSettings {
     }
 }
 
-/// One cylinder of the twin.
-#[derive(Debug, Clone)]
+/// A twin setting, by its command-line flag (or its field name where it has none).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SettingsField {
+    Dt,
+    PneumaticSubsteps,
+    SolverIterations,
+    PgsIterations,
+    Gravity,
+}
+
+impl SettingsField {
+    pub fn flag(self) -> &'static str {
+        match self {
+            SettingsField::Dt => "dt_s",
+            SettingsField::PneumaticSubsteps => "pneumatic_substeps",
+            SettingsField::SolverIterations => "--solver-iterations",
+            SettingsField::PgsIterations => "--pgs-iterations",
+            SettingsField::Gravity => "gravity_m_per_s2",
+        }
+    }
+}
+
+/// A twin setting out of its bounds.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}: expected {expected}, found {found}", field.flag())]
+pub struct SettingsError {
+    pub field: SettingsField,
+    pub expected: &'static str,
+    pub found: String,
+}
+
+impl TwinSettings {
+    /// Check every field against its bounds: solver iterations 1..64, PGS iterations
+    /// 1..16, a step of 10 us..10 ms, 1..1000 pneumatic sub-steps, finite gravity.
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        let bad = |field, expected, found: String| {
+            Err(SettingsError {
+                field,
+                expected,
+                found,
+            })
+        };
+        if !(1..=64).contains(&self.solver_iterations) {
+            return bad(
+                SettingsField::SolverIterations,
+                "1..64",
+                self.solver_iterations.to_string(),
+            );
+        }
+        if !(1..=16).contains(&self.pgs_iterations) {
+            return bad(
+                SettingsField::PgsIterations,
+                "1..16",
+                self.pgs_iterations.to_string(),
+            );
+        }
+        if !(self.dt_s.is_finite() && (1e-5..=1e-2).contains(&self.dt_s)) {
+            return bad(SettingsField::Dt, "1e-5..1e-2 s", self.dt_s.to_string());
+        }
+        if !(1..=1000).contains(&self.pneumatic_substeps) {
+            return bad(
+                SettingsField::PneumaticSubsteps,
+                "1..1000",
+                self.pneumatic_substeps.to_string(),
+            );
+        }
+        if !self.gravity_m_per_s2.is_finite() {
+            return bad(
+                SettingsField::Gravity,
+                "a finite number",
+                self.gravity_m_per_s2.to_string(),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// One cylinder of the model.
+#[derive(Debug, Clone, PartialEq)]
 pub struct TwinCylinder {
     /// 0-based module and leg.
     pub module: usize,
     pub leg: usize,
     pub joint: String,
-    barrel: RigidBodyHandle,
-    rod: RigidBodyHandle,
+    /// Links (indices into the model's links) of the barrel and the rod.
+    barrel: usize,
+    rod: usize,
     /// Node-to-node length when retracted (the prismatic lower limit).
     pub retracted_m: f64,
-    pub state: CylinderState,
     pub flow: FlowSettings,
 }
 
-/// A running twin.
-pub struct Twin {
-    pub world: PhysicsWorld,
+/// A rigid body of the model.
+#[derive(Debug, Clone)]
+struct LinkSpec {
+    name: String,
+    fixed: bool,
+    mass: Option<MassProperties>,
+    /// URDF collision cylinders: (origin in the link, radius, length), for audits.
+    collision: Vec<(Vector3<f64>, f64, f64)>,
+}
+
+/// A tree joint of the model.
+#[derive(Debug, Clone)]
+struct JointSpec {
+    name: String,
+    parent: usize,
+    child: usize,
+    kind: urdf_rs::JointType,
+    origin: Isometry3<f64>,
+    axis: Vector3<f64>,
+    limits: [f64; 2],
+}
+
+/// A ball constraint: (body A, anchor in A, body B, anchor in B).
+type Closure = (usize, Vector3<f64>, usize, Vector3<f64>);
+
+/// What never changes while a twin runs.
+#[derive(Debug, Clone)]
+pub struct TwinModel {
     pub chain: Chain<RpsModule>,
     pub params: CylinderParams,
     pub settings: TwinSettings,
+    /// Module-major, leg-minor.
     pub cylinders: Vec<TwinCylinder>,
-    bodies: HashMap<String, RigidBodyHandle>,
-    /// Ball constraints as (body A, anchor in A, body B, anchor in B).
-    closures: Vec<(RigidBodyHandle, Vector3<f64>, RigidBodyHandle, Vector3<f64>)>,
+    links: Vec<LinkSpec>,
+    /// Tree joints in URDF order (the order they enter the world).
+    joints: Vec<JointSpec>,
+    /// Joint indices in an order where every parent is placed before its child.
+    placement: Vec<usize>,
+    closures: Vec<Closure>,
+    /// Link index of each module's top plate.
+    tops: Vec<usize>,
+}
+
+fn urdf_origin(o: &urdf_rs::Pose) -> Isometry3<f64> {
+    let [x, y, z] = o.xyz.0;
+    let [r, p, yaw] = o.rpy.0;
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(r, p, yaw),
+    )
+}
+
+impl TwinModel {
+    /// Read and check everything the twin needs from `model`, with one meter-out setting
+    /// per cylinder (module-major, leg-minor).
+    pub fn new(
+        model: &Model,
+        params: CylinderParams,
+        flows: &[FlowSettings],
+        settings: TwinSettings,
+    ) -> Result<Self, TwinError> {
+        settings.validate()?;
+        let Arm::Spatial(chain) = &model.arm else {
+            return Err(TwinError::NotSpatial(model.arm.name().to_owned()));
+        };
+        let index: HashMap<&str, usize> = model
+            .robot
+            .links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.name.as_str(), i))
+            .collect();
+        let link = |name: &str| {
+            index
+                .get(name)
+                .copied()
+                .ok_or_else(|| TwinError::MissingLink(name.to_owned()))
+        };
+        let links = model
+            .robot
+            .links
+            .iter()
+            .map(|l| {
+                let i = &l.inertial;
+                let fixed = l.name == "base";
+                LinkSpec {
+                    name: l.name.clone(),
+                    fixed,
+                    mass: (!fixed).then(|| {
+                        MassProperties::new(
+                            v32(&Vector3::from(i.origin.xyz.0)),
+                            i.mass.value as f32,
+                            Vector::new(
+                                i.inertia.ixx as f32,
+                                i.inertia.iyy as f32,
+                                i.inertia.izz as f32,
+                            ),
+                        )
+                    }),
+                    collision: l
+                        .collision
+                        .iter()
+                        .filter_map(|c| match c.geometry {
+                            urdf_rs::Geometry::Cylinder { radius, length } => {
+                                Some((urdf_origin(&c.origin).translation.vector, radius, length))
+                            }
+                            _ => None,
+                        })
+                        .collect(),
+                }
+            })
+            .collect();
+        let mut joints = Vec::new();
+        for j in &model.robot.joints {
+            let kind = j.joint_type.clone();
+            if !matches!(
+                kind,
+                urdf_rs::JointType::Revolute
+                    | urdf_rs::JointType::Continuous
+                    | urdf_rs::JointType::Prismatic
+                    | urdf_rs::JointType::Fixed
+                    | urdf_rs::JointType::Floating
+            ) {
+                return Err(TwinError::Joint(
+                    j.name.clone(),
+                    "unsupported joint type".into(),
+                ));
+            }
+            joints.push(JointSpec {
+                name: j.name.clone(),
+                parent: link(&j.parent.link)?,
+                child: link(&j.child.link)?,
+                kind,
+                origin: urdf_origin(&j.origin),
+                axis: Vector3::from(j.axis.xyz.0),
+                limits: [j.limit.lower, j.limit.upper],
+            });
+        }
+        // Placement order: a joint is placed once its parent link is.
+        let mut placed = vec![false; model.robot.links.len()];
+        placed[link("base")?] = true;
+        let mut placement = Vec::with_capacity(joints.len());
+        let mut pending: Vec<usize> = (0..joints.len()).collect();
+        while !pending.is_empty() {
+            let before = pending.len();
+            pending.retain(|&j| {
+                if !placed[joints[j].parent] {
+                    return true;
+                }
+                placed[joints[j].child] = true;
+                placement.push(j);
+                false
+            });
+            if pending.len() == before {
+                return Err(TwinError::Joint(
+                    joints[pending[0]].name.clone(),
+                    "its parent link is not connected to the base".into(),
+                ));
+            }
+        }
+        if let Some(i) = placed.iter().position(|p| !p) {
+            return Err(TwinError::MissingLink(model.robot.links[i].name.clone()));
+        }
+        let closures = model
+            .ball_constraints
+            .iter()
+            .map(|c| Ok((link(&c.body_a)?, c.p_ap_m, link(&c.body_b)?, c.p_bq_m)))
+            .collect::<Result<Vec<_>, TwinError>>()?;
+        let n = chain.module_count();
+        if flows.len() != 3 * n {
+            return Err(TwinError::Flows {
+                expected: 3 * n,
+                found: flows.len(),
+            });
+        }
+        let mut cylinders = Vec::with_capacity(3 * n);
+        for k in 0..n {
+            for leg in 0..3 {
+                let joint = format!("m{}_leg{}", k + 1, leg + 1);
+                let j = joints
+                    .iter()
+                    .find(|x| x.name == joint)
+                    .ok_or_else(|| TwinError::Joint(joint.clone(), "missing".into()))?;
+                let limits_m = j.limits[1] - j.limits[0];
+                if (limits_m - params.stroke_m).abs() > 1e-9 {
+                    return Err(TwinError::Stroke {
+                        joint,
+                        stroke_m: params.stroke_m,
+                        limits_m,
+                    });
+                }
+                cylinders.push(TwinCylinder {
+                    module: k,
+                    leg,
+                    barrel: j.parent,
+                    rod: j.child,
+                    retracted_m: j.limits[0],
+                    flow: flows[cylinders.len()],
+                    joint,
+                });
+            }
+        }
+        let tops = (1..=n)
+            .map(|k| link(&format!("m{k}_top")))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            chain: chain.clone(),
+            params,
+            settings,
+            cylinders,
+            links,
+            joints,
+            placement,
+            closures,
+            tops,
+        })
+    }
+
+    /// The same model with other meter-out settings (calibration runs).
+    pub fn with_flows(&self, flows: &[FlowSettings]) -> Result<Self, TwinError> {
+        if flows.len() != self.cylinders.len() {
+            return Err(TwinError::Flows {
+                expected: self.cylinders.len(),
+                found: flows.len(),
+            });
+        }
+        let mut m = self.clone();
+        for (c, f) in m.cylinders.iter_mut().zip(flows) {
+            c.flow = *f;
+        }
+        Ok(m)
+    }
+
+    /// World poses of every link with the arm assembled in `code`.
+    fn link_poses(&self, code: &Code) -> Result<Vec<Isometry3<f64>>, TwinError> {
+        let frames = self.chain.frames(code);
+        // Joint values of the assembled configuration: leg angles and lengths.
+        let mut joint_values: HashMap<String, f64> = HashMap::new();
+        for (k, m) in self.chain.modules.iter().enumerate() {
+            let lengths = m.state_lengths_m(code.state(k));
+            let phi = m.solve_leg_angles(lengths)?;
+            for i in 0..3 {
+                joint_values.insert(
+                    format!("m{}_leg{}_base", k + 1, i + 1),
+                    std::f64::consts::FRAC_PI_2 - phi[i],
+                );
+                joint_values.insert(format!("m{}_leg{}", k + 1, i + 1), lengths[i]);
+            }
+        }
+        let mut poses = vec![Isometry3::identity(); self.links.len()];
+        for &ji in &self.placement {
+            let j = &self.joints[ji];
+            let parent = poses[j.parent];
+            poses[j.child] = if matches!(j.kind, urdf_rs::JointType::Floating) {
+                let k = self.tops.iter().position(|t| *t == j.child);
+                k.and_then(|k| frames.get(k).copied()).unwrap_or(parent)
+            } else {
+                let q = joint_values.get(&j.name).copied().unwrap_or(0.0);
+                let motion = match j.kind {
+                    urdf_rs::JointType::Prismatic => Isometry3::from_parts(
+                        Translation3::from(j.axis * q),
+                        UnitQuaternion::identity(),
+                    ),
+                    urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
+                        Isometry3::from_parts(
+                            Translation3::identity(),
+                            UnitQuaternion::from_axis_angle(
+                                &nalgebra::Unit::new_normalize(j.axis),
+                                q,
+                            ),
+                        )
+                    }
+                    _ => Isometry3::identity(),
+                };
+                parent * j.origin * motion
+            };
+        }
+        Ok(poses)
+    }
+}
+
+/// One cylinder's node-to-node length and rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CylinderReading {
+    pub length_m: f64,
+    pub rate_m_per_s: f64,
+}
+
+/// A running twin: one state of a [`TwinModel`].
+pub struct Twin {
+    model: Arc<TwinModel>,
+    pub world: PhysicsWorld,
+    /// Rigid body of each model link.
+    bodies: Vec<RigidBodyHandle>,
+    /// Chamber and valve state of each model cylinder.
+    pub cylinders: Vec<CylinderState>,
     pub time_s: f64,
 }
 
@@ -106,6 +483,33 @@ impl std::fmt::Debug for Twin {
             self.cylinders.len(),
             self.time_s
         )
+    }
+}
+
+/// A copy of the state that steps on independently (the solver's workspaces start
+/// afresh; the joints keep their warm-start impulses).
+impl Clone for Twin {
+    fn clone(&self) -> Self {
+        let w = &self.world;
+        Self {
+            model: Arc::clone(&self.model),
+            world: PhysicsWorld {
+                gravity: w.gravity,
+                integration_parameters: w.integration_parameters,
+                islands: w.islands.clone(),
+                broad_phase: w.broad_phase.clone(),
+                narrow_phase: w.narrow_phase.clone(),
+                bodies: w.bodies.clone(),
+                colliders: w.colliders.clone(),
+                impulse_joints: w.impulse_joints.clone(),
+                multibody_joints: w.multibody_joints.clone(),
+                soft_bodies: w.soft_bodies.clone(),
+                ..PhysicsWorld::default()
+            },
+            bodies: self.bodies.clone(),
+            cylinders: self.cylinders.clone(),
+            time_s: self.time_s,
+        }
     }
 }
 
@@ -135,264 +539,159 @@ fn pose64(p: &Pose) -> Isometry3<f64> {
     )
 }
 
-fn urdf_origin(o: &urdf_rs::Pose) -> Isometry3<f64> {
-    let [x, y, z] = o.xyz.0;
-    let [r, p, yaw] = o.rpy.0;
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(r, p, yaw),
-    )
-}
-
 /// The rotation taking the x axis to `axis` (joint frames in rapier are x-aligned).
 fn align_x(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
     UnitQuaternion::rotation_between(&Vector3::x(), &axis.normalize())
         .unwrap_or_else(|| UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::PI))
 }
 
+/// Contacts between the arm and the obstacles at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObstacleContacts {
+    /// Contact points with negative distance.
+    pub points: usize,
+    /// Deepest penetration, m (0 without contact).
+    pub max_penetration_m: f64,
+}
+
+/// One leg in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegSegment {
+    /// The barrel's origin: the leg's base joint.
+    pub base_m: Vector3<f64>,
+    /// The rod's origin: the leg's top joint.
+    pub top_m: Vector3<f64>,
+}
+
+/// Distance and angle of a frame from where forward kinematics puts it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameError {
+    pub distance_m: f64,
+    pub angle_rad: f64,
+}
+
 impl Twin {
-    /// Build the world with the arm assembled in `code`, valves holding it there.
-    pub fn new(
-        model: &Model,
-        params: CylinderParams,
-        flows: &[FlowSettings],
-        code: &Code,
-        settings: TwinSettings,
-    ) -> Result<Self, TwinError> {
-        let Arm::Spatial(chain) = &model.arm else {
-            return Err(TwinError::NotSpatial(model.arm.name().to_owned()));
-        };
-        let chain = chain.clone();
-        let frames = chain.frames(code);
-        // Joint values of the assembled configuration: leg angles and lengths.
-        let mut joint_values: HashMap<String, f64> = HashMap::new();
-        for (k, m) in chain.modules.iter().enumerate() {
-            let lengths = m.state_lengths_m(code.state(k));
-            let phi = m.solve_leg_angles(lengths)?;
-            for i in 0..3 {
-                joint_values.insert(
-                    format!("m{}_leg{}_base", k + 1, i + 1),
-                    std::f64::consts::FRAC_PI_2 - phi[i],
-                );
-                joint_values.insert(format!("m{}_leg{}", k + 1, i + 1), lengths[i]);
-            }
-        }
-        // World poses of the links by walking the tree from the base.
-        let mut poses: HashMap<String, Isometry3<f64>> = HashMap::new();
-        poses.insert("base".into(), Isometry3::identity());
-        let mut pending: Vec<&urdf_rs::Joint> = model.robot.joints.iter().collect();
-        while !pending.is_empty() {
-            let before = pending.len();
-            pending.retain(|j| {
-                let Some(parent) = poses.get(&j.parent.link).copied() else {
-                    return true;
-                };
-                let child = if matches!(j.joint_type, urdf_rs::JointType::Floating) {
-                    let k: usize = j
-                        .child
-                        .link
-                        .trim_start_matches('m')
-                        .trim_end_matches("_top")
-                        .parse()
-                        .unwrap_or(0);
-                    frames.get(k.wrapping_sub(1)).copied().unwrap_or(parent)
-                } else {
-                    let q = joint_values.get(&j.name).copied().unwrap_or(0.0);
-                    let axis = Vector3::from(j.axis.xyz.0);
-                    let motion = match j.joint_type {
-                        urdf_rs::JointType::Prismatic => Isometry3::from_parts(
-                            Translation3::from(axis * q),
-                            UnitQuaternion::identity(),
-                        ),
-                        urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
-                            Isometry3::from_parts(
-                                Translation3::identity(),
-                                UnitQuaternion::from_axis_angle(
-                                    &nalgebra::Unit::new_normalize(axis),
-                                    q,
-                                ),
-                            )
-                        }
-                        _ => Isometry3::identity(),
-                    };
-                    parent * urdf_origin(&j.origin) * motion
-                };
-                poses.insert(j.child.link.clone(), child);
-                false
-            });
-            if pending.len() == before {
-                return Err(TwinError::Joint(
-                    pending[0].name.clone(),
-                    "its parent link is not connected to the base".into(),
-                ));
-            }
-        }
+    /// A new state of `model`: the world with the arm assembled in `code`, valves
+    /// holding it there, at time 0.
+    pub fn new(model: Arc<TwinModel>, code: &Code) -> Result<Self, TwinError> {
+        let poses = model.link_poses(code)?;
+        let settings = model.settings;
         let mut world = PhysicsWorld {
             gravity: Vector::new(0.0, 0.0, -settings.gravity_m_per_s2 as f32),
             ..PhysicsWorld::default()
         };
         world.integration_parameters.dt = settings.dt_s as f32;
-        world.integration_parameters.num_solver_iterations = settings.solver_iterations.max(1);
-        world.integration_parameters.num_internal_pgs_iterations = settings.pgs_iterations.max(1);
+        world.integration_parameters.num_solver_iterations = settings.solver_iterations;
+        world.integration_parameters.num_internal_pgs_iterations = settings.pgs_iterations;
         world.integration_parameters.warmstart_joints = settings.warmstart_joints;
-        let mut bodies = HashMap::new();
-        for link in &model.robot.links {
-            let pose = poses
-                .get(&link.name)
-                .ok_or_else(|| TwinError::MissingLink(link.name.clone()))?;
-            let builder = if link.name == "base" {
-                RigidBodyBuilder::fixed()
-            } else {
-                RigidBodyBuilder::dynamic()
-            };
-            let i = &link.inertial;
-            let com = Vector3::from(i.origin.xyz.0);
-            let mut b = builder.pose(pose32(pose)).can_sleep(false);
-            if link.name != "base" {
-                let inertia = Vector::new(
-                    i.inertia.ixx as f32,
-                    i.inertia.iyy as f32,
-                    i.inertia.izz as f32,
-                );
-                b = b.additional_mass_properties(MassProperties::new(
-                    v32(&com),
-                    i.mass.value as f32,
-                    inertia,
-                ));
-            }
-            bodies.insert(link.name.clone(), world.bodies.insert(b.build()));
-        }
-        let body = |name: &str| {
-            bodies
-                .get(name)
-                .copied()
-                .ok_or_else(|| TwinError::MissingLink(name.to_owned()))
-        };
-        for j in &model.robot.joints {
-            let locked = match j.joint_type {
+        let bodies: Vec<RigidBodyHandle> = model
+            .links
+            .iter()
+            .zip(&poses)
+            .map(|(l, pose)| {
+                let builder = if l.fixed {
+                    RigidBodyBuilder::fixed()
+                } else {
+                    RigidBodyBuilder::dynamic()
+                };
+                let mut b = builder.pose(pose32(pose)).can_sleep(false);
+                if let Some(mass) = l.mass {
+                    b = b.additional_mass_properties(mass);
+                }
+                world.bodies.insert(b.build())
+            })
+            .collect();
+        for j in &model.joints {
+            let locked = match j.kind {
                 urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
                     JointAxesMask::LOCKED_REVOLUTE_AXES
                 }
                 urdf_rs::JointType::Prismatic => JointAxesMask::LOCKED_PRISMATIC_AXES,
                 urdf_rs::JointType::Fixed => JointAxesMask::LOCKED_FIXED_AXES,
-                urdf_rs::JointType::Floating => continue,
-                _ => {
-                    return Err(TwinError::Joint(
-                        j.name.clone(),
-                        "unsupported joint type".into(),
-                    ));
-                }
+                _ => continue,
             };
-            let align = align_x(&Vector3::from(j.axis.xyz.0));
-            let frame1 =
-                urdf_origin(&j.origin) * Isometry3::from_parts(Translation3::identity(), align);
+            let align = align_x(&j.axis);
+            let frame1 = j.origin * Isometry3::from_parts(Translation3::identity(), align);
             let frame2 = Isometry3::from_parts(Translation3::identity(), align);
             let mut g = GenericJointBuilder::new(locked)
                 .local_frame1(pose32(&frame1))
                 .local_frame2(pose32(&frame2))
                 .contacts_enabled(false);
-            if matches!(j.joint_type, urdf_rs::JointType::Prismatic) {
-                g = g.limits(
-                    JointAxis::LinX,
-                    [j.limit.lower as f32, j.limit.upper as f32],
-                );
+            if matches!(j.kind, urdf_rs::JointType::Prismatic) {
+                g = g.limits(JointAxis::LinX, [j.limits[0] as f32, j.limits[1] as f32]);
             }
-            world.impulse_joints.insert(
-                body(&j.parent.link)?,
-                body(&j.child.link)?,
-                g.build(),
-                true,
-            );
+            world
+                .impulse_joints
+                .insert(bodies[j.parent], bodies[j.child], g.build(), true);
         }
-        let mut closures = Vec::new();
-        for c in &model.ball_constraints {
-            let (a, b) = (body(&c.body_a)?, body(&c.body_b)?);
+        for (a, pa, b, pb) in &model.closures {
             let joint = SphericalJointBuilder::new()
-                .local_anchor1(v32(&c.p_ap_m))
-                .local_anchor2(v32(&c.p_bq_m))
+                .local_anchor1(v32(pa))
+                .local_anchor2(v32(pb))
                 .contacts_enabled(false);
-            world.impulse_joints.insert(a, b, joint.build(), true);
-            closures.push((a, c.p_ap_m, b, c.p_bq_m));
+            world
+                .impulse_joints
+                .insert(bodies[*a], bodies[*b], joint.build(), true);
         }
-        let mut cylinders = Vec::new();
-        for (k, _) in chain.modules.iter().enumerate() {
-            let bits = actuator_bits(code.state(k));
-            for (i, extended) in bits.iter().enumerate() {
-                let joint = format!("m{}_leg{}", k + 1, i + 1);
-                let j = model
-                    .robot
-                    .joints
-                    .iter()
-                    .find(|x| x.name == joint)
-                    .ok_or_else(|| TwinError::Joint(joint.clone(), "missing".into()))?;
-                let limits_m = j.limit.upper - j.limit.lower;
-                if (limits_m - params.stroke_m).abs() > 1e-9 {
-                    return Err(TwinError::Stroke {
-                        joint,
-                        stroke_m: params.stroke_m,
-                        limits_m,
-                    });
-                }
-                let valve = if *extended {
+        let cylinders = model
+            .cylinders
+            .iter()
+            .map(|c| {
+                let valve = if actuator_bits(code.state(c.module))[c.leg] {
                     ValveState::Extend
                 } else {
                     ValveState::Retract
                 };
-                cylinders.push(TwinCylinder {
-                    module: k,
-                    leg: i,
-                    barrel: body(&j.parent.link)?,
-                    rod: body(&j.child.link)?,
-                    retracted_m: j.limit.lower,
-                    state: CylinderState::at_rest(&params, valve),
-                    flow: flows
-                        .get(cylinders.len())
-                        .or(flows.first())
-                        .copied()
-                        .unwrap_or(FlowSettings {
-                            cap_out_m3_per_s_pa: 1e-9,
-                            rod_out_m3_per_s_pa: 1e-9,
-                        }),
-                    joint,
-                });
-            }
-        }
+                CylinderState::at_rest(&model.params, valve)
+            })
+            .collect();
         Ok(Self {
+            model,
             world,
-            chain,
-            params,
-            settings,
-            cylinders,
             bodies,
-            closures,
+            cylinders,
             time_s: 0.0,
         })
     }
 
-    /// Node-to-node length and rate of a cylinder (m, m/s).
-    pub fn cylinder_length(&self, c: &TwinCylinder) -> (f64, f64) {
-        let (Some(b), Some(r)) = (
-            self.world.bodies.get(c.barrel),
-            self.world.bodies.get(c.rod),
-        ) else {
-            return (f64::NAN, f64::NAN);
-        };
+    /// The model this state runs.
+    pub fn model(&self) -> &Arc<TwinModel> {
+        &self.model
+    }
+
+    /// The settings the world steps with.
+    pub fn settings(&self) -> &TwinSettings {
+        &self.model.settings
+    }
+
+    fn body(&self, link: usize) -> Result<&RigidBody, TwinError> {
+        self.world
+            .bodies
+            .get(self.bodies[link])
+            .ok_or_else(|| TwinError::MissingBody(self.model.links[link].name.clone()))
+    }
+
+    /// Node-to-node length and rate of cylinder `i` (model order).
+    pub fn cylinder_length(&self, i: usize) -> Result<CylinderReading, TwinError> {
+        let c = &self.model.cylinders[i];
+        let (b, r) = (self.body(c.barrel)?, self.body(c.rod)?);
         let axis = b.position().rotation * Vector::Z;
         let (pb, pr) = (b.position().translation, r.position().translation);
-        let len = (pr - pb).dot(axis) as f64;
-        let rate = (r.velocity_at_point(pr) - b.velocity_at_point(pb)).dot(axis) as f64;
-        (len, rate)
+        Ok(CylinderReading {
+            length_m: (pr - pb).dot(axis) as f64,
+            rate_m_per_s: (r.velocity_at_point(pr) - b.velocity_at_point(pb)).dot(axis) as f64,
+        })
     }
 
     /// Command every valve towards `code` now.
     pub fn command(&mut self, code: &Code) {
         let now = self.time_s;
-        let p = self.params;
-        for c in &mut self.cylinders {
-            let bits = actuator_bits(code.state(c.module));
-            c.state.command(
+        let p = self.model.params;
+        for (spec, c) in self.model.cylinders.iter().zip(&mut self.cylinders) {
+            let bits = actuator_bits(code.state(spec.module));
+            c.command(
                 &p,
-                if bits[c.leg] {
+                if bits[spec.leg] {
                     ValveState::Extend
                 } else {
                     ValveState::Retract
@@ -403,81 +702,66 @@ impl Twin {
     }
 
     /// Advance one rigid-body step.
-    pub fn step(&mut self) {
-        let dt = self.settings.dt_s;
-        let sub = self.settings.pneumatic_substeps.max(1);
-        let p = self.params;
-        let measured: Vec<(f64, f64)> = self
-            .cylinders
-            .iter()
-            .map(|c| self.cylinder_length(c))
-            .collect();
-        for (c, (len, rate)) in self.cylinders.iter_mut().zip(&measured) {
-            let x = len - c.retracted_m;
+    pub fn step(&mut self) -> Result<(), TwinError> {
+        let model = Arc::clone(&self.model);
+        let dt = model.settings.dt_s;
+        let sub = model.settings.pneumatic_substeps;
+        let p = model.params;
+        for (i, spec) in model.cylinders.iter().enumerate() {
+            let reading = self.cylinder_length(i)?;
+            let axis = self.body(spec.barrel)?.position().rotation * Vector::Z;
+            let c = &mut self.cylinders[i];
+            let x = reading.length_m - spec.retracted_m;
             for s in 1..=sub {
                 let t = self.time_s + dt * s as f64 / sub as f64;
-                c.state.step(&p, &c.flow, x, *rate, dt / sub as f64, t);
+                c.step(&p, &spec.flow, x, reading.rate_m_per_s, dt / sub as f64, t);
             }
-            let pressure = c.state.pressure_force_n(&p);
-            let force = pressure + c.state.friction_force_n(&p, *rate, pressure);
-            let Some(axis) = self
-                .world
-                .bodies
-                .get(c.barrel)
-                .map(|b| b.position().rotation * Vector::Z)
-            else {
-                continue;
-            };
+            let pressure = c.pressure_force_n(&p);
+            let force = pressure + c.friction_force_n(&p, reading.rate_m_per_s, pressure);
             let f = axis * force as f32;
-            if let Some(r) = self.world.bodies.get_mut(c.rod) {
+            if let Some(r) = self.world.bodies.get_mut(self.bodies[spec.rod]) {
                 r.reset_forces(true);
                 r.add_force(f, true);
             }
-            if let Some(b) = self.world.bodies.get_mut(c.barrel) {
+            if let Some(b) = self.world.bodies.get_mut(self.bodies[spec.barrel]) {
                 b.reset_forces(true);
                 b.add_force(-f, true);
             }
         }
         self.world.step();
         self.time_s += dt;
+        Ok(())
     }
 
     /// Give the arm colliders (barrels and rods as capsules from their URDF collision
     /// cylinders, plates as discs) that touch only the obstacles, and add the obstacles as
     /// fixed cuboids. Arm colliders carry no mass (the URDF inertials stay the masses).
-    pub fn add_obstacles(&mut self, model: &Model, obstacles: &[crate::collision::ObstacleShape]) {
+    pub fn add_obstacles(&mut self, obstacles: &[crate::collision::ObstacleShape]) {
         let arm = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
         let walls =
             InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
-        for link in &model.robot.links {
-            let Some(handle) = self.bodies.get(&link.name).copied() else {
-                continue;
-            };
-            if link.name == "base" {
+        for (link, handle) in self.model.links.iter().zip(&self.bodies) {
+            if link.fixed {
                 continue;
             }
-            for c in &link.collision {
-                let urdf_rs::Geometry::Cylinder { radius, length } = c.geometry else {
-                    continue;
-                };
-                let origin = urdf_origin(&c.origin);
+            for (origin, radius, length) in &link.collision {
                 let shape = if link.name.ends_with("_top") {
-                    ColliderBuilder::cylinder(0.5 * length as f32, radius as f32)
+                    ColliderBuilder::cylinder(0.5 * *length as f32, *radius as f32)
                         .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
                 } else {
                     ColliderBuilder::capsule_z(
                         (0.5 * length - radius).max(0.0) as f32,
-                        radius as f32,
+                        *radius as f32,
                     )
                 };
                 let collider = shape
-                    .translation(v32(&origin.translation.vector))
+                    .translation(v32(origin))
                     .density(0.0)
                     .collision_groups(arm)
                     .build();
                 self.world
                     .colliders
-                    .insert_with_parent(collider, handle, &mut self.world.bodies);
+                    .insert_with_parent(collider, *handle, &mut self.world.bodies);
             }
         }
         for o in obstacles {
@@ -493,8 +777,8 @@ impl Twin {
         }
     }
 
-    /// Contact points between the arm and obstacles now, and the deepest penetration (m).
-    pub fn obstacle_contacts(&self) -> (usize, f64) {
+    /// Contact points between the arm and obstacles now, and the deepest penetration.
+    pub fn obstacle_contacts(&self) -> ObstacleContacts {
         let mut points = 0;
         let mut depth = 0.0_f64;
         for pair in self.world.narrow_phase.contact_pairs() {
@@ -510,62 +794,71 @@ impl Twin {
                 }
             }
         }
-        (points, depth)
+        ObstacleContacts {
+            points,
+            max_penetration_m: depth,
+        }
     }
 
     /// The rigid body of a link.
     pub fn body_handle(&self, name: &str) -> Option<RigidBodyHandle> {
-        self.bodies.get(name).copied()
+        let i = self.model.links.iter().position(|l| l.name == name)?;
+        Some(self.bodies[i])
     }
 
     /// World pose of a link.
     pub fn link_pose(&self, name: &str) -> Option<Isometry3<f64>> {
-        self.bodies
-            .get(name)
-            .and_then(|h| self.world.bodies.get(*h))
+        self.body_handle(name)
+            .and_then(|h| self.world.bodies.get(h))
             .map(|b| pose64(b.position()))
     }
 
     /// Top frames of every module in the base frame.
-    pub fn module_frames(&self) -> Vec<Isometry3<f64>> {
-        (1..=self.chain.module_count())
-            .filter_map(|k| self.link_pose(&format!("m{k}_top")))
+    pub fn module_frames(&self) -> Result<Vec<Isometry3<f64>>, TwinError> {
+        self.model
+            .tops
+            .iter()
+            .map(|&t| Ok(pose64(self.body(t)?.position())))
             .collect()
     }
 
-    /// Every leg as (base joint, top joint) in the world frame: barrel and rod origins.
-    pub fn leg_segments(&self) -> Vec<(Vector3<f64>, Vector3<f64>)> {
-        self.cylinders
+    /// Every leg's base and top joint in the world frame: barrel and rod origins.
+    pub fn leg_segments(&self) -> Result<Vec<LegSegment>, TwinError> {
+        self.model
+            .cylinders
             .iter()
-            .filter_map(|c| {
-                let (b, r) = (
-                    self.world.bodies.get(c.barrel)?,
-                    self.world.bodies.get(c.rod)?,
-                );
-                Some((v64(b.position().translation), v64(r.position().translation)))
+            .map(|c| {
+                Ok(LegSegment {
+                    base_m: v64(self.body(c.barrel)?.position().translation),
+                    top_m: v64(self.body(c.rod)?.position().translation),
+                })
             })
             .collect()
     }
 
     /// Largest distance between the two anchors of any loop closure, m.
-    pub fn closure_drift_m(&self) -> f64 {
-        self.closures
-            .iter()
-            .filter_map(|(a, pa, b, pb)| {
-                let (ba, bb) = (self.world.bodies.get(*a)?, self.world.bodies.get(*b)?);
-                let wa = pose64(ba.position()) * nalgebra::Point3::from(*pa);
-                let wb = pose64(bb.position()) * nalgebra::Point3::from(*pb);
-                Some((wa - wb).norm())
-            })
-            .fold(0.0, f64::max)
+    pub fn closure_drift_m(&self) -> Result<f64, TwinError> {
+        let mut worst = 0.0_f64;
+        for (a, pa, b, pb) in &self.model.closures {
+            let wa = pose64(self.body(*a)?.position()) * nalgebra::Point3::from(*pa);
+            let wb = pose64(self.body(*b)?.position()) * nalgebra::Point3::from(*pb);
+            worst = worst.max((wa - wb).norm());
+        }
+        Ok(worst)
     }
 
-    /// Distance and angle of the end frame from forward kinematics of `code`.
-    pub fn tip_error(&self, code: &Code) -> (f64, f64) {
-        let fk = self.chain.tip(code);
-        match self.module_frames().last() {
-            Some(t) => (fk.position_distance_m(t), fk.angle_to_rad(t)),
-            None => (f64::NAN, f64::NAN),
-        }
+    /// The end frame's distance and angle from forward kinematics of `code`.
+    pub fn tip_error(&self, code: &Code) -> Result<FrameError, TwinError> {
+        let fk = self.model.chain.tip(code);
+        let &top = self
+            .model
+            .tops
+            .last()
+            .ok_or_else(|| TwinError::MissingLink("m1_top".into()))?;
+        let t = pose64(self.body(top)?.position());
+        Ok(FrameError {
+            distance_m: fk.position_distance_m(&t),
+            angle_rad: fk.angle_to_rad(&t),
+        })
     }
 }

@@ -4,9 +4,7 @@ use super::print_json;
 use super::{load_model, parse_obstacles};
 use crate::cli::Failure;
 use crate::cli::args::CheckCollisionArgs;
-use crate::collision::cross_check::{
-    CrossCheckError, CrossCheckOptions, CrossCheckReport, ModeStats, cross_check,
-};
+use crate::collision::cross_check::{CrossCheckError, CrossCheckOptions, cross_check};
 use crate::model::Arm;
 
 pub fn collision(args: &CheckCollisionArgs) -> Result<(), Failure> {
@@ -39,42 +37,7 @@ pub fn collision(args: &CheckCollisionArgs) -> Result<(), Failure> {
     if args.json {
         print_json(&report)?;
     } else {
-        print_report(&report);
+        println!("{}", report.markdown());
     }
     Ok(())
-}
-
-fn row(name: &str, s: &ModeStats) {
-    println!(
-        "| {name:<9} | {:>6} | {:>6} | {:>6} | {:>6} | {:>8.4} | {:>8.4} | {:>10.2e} | {:>9.2} |",
-        s.tp,
-        s.fp,
-        s.tn,
-        s.fn_,
-        s.miss_rate,
-        s.false_positive_rate,
-        s.worst_missed_penetration_m,
-        s.seconds_per_check * 1e6
-    );
-}
-
-fn print_report(r: &CrossCheckReport) {
-    println!(
-        "{}: {} changes (seed {}), {} cells per axis, {} obstacle cells; exact collisions {}",
-        r.model, r.transitions, r.seed, r.cells_per_axis, r.obstacle_cells, r.exact.collisions
-    );
-    println!(
-        "| mode      |     tp |     fp |     tn |     fn | miss rate | fp rate | worst miss [m] | µs/check |"
-    );
-    println!(
-        "|-----------|--------|--------|--------|--------|----------|----------|------------|-----------|"
-    );
-    row("paper", &r.modes.paper);
-    row("certified", &r.modes.certified);
-    println!(
-        "exact: {:.1} µs/check, {:.1} distance queries per change; certified mode used {:.1} segments per change on average",
-        r.exact.seconds_per_check * 1e6,
-        r.exact.mean_queries,
-        r.certified_mean_segments
-    );
 }

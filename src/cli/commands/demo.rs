@@ -3,25 +3,24 @@
 //! paper's crosses (a random real problem), recorded for the rerun viewer and drawn as
 //! the paper's Fig. 10, and the twin's 333 -> 666 beside the constant-speed ideal (Fig. 13).
 
-use super::plan::grid_checker;
-use super::write_json;
-use super::{finish_recorder, fk, load_model, open_recorder, shipped_model};
+use super::{finish_recorder, grid_checker, load_model, open_recorder, shipped_model};
+use super::{twin_inputs, write_json};
 use crate::cli::Failure;
-use crate::cli::args::DemoArgs;
+use crate::cli::args::{DemoArgs, TwinModelArgs, TwinSolverArgs};
 use crate::collision::{CheckMode, ObstacleField, obstacles};
 use crate::kinematics::Code;
-use crate::model::Arm;
-use crate::planner::bench::{Method, plan_with};
-use crate::planner::{GaOptions, PlannerOptions, evaluate, random_real_problem};
+use crate::model::{Arm, FkReport};
+use crate::planner::{Method, PlannerOptions, evaluate, plan, random_real_problem};
 use crate::telemetry::{plot, rerun_log};
+use crate::twin::replay::run_transition;
 
 pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     let model = load_model(&shipped_model("prototype.urdf"))?;
     let mut reports = Vec::new();
     for text in ["333", "666"] {
         let code = Code::parse_for(text, model.arm.module_count()).map_err(Failure::bad)?;
-        let r = fk::report(&model.arm, &code);
-        fk::print_table(&r);
+        let r = FkReport::new(&model.arm, &code);
+        println!("{}", r.table());
         reports.push(r);
     }
     let fk_path = args.out.join("prototype_fk.json");
@@ -33,19 +32,11 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
         return Err(Failure::run("models/vgt20.urdf is not a planar arm"));
     };
     let field = ObstacleField::paper_crosses();
-    let checker = grid_checker(chain, &field, CheckMode::Paper)?;
+    let checker = grid_checker(chain, &field, CheckMode::Paper, None)?;
     let (problem, goal) = random_real_problem(chain, &checker, 1)
         .ok_or_else(|| Failure::run("no real problem: 88...8 collides with the crosses"))?;
     let opts = PlannerOptions::default();
-    let mut plan = plan_with(
-        chain,
-        &checker,
-        &problem,
-        &opts,
-        Method::Rfc,
-        &GaOptions::default(),
-        1,
-    );
+    let mut plan = plan(chain, &checker, &problem, &opts, Method::Rfc, 1);
     evaluate(chain, &mut plan, &opts).map_err(Failure::run)?;
     println!(
         "\n2D plan among crosses (random real problem 1, target = end-frame of {goal}): {:?}, {} commanded configurations, error I {:.5}, error II {:.5}",
@@ -58,47 +49,38 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
         println!("  {k:>2}  {c}");
     }
     let svg = args.out.join("plan_2d_crosses.svg");
-    plot::plot_planar_plan(
-        &svg,
-        chain,
-        &checker.grid,
-        &checker.obstacles,
-        &plan,
-        "RFC, 20-module VGT among crosses",
-    )
-    .map_err(Failure::run)?;
+    let title = "RFC, 20-module VGT among crosses";
+    plot::plot_planar_plan(&svg, chain, &checker.grid, &checker.obstacles, &plan, title)
+        .map_err(Failure::run)?;
     let rec = open_recorder(&args.record, "recordings/demo.rrd")?;
-    rerun_log::log_scene(
-        &rec,
-        &checker.grid,
-        &checker.obstacles,
-        &obstacles::shapes(&field, &checker.grid),
-    )
-    .map_err(Failure::run)?;
+    let shapes = obstacles::shapes(&field, &checker.grid);
+    rerun_log::log_scene(&rec, &checker.grid, &checker.obstacles, &shapes).map_err(Failure::run)?;
     rerun_log::log_plan(&rec, chain, &checker, &plan, "demo").map_err(Failure::run)?;
     // The twin's 333 -> 666 with the calibrated valves (paper Fig. 13), under prototype/.
-    let inputs = super::twin::load_inputs(&crate::cli::args::TwinModelArgs {
+    let inputs = twin_inputs(&TwinModelArgs {
         model: shipped_model("prototype.urdf"),
         pneumatics: None,
         calibration: None,
-        solver: crate::cli::args::TwinSolverArgs::default(),
+        solver: TwinSolverArgs::default(),
     })?;
-    let (from, to) = (
-        Code::parse_for("333", 3).map_err(Failure::bad)?,
-        Code::parse_for("666", 3).map_err(Failure::bad)?,
+    let (from, to): (Code, Code) = (
+        "333".parse().map_err(Failure::bad)?,
+        "666".parse().map_err(Failure::bad)?,
     );
     let mut twin = inputs.twin(&from).map_err(Failure::run)?;
     let run = {
-        let mut sink = crate::telemetry::rerun_log::TwinRecorder::new(&rec, twin.settings.dt_s);
+        let mut sink = rerun_log::TwinRecorder::new(&rec, twin.settings().dt_s);
         sink.prefix = "prototype/".into();
-        crate::twin::replay::run_transition(
+        let duration_s = 2.5 * inputs.stroke_time_s;
+        run_transition(
             &mut twin,
             &from,
             &to,
             inputs.stroke_time_s,
-            2.5 * inputs.stroke_time_s,
+            duration_s,
             &mut sink,
         )
+        .map_err(Failure::run)?
     };
     println!(
         "\nTwin of the prototype, 333 -> 666 with the valves calibrated on 111 -> 888 (stroke time {} s):",
@@ -106,16 +88,16 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     );
     println!("  module cylinder  max dev   start delay s");
     for c in &run.cylinders {
+        let start = c.start_delay_s.unwrap_or(f64::NAN);
         println!(
-            "  {:>6} {:>8}  {:>6.1}%   {:>6.3}",
+            "  {:>6} {:>8}  {:>6.1}%   {start:>6.3}",
             c.module,
             c.cylinder,
-            100.0 * c.max_dev,
-            c.start_delay_s.unwrap_or(f64::NAN)
+            100.0 * c.max_dev
         );
     }
     let fig13 = args.out.join("twin_333_666.svg");
-    crate::telemetry::plot::plot_cylinders(&fig13, &run).map_err(Failure::run)?;
+    plot::plot_cylinders(&fig13, &run).map_err(Failure::run)?;
     let recording = finish_recorder(rec)?;
     println!(
         "\noutputs:\n  {}\n  {}\n  {}",

@@ -7,7 +7,7 @@ mod fk;
 mod model;
 mod plan;
 mod scenario;
-pub(crate) mod twin;
+mod twin;
 
 use std::path::{Path, PathBuf};
 
@@ -15,7 +15,11 @@ use super::Failure;
 use super::args::{
     BenchCommand, CheckCommand, Cli, Command, ModelCommand, ScenarioCommand, TwinCommand,
 };
+use crate::collision::{CheckMode, GridChecker, ObstacleField, SetupError};
+use crate::kinematics::{Chain, Module};
 use crate::model::{Arm, Model};
+use crate::planner::experiments::{Figure, Progress};
+use crate::twin::inputs::{MissingCalibration, TwinInputs};
 
 pub fn dispatch(cli: Cli) -> Result<(), Failure> {
     match cli.command {
@@ -35,10 +39,12 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Check(CheckCommand::Collision(args))) => check::collision(&args),
         Some(Command::Plan(args)) => plan::run(&args),
         Some(Command::Bench(BenchCommand::Table1(args))) => bench::table1(&args),
-        Some(Command::Bench(BenchCommand::Fig8(args))) => bench::figure(&args, false),
-        Some(Command::Bench(BenchCommand::Fig9(args))) => bench::figure(&args, true),
-        Some(Command::Bench(BenchCommand::IkGap(args))) => bench::ik_gap_cmd(&args),
-        Some(Command::Bench(BenchCommand::Twin(args))) => twin::bench(&args),
+        Some(Command::Bench(BenchCommand::Fig8(args))) => {
+            bench::figure(&args, Figure::PrecisionFrames)
+        }
+        Some(Command::Bench(BenchCommand::Fig9(args))) => bench::figure(&args, Figure::Ramp),
+        Some(Command::Bench(BenchCommand::IkGap(args))) => bench::ik_gap(&args),
+        Some(Command::Bench(BenchCommand::Twin(args))) => bench::twin(&args),
         Some(Command::Twin(TwinCommand::Calibrate(args))) => twin::calibrate(&args),
         Some(Command::Twin(TwinCommand::Transition(args))) => twin::transition(&args),
         Some(Command::Twin(TwinCommand::Static(args))) => twin::static_fidelity(&args),
@@ -134,4 +140,79 @@ pub(crate) fn open_recorder(
 /// Flush the recorder and say where the recording went.
 pub(crate) fn finish_recorder(rec: crate::telemetry::Recorder) -> Result<Option<PathBuf>, Failure> {
     rec.finish().map_err(Failure::run)
+}
+
+/// A grid checker on the chain's case space with `cells` per axis (default: 4 x modules);
+/// a bad cell count or obstacle field is bad input naming its flag.
+pub(crate) fn grid_checker<M: Module + PartialEq>(
+    chain: &Chain<M>,
+    field: &ObstacleField,
+    mode: CheckMode,
+    cells: Option<usize>,
+) -> Result<GridChecker<M::Pose>, Failure> {
+    GridChecker::for_field(chain, field, mode, cells).map_err(|e| match e {
+        SetupError::Grid(e) => Failure::bad(format!("--cells: {e}")),
+        SetupError::Obstacles(e) => Failure::bad(format!("--obstacles: {e}")),
+        SetupError::Kinematics(e) => Failure::run(e),
+    })
+}
+
+/// A worker pool of `threads` (default: all cores).
+pub(crate) fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool, Failure> {
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = threads {
+        if t == 0 {
+            return Err(Failure::bad("--threads: expected at least 1"));
+        }
+        b = b.num_threads(t);
+    }
+    b.build().map_err(Failure::run)
+}
+
+/// A progress bar on stderr (hidden when stderr is not a terminal).
+#[derive(Debug)]
+pub(crate) struct Bar(indicatif::ProgressBar);
+
+impl Bar {
+    pub(crate) fn new(total: usize, label: &str) -> Self {
+        let bar = indicatif::ProgressBar::new(total as u64);
+        if let Ok(style) =
+            indicatif::ProgressStyle::with_template("{msg:>14} [{bar:30}] {pos}/{len} {elapsed}")
+        {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_message(label.to_owned());
+        Self(bar)
+    }
+}
+
+impl Progress for Bar {
+    fn stage(&self, label: &str) {
+        self.0.set_message(label.to_owned());
+    }
+    fn tick(&self) {
+        self.0.inc(1);
+    }
+}
+
+impl Drop for Bar {
+    fn drop(&mut self) {
+        self.0.finish_and_clear();
+    }
+}
+
+/// The twin's inputs named on the command line (uncalibrated defaults when the
+/// calibration file does not exist) with the solver settings of the flags.
+pub(crate) fn twin_inputs(files: &super::args::TwinModelArgs) -> Result<TwinInputs, Failure> {
+    let model = load_model(&files.model)?;
+    let mut inputs = TwinInputs::load(
+        model,
+        &files.model,
+        files.pneumatics.as_deref(),
+        files.calibration.as_deref(),
+        MissingCalibration::UseDefaults,
+    )
+    .map_err(Failure::bad)?;
+    inputs.settings = files.solver.settings()?;
+    Ok(inputs)
 }

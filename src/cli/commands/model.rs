@@ -5,8 +5,8 @@ use std::path::Path;
 use super::{load_model, write_atomic};
 use crate::cli::Failure;
 use crate::cli::args::{GenerateArgs, ModuleKindArg};
-use crate::kinematics::{Code, RpsModule, VgtModule};
-use crate::model::{Arm, CylinderSpec, ModelSpec, urdf_text};
+use crate::kinematics::{RpsModule, VgtModule};
+use crate::model::{CylinderSpec, ModelSpec, urdf_text};
 
 fn positive(flag: &str, v: f64) -> Result<f64, Failure> {
     if v.is_finite() && v > 0.0 {
@@ -108,54 +108,6 @@ pub fn generate(a: &GenerateArgs) -> Result<(), Failure> {
 }
 
 pub fn check(file: &Path) -> Result<(), Failure> {
-    let model = load_model(file)?;
-    let arm = &model.arm;
-    let n = arm.module_count();
-    println!(
-        "{}: {} ({} {} modules)",
-        file.display(),
-        arm.name(),
-        n,
-        arm.kind()
-    );
-    let describe = |states: u8| {
-        let code = Code::uniform(n, states);
-        let tip = arm.frames_iso3(&code);
-        tip.last().map_or(0.0, |f| f.translation.vector.norm())
-    };
-    println!(
-        "  tip distance from base: all retracted {:.6} m, all extended {:.6} m",
-        describe(0),
-        describe(7)
-    );
-    println!("  case space half-side L_max = {:.6} m", arm.length_max_m());
-    match arm {
-        Arm::Planar(c) => {
-            let m = &c.modules[0];
-            println!(
-                "  module 1: w = {} m, actuators {:?} m",
-                m.link_w_m, m.actuator_ends_m
-            );
-        }
-        Arm::Spatial(c) => {
-            let m = &c.modules[0];
-            println!(
-                "  module 1: a = {} m, b = {} m, legs {:?} m",
-                m.base_radius_a_m, m.top_radius_b_m, m.leg_ends_m
-            );
-            let bent = Code::uniform(n, 2);
-            let tilt_deg = c.top_from_base(0, 2).rotation.angle().to_degrees();
-            let tip_z = c.tip(&bent).rotation * nalgebra::Vector3::z();
-            println!(
-                "  at {bent}: each platform tilts {tilt_deg:.1} deg, the arm's end axis bends {:.1} deg from vertical",
-                tip_z.z.clamp(-1.0, 1.0).acos().to_degrees()
-            );
-        }
-    }
-    println!(
-        "  {} loop closures, {} pneumatic cylinders declared",
-        model.ball_constraints.len(),
-        model.cylinders.len()
-    );
+    println!("{}", load_model(file)?.summary());
     Ok(())
 }

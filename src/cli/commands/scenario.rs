@@ -32,10 +32,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         .map(|p| sc::load(p).map_err(Failure::bad))
         .collect::<Result<_, _>>()?;
     let mut failures = Vec::new();
-    println!(
-        "| scenario | method | status | commanded | error I | error II | exact collision-free | twin | expectations |"
-    );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("{}", sc::run::RESULT_TABLE_HEADER);
     for l in &loaded {
         let s = &l.scenario;
         eprintln!("running {} ...", s.name);
@@ -51,40 +48,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         if s.outputs.json {
             write_json(&args.out.join(format!("{}.json", s.name)), &result)?;
         }
-        let twin = match (&result.twin.transition, &result.twin.audit) {
-            (Some(c), _) => format!(
-                "max dev {:.3}",
-                c.iter().map(|c| c.max_dev).fold(0.0, f64::max)
-            ),
-            (None, Some(a)) => format!(
-                "{} contact changes",
-                a.iter().filter(|s| s.contact_steps > 0).count()
-            ),
-            _ => "-".into(),
-        };
-        let verdict = if result.violations.is_empty() {
-            "ok".to_owned()
-        } else {
-            format!("VIOLATED: {}", result.violations.join("; "))
-        };
-        if result.plans.is_empty() {
-            println!(
-                "| {} | - | - | - | - | - | - | {twin} | {verdict} |",
-                s.name
-            );
-        }
-        for p in &result.plans {
-            println!(
-                "| {} | {:?} | {:?} | {} | {:.5} | {:.5} | {} | {twin} | {verdict} |",
-                s.name,
-                p.method,
-                p.status,
-                p.sequence.len() - 1,
-                p.error1,
-                p.error2,
-                p.exact_collision_free.map_or("-".into(), |b| b.to_string())
-            );
-        }
+        println!("{}", result.rows());
         if let Some(path) = recording {
             eprintln!("  recording: {}", path.display());
         }

@@ -1,0 +1,57 @@
+//! The seam between planners and collision checkers, split as OMPL splits it: whether a
+//! configuration is valid (`StateValidityChecker`) and whether a change is valid, with
+//! the first colliding module when it is not (`MotionValidator`). Planners, the random
+//! real problems and the plan audits take `&dyn ValidityChecker`, so the paper's grid,
+//! the certified grid and the exact checker are interchangeable.
+
+use super::checker::{GridChecker, Verdict};
+use super::exact::ExactChecker;
+use crate::kinematics::{Code, Module, Pose};
+
+/// Validity of configurations and of constant-speed changes between them.
+pub trait ValidityChecker: Sync {
+    /// The change `from -> to` at constant actuator speed: free, or the lowest module
+    /// (0-based, from the base) whose body first meets an obstacle.
+    fn check_motion(&self, from: &Code, to: &Code) -> Verdict;
+
+    /// Is the configuration itself collision-free? (A change to itself.)
+    fn is_valid(&self, code: &Code) -> bool {
+        !self.check_motion(code, code).is_collision()
+    }
+
+    /// Short name for reports (`paper`, `certified`, `exact`).
+    fn name(&self) -> &'static str;
+}
+
+impl<P: Pose> ValidityChecker for GridChecker<P> {
+    fn check_motion(&self, from: &Code, to: &Code) -> Verdict {
+        self.check(from, to)
+    }
+
+    fn name(&self) -> &'static str {
+        self.mode.name()
+    }
+}
+
+/// The exact checker as a validity checker. A pose whose body cannot be computed (it
+/// cannot happen between two valid codes of a checked chain) counts as a collision of
+/// module 0: a motion that cannot be verified is not valid.
+impl<M: Module + PartialEq + Sync> ValidityChecker for ExactChecker<M>
+where
+    M::Pose: Sync,
+{
+    fn check_motion(&self, from: &Code, to: &Code) -> Verdict {
+        match self.check(from, to) {
+            Ok(v) => v
+                .first_module
+                .map_or(Verdict::Free, |first_module| Verdict::Collision {
+                    first_module,
+                }),
+            Err(_) => Verdict::Collision { first_module: 0 },
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        "exact"
+    }
+}

@@ -1,0 +1,481 @@
+//! The paper's planning experiments as library code: the case studies (20-module VGT and
+//! 3-RPS arms among the paper's crosses or in free space), Table I beside the paper's
+//! numbers, Fig. 8 (precision frames), Fig. 9 (ramp) and the two-by-two optimality gap.
+//! Each returns a serialisable result with a Markdown rendering; the CLI only parses
+//! arguments, runs them in its thread pool, prints and writes.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use rand::Rng;
+use serde::Serialize;
+
+use super::Method;
+use super::bench::{IkGap, MethodSummary, ProblemRecord, ik_gap, run_problem_set, summarise};
+use super::options::PlannerOptions;
+use super::tbt::TbtOptions;
+use crate::collision::{
+    CheckMode, ExactChecker, GridChecker, ObstacleField, SetupError, obstacles,
+};
+use crate::kinematics::{Chain, KinematicsError, Module, RpsModule, VgtModule};
+use crate::model::{Model, ModelErrorKind};
+use crate::with_chain;
+
+/// Why an experiment could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error("{0}")]
+    Setup(#[from] SetupError),
+    #[error("{0}")]
+    Kinematics(#[from] KinematicsError),
+    #[error("case-study model {file}: {source}")]
+    Model {
+        file: &'static str,
+        source: ModelErrorKind,
+    },
+}
+
+/// The paper's four case-study cells (section 4.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+pub enum Case {
+    PlanarCrosses,
+    PlanarFree,
+    SpatialCrosses,
+    SpatialFree,
+}
+
+const VGT20_URDF: &str = include_str!("../../models/vgt20.urdf");
+const RPS20_URDF: &str = include_str!("../../models/rps20.urdf");
+
+impl Case {
+    pub const ALL: [Case; 4] = [
+        Case::PlanarCrosses,
+        Case::PlanarFree,
+        Case::SpatialCrosses,
+        Case::SpatialFree,
+    ];
+
+    /// `2d_crosses`, `2d_free`, `3d_crosses`, `3d_free`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Case::PlanarCrosses => "2d_crosses",
+            Case::PlanarFree => "2d_free",
+            Case::SpatialCrosses => "3d_crosses",
+            Case::SpatialFree => "3d_free",
+        }
+    }
+
+    /// The case study's arm: the committed `models/vgt20.urdf` or `models/rps20.urdf`
+    /// (built into the library, so experiments run from any folder).
+    pub fn model(self) -> Result<Model, ExperimentError> {
+        let (file, text) = match self {
+            Case::PlanarCrosses | Case::PlanarFree => ("models/vgt20.urdf", VGT20_URDF),
+            Case::SpatialCrosses | Case::SpatialFree => ("models/rps20.urdf", RPS20_URDF),
+        };
+        crate::model::parse(text, Path::new(file))
+            .map_err(|source| ExperimentError::Model { file, source })
+    }
+
+    /// The paper's crosses, or no obstacles.
+    pub fn field(self) -> ObstacleField {
+        match self {
+            Case::PlanarCrosses | Case::SpatialCrosses => ObstacleField::paper_crosses(),
+            Case::PlanarFree | Case::SpatialFree => ObstacleField::None,
+        }
+    }
+
+    /// The paper's Table I for this case: (Error I x 1e-2, CPU seconds) of RFC and GA.
+    pub fn paper_table1(self) -> [(f64, f64); 2] {
+        match self {
+            Case::PlanarCrosses => [(0.751, 1.016), (2.449, 11.823)],
+            Case::PlanarFree => [(0.417, 0.722), (1.539, 12.019)],
+            Case::SpatialCrosses => [(2.101, 2.751), (4.427, 15.289)],
+            Case::SpatialFree => [(1.199, 2.406), (4.222, 15.488)],
+        }
+    }
+}
+
+/// Reports a long experiment's progress (a terminal bar in the CLI).
+pub trait Progress: Sync {
+    /// A new stage starts, with this label.
+    fn stage(&self, _label: &str) {}
+    /// One unit of work finished.
+    fn tick(&self) {}
+}
+
+/// Reports nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Silent;
+impl Progress for Silent {}
+
+/// How problem sets are planned: the planner options, the grid the planner checks
+/// with, the problem seed and whether every change is audited by the exact checker.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetSpec {
+    pub opts: PlannerOptions,
+    pub collision: CheckMode,
+    /// Grid cells per axis (default: 4 x modules, the paper's).
+    pub cells: Option<usize>,
+    pub problems: usize,
+    pub seed: u64,
+    pub audit: bool,
+}
+
+/// Plan `spec.problems` random real problems of `case` with `method`.
+pub fn run_case(
+    case: Case,
+    method: Method,
+    spec: &SetSpec,
+    progress: &dyn Progress,
+) -> Result<Vec<ProblemRecord>, ExperimentError> {
+    let model = case.model()?;
+    let field = case.field();
+    with_chain!(&model.arm, c => run_chain(c, &field, method, spec, progress))
+}
+
+fn run_chain<M: Module + PartialEq + Sync>(
+    chain: &Chain<M>,
+    field: &ObstacleField,
+    method: Method,
+    spec: &SetSpec,
+    progress: &dyn Progress,
+) -> Result<Vec<ProblemRecord>, ExperimentError>
+where
+    M::Pose: Sync,
+{
+    let checker = GridChecker::for_field(chain, field, spec.collision, spec.cells)?;
+    let exact = if spec.audit {
+        Some(ExactChecker::new(
+            chain,
+            &obstacles::shapes(field, &checker.grid),
+        )?)
+    } else {
+        None
+    };
+    let tick = || progress.tick();
+    Ok(run_problem_set(
+        chain,
+        &checker,
+        exact
+            .as_ref()
+            .map(|e| e as &dyn crate::collision::ValidityChecker),
+        &spec.opts,
+        method,
+        spec.problems,
+        spec.seed,
+        &tick,
+    )?)
+}
+
+/// One method's aggregates and problems in one case.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodCell {
+    #[serde(flatten)]
+    pub summary: MethodSummary,
+    pub problems: Vec<ProblemRecord>,
+}
+
+/// RFC and GA on the same problems.
+#[derive(Debug, Clone, Serialize)]
+pub struct Table1Cell {
+    pub rfc: MethodCell,
+    pub ga: MethodCell,
+}
+
+/// Table I: 2D/3D x crosses/free x RFC/GA.
+#[derive(Debug, Clone, Serialize)]
+pub struct Table1 {
+    pub problems: usize,
+    pub seed: u64,
+    pub threads: usize,
+    pub allowable_error: f64,
+    pub wall_seconds: f64,
+    pub planning_cpu_seconds: f64,
+    pub cells: BTreeMap<String, Table1Cell>,
+    #[serde(skip)]
+    opts: PlannerOptions,
+}
+
+/// Run Table I in the current rayon pool.
+pub fn table1(spec: &SetSpec, progress: &dyn Progress) -> Result<Table1, ExperimentError> {
+    let t0 = Instant::now();
+    let mut cells = BTreeMap::new();
+    for case in Case::ALL {
+        let run = |method: Method| -> Result<MethodCell, ExperimentError> {
+            progress.stage(&format!("{} {method:?}", case.name()));
+            let problems = run_case(case, method, spec, progress)?;
+            Ok(MethodCell {
+                summary: summarise(&problems),
+                problems,
+            })
+        };
+        let rfc = run(Method::Rfc)?;
+        let ga = run(Method::Ga)?;
+        cells.insert(case.name().to_owned(), Table1Cell { rfc, ga });
+    }
+    let planning_cpu_seconds = cells
+        .values()
+        .flat_map(|c| c.rfc.problems.iter().chain(&c.ga.problems))
+        .map(|p| p.seconds)
+        .sum();
+    Ok(Table1 {
+        problems: spec.problems,
+        seed: spec.seed,
+        threads: rayon::current_num_threads(),
+        allowable_error: spec.opts.allowable_error,
+        wall_seconds: t0.elapsed().as_secs_f64(),
+        planning_cpu_seconds,
+        cells,
+        opts: spec.opts,
+    })
+}
+
+impl Table1 {
+    /// The tables as printed by `dahm bench table1`.
+    pub fn markdown(&self) -> String {
+        let mut s = String::new();
+        let o = &self.opts;
+        let _ = writeln!(
+            s,
+            "Table I: {} random real problems per case (seed {}), 2 precision frames = {}, ramp {}, epsilon {}\n",
+            self.problems, self.seed, o.precision_frames, o.ramp, o.allowable_error
+        );
+        s.push_str("| case | method | Error I (x1e-2) | Error II (x1e-2) | median ms | mean ms | success | collision-free (exact) | paper Error I (x1e-2) | paper CPU s |\n|---|---|---|---|---|---|---|---|---|---|\n");
+        let cells = || {
+            Case::ALL
+                .into_iter()
+                .filter_map(|case| Some((case, self.cells.get(case.name())?)))
+        };
+        for (case, cell) in cells() {
+            let paper = case.paper_table1();
+            for (label, m, p) in [
+                ("RFC", &cell.rfc.summary, paper[0]),
+                ("GA", &cell.ga.summary, paper[1]),
+            ] {
+                let _ = writeln!(
+                    s,
+                    "| {} | {label} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0}% | {} | {:.3} | {:.3} |",
+                    case.name(),
+                    m.error1 * 100.0,
+                    m.error2 * 100.0,
+                    m.median_seconds * 1e3,
+                    m.mean_seconds * 1e3,
+                    m.success_rate * 100.0,
+                    m.collision_free_rate
+                        .map_or("-".to_owned(), |r| format!("{:.0}%", r * 100.0)),
+                    p.0,
+                    p.1
+                );
+            }
+        }
+        s.push_str("\n| case | GA/RFC Error I | paper | GA/RFC mean time | paper | RFC speed-up over the paper |\n|---|---|---|---|---|---|\n");
+        for (case, cell) in cells() {
+            let paper = case.paper_table1();
+            let (r, g) = (&cell.rfc.summary, &cell.ga.summary);
+            let _ = writeln!(
+                s,
+                "| {} | {:.2} | {:.2} | {:.1} | {:.1} | {:.0}x |",
+                case.name(),
+                g.error1 / r.error1.max(1e-300),
+                paper[1].0 / paper[0].0,
+                g.mean_seconds / r.mean_seconds.max(1e-300),
+                paper[1].1 / paper[0].1,
+                paper[0].1 / r.mean_seconds.max(1e-300)
+            );
+        }
+        let _ = write!(
+            s,
+            "\nwall {:.2} s for {} plans on {} threads; planning time summed over plans {:.2} s",
+            self.wall_seconds,
+            8 * self.problems,
+            self.threads,
+            self.planning_cpu_seconds
+        );
+        s
+    }
+}
+
+/// Which of the paper's two sensitivity figures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Figure {
+    /// Fig. 8: error and time against the number of precision frames.
+    PrecisionFrames,
+    /// Fig. 9: error and time against the ramp.
+    Ramp,
+}
+
+impl Figure {
+    /// `fig8` or `fig9`.
+    pub fn stem(self) -> &'static str {
+        match self {
+            Figure::PrecisionFrames => "fig8",
+            Figure::Ramp => "fig9",
+        }
+    }
+
+    /// The swept setting's name, for axes and table headers.
+    pub fn x_name(self) -> &'static str {
+        match self {
+            Figure::PrecisionFrames => "precision frames",
+            Figure::Ramp => "ramp",
+        }
+    }
+
+    /// The paper's problems per point (10 for Fig. 8, 100 for Fig. 9).
+    pub fn default_problems(self) -> usize {
+        match self {
+            Figure::PrecisionFrames => 10,
+            Figure::Ramp => 100,
+        }
+    }
+
+    /// The swept values.
+    pub fn xs(self) -> Vec<usize> {
+        match self {
+            Figure::PrecisionFrames => vec![2, 3, 4, 5, 6, 8, 10],
+            Figure::Ramp => (1..=10).collect(),
+        }
+    }
+}
+
+/// One point of Fig. 8 or 9.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FigPoint {
+    pub case: String,
+    pub x: usize,
+    pub error1: f64,
+    pub error2: f64,
+    pub mean_ms: f64,
+    pub median_ms: f64,
+    pub success_rate: f64,
+}
+
+/// Fig. 8 or 9 on both case studies among crosses, RFC, `spec.problems` per point.
+pub fn figure(
+    fig: Figure,
+    spec: &SetSpec,
+    progress: &dyn Progress,
+) -> Result<Vec<FigPoint>, ExperimentError> {
+    let mut points = Vec::new();
+    for case in [Case::PlanarCrosses, Case::SpatialCrosses] {
+        for x in fig.xs() {
+            let mut set = *spec;
+            set.audit = false;
+            match fig {
+                Figure::Ramp => set.opts.ramp = x,
+                Figure::PrecisionFrames => set.opts.precision_frames = x,
+            }
+            let s = summarise(&run_case(case, Method::Rfc, &set, progress)?);
+            points.push(FigPoint {
+                case: case.name().to_owned(),
+                x,
+                error1: s.error1,
+                error2: s.error2,
+                mean_ms: s.mean_seconds * 1e3,
+                median_ms: s.median_seconds * 1e3,
+                success_rate: s.success_rate,
+            });
+        }
+    }
+    Ok(points)
+}
+
+/// The figure's table as printed by `dahm bench fig8|fig9`.
+pub fn figure_markdown(fig: Figure, problems: usize, points: &[FigPoint]) -> String {
+    let mut s = String::new();
+    let title = match fig {
+        Figure::Ramp => "Fig. 9: error and time vs ramp",
+        Figure::PrecisionFrames => "Fig. 8: error II and time vs precision frames",
+    };
+    let _ = writeln!(
+        s,
+        "{title} ({problems} random real problems per point, RFC, crosses)"
+    );
+    let _ = writeln!(
+        s,
+        "| case | {} | Error I | Error II | mean ms | median ms | success |\n|---|---|---|---|---|---|---|",
+        fig.x_name()
+    );
+    for p in points {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.5} | {:.5} | {:.3} | {:.3} | {:.0}% |",
+            p.case,
+            p.x,
+            p.error1,
+            p.error2,
+            p.mean_ms,
+            p.median_ms,
+            p.success_rate * 100.0
+        );
+    }
+    s.pop();
+    s
+}
+
+/// Two-by-two against exhaustive search on 4-, 5- and 6-module VGT and 3-RPS arms of the
+/// case-study modules; targets are random end-frames moved by up to 1 cm and 0.1 rad.
+pub fn ik_gap_study(
+    targets: usize,
+    seed: u64,
+    progress: &dyn Progress,
+) -> Result<Vec<IkGap>, ExperimentError> {
+    let tbt = TbtOptions::default();
+    let mut rows = Vec::new();
+    for n in [4usize, 5, 6] {
+        let vgt = Chain::new(format!("vgt{n}"), vec![VgtModule::case_study(); n])?;
+        rows.push(ik_gap(&vgt, targets, seed, &tbt, |f, rng| {
+            crate::kinematics::pose::planar(
+                f.translation.vector.x + rng.random_range(-0.01..0.01),
+                f.translation.vector.y + rng.random_range(-0.01..0.01),
+                f.rotation.angle() + rng.random_range(-0.1..0.1),
+            )
+        }));
+        progress.tick();
+        let rps = Chain::new(format!("rps{n}"), vec![RpsModule::case_study(); n])?;
+        rows.push(ik_gap(&rps, targets, seed, &tbt, |f, rng| {
+            let dp = nalgebra::Vector3::new(
+                rng.random_range(-0.01..0.01),
+                rng.random_range(-0.01..0.01),
+                rng.random_range(-0.01..0.01),
+            );
+            let axis = nalgebra::Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            let rot = nalgebra::UnitQuaternion::from_scaled_axis(
+                axis.normalize() * rng.random_range(0.0..0.1),
+            );
+            nalgebra::Isometry3::from_parts(
+                nalgebra::Translation3::from(f.translation.vector + dp),
+                rot * f.rotation,
+            )
+        }));
+        progress.tick();
+    }
+    Ok(rows)
+}
+
+/// The ik-gap table as printed by `dahm bench ik-gap`.
+pub fn ik_gap_markdown(targets: usize, seed: u64, rows: &[IkGap]) -> String {
+    let mut s = format!(
+        "Two-by-two (2 x modules iterations from 88...8) against exhaustive search, {targets} targets per arm (seed {seed}); targets are random end-frames moved by up to 1 cm and 0.1 rad\n| arm | mean optimum | mean TbT | mean gap | p95 gap | TbT optimal |\n|---|---|---|---|---|---|"
+    );
+    for r in rows {
+        let _ = write!(
+            s,
+            "\n| {}{} | {:.5} | {:.5} | {:.5} | {:.5} | {:.0}% |",
+            r.kind,
+            r.modules,
+            r.mean_optimum,
+            r.mean_tbt,
+            r.mean_gap,
+            r.p95_gap,
+            r.optimal_fraction * 100.0
+        );
+    }
+    s
+}

@@ -1,0 +1,340 @@
+//! The twin's experiments as library code: the static sweep (settle configurations and
+//! compare with forward kinematics), the solver-settings sweep behind `dahm bench twin`,
+//! and the trace of a planned line executed in the twin (the paper's Figs. 14-15). Each
+//! returns a serialisable result; the CLI prints and writes it.
+
+use std::fmt::Write as _;
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use super::inputs::TwinInputs;
+use super::replay::{NoSink, StaticFidelity, TwinSink, execute, run_transition, settle};
+use super::world::{Twin, TwinError, TwinModel, TwinSettings};
+use crate::collision::{CheckMode, GridChecker, ObstacleField, SetupError};
+use crate::kinematics::Code;
+use crate::planner::{
+    Method, OptionsError, PlanErrors, PlannerOptions, Problem, TbtOptions, evaluate, plan,
+};
+
+/// Why a twin experiment could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error(transparent)]
+    Twin(#[from] TwinError),
+    #[error(transparent)]
+    Options(#[from] OptionsError),
+    #[error(transparent)]
+    Setup(#[from] SetupError),
+    #[error(transparent)]
+    Kinematics(#[from] crate::kinematics::KinematicsError),
+    #[error("the twin needs a 3-RPS arm")]
+    NotSpatial,
+}
+
+/// Every `stride`-th of the 8^n codes of an n-module arm, in code order.
+pub fn sampled_codes(n: usize, stride: usize) -> impl Iterator<Item = Code> {
+    (0..8usize.pow(n as u32))
+        .step_by(stride.max(1))
+        .filter_map(move |index| {
+            Code::from_states(
+                (0..n)
+                    .map(|k| ((index >> (3 * (n - 1 - k))) & 7) as u8)
+                    .collect(),
+            )
+        })
+}
+
+/// The worst of every `stride`-th code settled for `settle_s`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StaticSweep {
+    /// Worst frame distance, frame angle and closure drift (each over all codes).
+    pub worst: StaticFidelity,
+    /// The code with the worst frame distance.
+    pub worst_code: String,
+    pub codes: usize,
+}
+
+/// Settle every `stride`-th code of `model` for `settle_s` each.
+pub fn static_sweep(
+    model: &Arc<TwinModel>,
+    stride: usize,
+    settle_s: f64,
+    progress: &dyn crate::planner::experiments::Progress,
+) -> Result<StaticSweep, TwinError> {
+    let mut sweep = StaticSweep {
+        worst: StaticFidelity {
+            frame_error_m: 0.0,
+            frame_error_rad: 0.0,
+            closure_drift_m: 0.0,
+        },
+        worst_code: String::new(),
+        codes: 0,
+    };
+    for code in sampled_codes(model.chain.module_count(), stride) {
+        let mut twin = Twin::new(Arc::clone(model), &code)?;
+        let f = settle(&mut twin, &code, settle_s)?;
+        let w = &mut sweep.worst;
+        if f.frame_error_m > w.frame_error_m {
+            sweep.worst_code = code.to_string();
+        }
+        w.frame_error_m = w.frame_error_m.max(f.frame_error_m);
+        w.frame_error_rad = w.frame_error_rad.max(f.frame_error_rad);
+        w.closure_drift_m = w.closure_drift_m.max(f.closure_drift_m);
+        sweep.codes += 1;
+        progress.tick();
+    }
+    Ok(sweep)
+}
+
+/// One solver setting's measured cost and accuracy.
+#[derive(Debug, Clone, Serialize)]
+pub struct SolverRow {
+    pub solver_iterations: usize,
+    pub pgs_iterations: usize,
+    pub warmstart_joints: bool,
+    /// Fastest wall time of a 2.5 s 333 -> 666 run, ms.
+    pub wall_ms: f64,
+    pub real_time_factor: f64,
+    pub us_per_step: f64,
+    pub static_codes: usize,
+    pub worst_frame_error_m: f64,
+    pub worst_frame_error_rad: f64,
+    pub worst_closure_drift_m: f64,
+    /// 333 -> 666, module 1 cylinder 2 (the paper's worst cylinder).
+    pub m1c2_max_dev: f64,
+    pub m1c2_start_delay_s: Option<f64>,
+}
+
+/// The solver settings `dahm bench twin --sweep` measures: (solver iterations, PGS
+/// iterations, warm-started joints) around the default.
+pub fn solver_grid(base: TwinSettings) -> Vec<TwinSettings> {
+    [
+        (1, 1, false),
+        (2, 1, false),
+        (4, 1, false),
+        (8, 1, false),
+        (16, 1, false),
+        (2, 4, false),
+        (4, 2, true),
+        (4, 4, true),
+        (8, 1, true),
+    ]
+    .into_iter()
+    .map(|(it, pgs, ws)| TwinSettings {
+        solver_iterations: it,
+        pgs_iterations: pgs,
+        warmstart_joints: ws,
+        ..base
+    })
+    .collect()
+}
+
+/// Simulated seconds of 33...3 -> 66...6 each timed run covers.
+pub const BENCH_DURATION_S: f64 = 2.5;
+
+/// Real-time factor (fastest of `repeats` runs of [`BENCH_DURATION_S`] of 333 -> 666)
+/// and static fidelity over every `static_stride`-th code, for each of `settings`.
+pub fn solver_sweep(
+    inputs: &TwinInputs,
+    settings: &[TwinSettings],
+    repeats: usize,
+    static_stride: usize,
+    progress: &dyn crate::planner::experiments::Progress,
+) -> Result<Vec<SolverRow>, TwinError> {
+    let mut inputs = inputs.clone();
+    let n = inputs.model.arm.module_count();
+    let (from, to) = (Code::uniform(n, 2), Code::uniform(n, 5));
+    let mut rows = Vec::new();
+    for &s in settings {
+        inputs.settings = s;
+        let model = inputs.model()?;
+        let mut wall = f64::INFINITY;
+        let mut run = None;
+        for _ in 0..repeats.max(1) {
+            let mut twin = Twin::new(Arc::clone(&model), &from)?;
+            let t0 = Instant::now();
+            let r = run_transition(
+                &mut twin,
+                &from,
+                &to,
+                inputs.stroke_time_s,
+                BENCH_DURATION_S,
+                &mut NoSink,
+            )?;
+            wall = wall.min(t0.elapsed().as_secs_f64());
+            run = Some(r);
+        }
+        let Some(run) = run else { continue };
+        let m1c2 = run
+            .cylinders
+            .iter()
+            .find(|c| c.module == 1 && c.cylinder == 2)
+            .copied();
+        let sweep = static_sweep(
+            &model,
+            static_stride,
+            0.5,
+            &crate::planner::experiments::Silent,
+        )?;
+        rows.push(SolverRow {
+            solver_iterations: s.solver_iterations,
+            pgs_iterations: s.pgs_iterations,
+            warmstart_joints: s.warmstart_joints,
+            wall_ms: wall * 1e3,
+            real_time_factor: BENCH_DURATION_S / wall,
+            us_per_step: wall / (BENCH_DURATION_S / s.dt_s) * 1e6,
+            static_codes: sweep.codes,
+            worst_frame_error_m: sweep.worst.frame_error_m,
+            worst_frame_error_rad: sweep.worst.frame_error_rad,
+            worst_closure_drift_m: sweep.worst.closure_drift_m,
+            m1c2_max_dev: m1c2.map_or(f64::NAN, |c| c.max_dev),
+            m1c2_start_delay_s: m1c2.and_then(|c| c.start_delay_s),
+        });
+        progress.tick();
+    }
+    Ok(rows)
+}
+
+/// The solver table as printed by `dahm bench twin`.
+pub fn solver_markdown(
+    rows: &[SolverRow],
+    modules: usize,
+    dt_s: f64,
+    repeats: usize,
+    stride: usize,
+) -> String {
+    let (from, to) = (Code::uniform(modules, 2), Code::uniform(modules, 5));
+    let mut s = format!(
+        "Twin at {} Hz on one thread: {BENCH_DURATION_S} s of {from} -> {to} (fastest of {repeats}), static fidelity over every {stride}th code after 0.5 s\n",
+        (1.0 / dt_s).round()
+    );
+    s.push_str("| solver iterations | PGS | warm-start joints | ms per 2.5 s | RTF | µs/step | worst frame error mm | deg | closure drift mm | m1c2 max dev | m1c2 start s |\n|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        let _ = write!(
+            s,
+            "\n| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.3} | {:.3} | {:.3} | {:.1} % | {} |",
+            r.solver_iterations,
+            r.pgs_iterations,
+            if r.warmstart_joints { "yes" } else { "no" },
+            r.wall_ms,
+            r.real_time_factor,
+            r.us_per_step,
+            r.worst_frame_error_m * 1e3,
+            r.worst_frame_error_rad.to_degrees(),
+            r.worst_closure_drift_m * 1e3,
+            r.m1c2_max_dev * 100.0,
+            r.m1c2_start_delay_s
+                .map_or("-".to_owned(), |s| format!("{s:.3}"))
+        );
+    }
+    s
+}
+
+/// How a line is traced: the planner's ramp, allowable error (m, position only) and seed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceSpec {
+    pub ramp: usize,
+    pub epsilon_m: f64,
+    pub seed: u64,
+}
+
+/// One number of precision frames: the plan, its errors under the constant-speed
+/// assumption and in the twin.
+#[derive(Debug, Clone, Serialize)]
+pub struct TraceRow {
+    pub precision_frames: usize,
+    pub sequence: Vec<String>,
+    pub constant_speed: PlanErrors,
+    pub twin: PlanErrors,
+    pub twin_duration_s: f64,
+    pub max_closure_drift_m: f64,
+}
+
+/// Plan the straight line from the end-frame origin of `from` to that of `to` (RFC,
+/// obstacle-free, position only) for each number of precision frames, and execute each
+/// plan in a fresh twin; `sink` sees every step, the runs one after another on its
+/// clock with 1 s between them.
+pub fn trace(
+    inputs: &TwinInputs,
+    from: &Code,
+    to: &Code,
+    precision_frames: &[usize],
+    spec: &TraceSpec,
+    sink: &mut dyn TwinSink,
+) -> Result<Vec<TraceRow>, ExperimentError> {
+    let crate::model::Arm::Spatial(chain) = &inputs.model.arm else {
+        return Err(ExperimentError::NotSpatial);
+    };
+    let checker = GridChecker::for_field(chain, &ObstacleField::None, CheckMode::Paper, None)?;
+    // The line joins end-frame origins: position-only tracking (w_rot = 0), the target
+    // frame keeps the start's orientation.
+    let mut target = chain.tip(from);
+    target.translation = chain.tip(to).translation;
+    let model = inputs.model()?;
+    let mut rows = Vec::new();
+    let mut offset_s = 0.0;
+    for &n in precision_frames {
+        let opts = PlannerOptions {
+            precision_frames: n,
+            ramp: spec.ramp,
+            allowable_error: spec.epsilon_m,
+            tbt: TbtOptions {
+                w_rot_m_per_rad: 0.0,
+                ..TbtOptions::default()
+            },
+            ..PlannerOptions::default()
+        }
+        .validated()?;
+        let problem = Problem {
+            start: from.clone(),
+            target,
+        };
+        let mut p = plan(chain, &checker, &problem, &opts, Method::Rfc, spec.seed);
+        let ideal = evaluate(chain, &mut p, &opts)?;
+        let mut twin = Twin::new(Arc::clone(&model), from)?;
+        sink.set_time_offset(offset_s);
+        let exec = execute(&mut twin, &p.commanded, 5.0 * inputs.stroke_time_s, sink)?;
+        offset_s += exec.duration_s + 1.0;
+        let twin_errors = crate::planner::metrics::errors_of_paths(
+            &p.precision_frames,
+            &exec.reached,
+            &exec.traced,
+            0.0,
+            opts.sampling.per_segment,
+        );
+        rows.push(TraceRow {
+            precision_frames: n,
+            sequence: p.sequence.iter().map(Code::to_string).collect(),
+            constant_speed: ideal,
+            twin: twin_errors,
+            twin_duration_s: exec.duration_s,
+            max_closure_drift_m: exec.max_closure_drift_m,
+        });
+    }
+    Ok(rows)
+}
+
+/// The trace table as printed by `dahm twin trace`.
+pub fn trace_markdown(from: &Code, to: &Code, spec: &TraceSpec, rows: &[TraceRow]) -> String {
+    let mut s = format!(
+        "Tracing the line from the end-frame origin of {from} to that of {to} (RFC, obstacle-free, ramp {}, epsilon {} m)\n",
+        spec.ramp, spec.epsilon_m
+    );
+    s.push_str("| precision frames | commanded | error I const. speed [mm] | error I twin [mm] | error II const. speed [mm] | error II twin [mm] | twin time s |\n|---|---|---|---|---|---|---|");
+    for r in rows {
+        let _ = write!(
+            s,
+            "\n| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            r.precision_frames,
+            r.sequence.len() - 1,
+            r.constant_speed.error1.distance * 1e3,
+            r.twin.error1.distance * 1e3,
+            r.constant_speed.error2.distance * 1e3,
+            r.twin.error2.distance * 1e3,
+            r.twin_duration_s
+        );
+    }
+    s
+}
