@@ -9,6 +9,7 @@
 
 mod cli;
 mod collision;
+mod example;
 mod kinematics;
 mod models;
 mod planner;

@@ -332,3 +332,41 @@ fn hard_problems_end_with_a_status() {
     assert_eq!(p.status, PlanStatus::InvalidStart);
     assert_eq!(p.sequence.len(), 1);
 }
+
+#[test]
+fn plans_with_the_exact_checker_through_the_validity_trait() {
+    use dahm::collision::{ExactChecker, ValidityChecker, obstacles::shapes};
+    let (v, _) = chains();
+    let field = ObstacleField::paper_crosses();
+    let grid = checker(v, &field);
+    let exact = ExactChecker::new(v, &shapes(&field, &grid.grid)).unwrap();
+    let as_trait: &dyn ValidityChecker = &exact;
+    assert_eq!(as_trait.name(), "exact");
+    assert_eq!((&grid as &dyn ValidityChecker).name(), "paper");
+    // 88...8 -> 11...1 folds the arm into the crosses: the trait reports the first
+    // module the checker reports.
+    let (start, folded) = (Code::uniform(20, 7), Code::uniform(20, 0));
+    let first = exact.check(&start, &folded).unwrap().first_module;
+    assert!(first.is_some());
+    assert_eq!(
+        as_trait.check_motion(&start, &folded),
+        Verdict::Collision {
+            first_module: first.unwrap()
+        }
+    );
+    let opts = PlannerOptions::default();
+    for seed in 0..3u64 {
+        // Problems drawn and planned with the exact checker alone.
+        let (p, goal) = random_real_problem(v, as_trait, seed).unwrap();
+        assert!(!exact.check(&p.start, &goal).unwrap().is_collision());
+        let planned = plan(v, as_trait, &p, &opts, Method::Rfc, seed);
+        assert_ne!(planned.status, PlanStatus::InvalidStart);
+        assert!(planned.collision_checks > 0);
+        for w in planned.sequence.windows(2) {
+            let verdict = exact.check(&w[0], &w[1]).unwrap();
+            assert!(!verdict.is_collision(), "seed {seed}: {} -> {}", w[0], w[1]);
+            // The trait reports what the checker reports.
+            assert_eq!(as_trait.check_motion(&w[0], &w[1]), Verdict::Free);
+        }
+    }
+}

@@ -367,3 +367,48 @@ fn the_committed_calibration_is_what_calibrate_computes() {
         assert!((c.arrival_s.unwrap() - i.stroke_time_s).abs() < 0.02);
     }
 }
+
+#[test]
+fn states_of_one_model_clone_exactly_and_run_in_parallel() {
+    use rayon::prelude::*;
+    let model = inputs().model().unwrap();
+    let lengths = |t: &dahm::twin::world::Twin| -> Vec<u64> {
+        (0..t.cylinders.len())
+            .map(|i| t.cylinder_length(i).unwrap().length_m.to_bits())
+            .collect()
+    };
+    // A clone taken mid-motion steps on exactly as the original.
+    let mut a = dahm::twin::world::Twin::new(model.clone(), &"333".parse().unwrap()).unwrap();
+    a.command(&"666".parse().unwrap());
+    for _ in 0..200 {
+        a.step().unwrap();
+    }
+    let mut b = a.clone();
+    for _ in 0..300 {
+        a.step().unwrap();
+        b.step().unwrap();
+    }
+    assert_eq!(lengths(&a), lengths(&b));
+    assert_eq!(a.time_s.to_bits(), b.time_s.to_bits());
+    // Independent states of one model on 2 threads give what they give one by one.
+    let codes = ["111", "383", "686", "888"];
+    let run = |code: &&str| {
+        let mut t = dahm::twin::world::Twin::new(model.clone(), &code.parse().unwrap()).unwrap();
+        t.command(&"555".parse().unwrap());
+        for _ in 0..300 {
+            t.step().unwrap();
+        }
+        lengths(&t)
+    };
+    let serial: Vec<_> = codes.iter().map(run).collect();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let parallel: Vec<_> = pool.install(|| codes.par_iter().map(run).collect());
+    assert_eq!(serial, parallel);
+    assert_ne!(
+        serial[0], serial[3],
+        "different starts end apart after 0.3 s"
+    );
+}

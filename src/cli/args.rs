@@ -81,6 +81,22 @@ pub struct TwinModelArgs {
     pub solver: TwinSolverArgs,
 }
 
+/// `value` seconds within (`above`, `at_most`], or bad input naming `flag`.
+pub fn seconds_in(
+    flag: &str,
+    value: f64,
+    above: f64,
+    at_most: f64,
+) -> Result<f64, crate::cli::Failure> {
+    if value.is_finite() && value > above && value <= at_most {
+        Ok(value)
+    } else {
+        Err(crate::cli::Failure::bad(format!(
+            "{flag}: expected {above}..{at_most} s, found {value}"
+        )))
+    }
+}
+
 /// Rapier solver settings of the twin (accuracy against speed; `dahm bench twin`
 /// measures both).
 #[derive(Debug, Clone, Args)]
@@ -249,7 +265,7 @@ pub struct TwinStaticArgs {
 }
 
 /// Where a run's recording goes (one sink per run).
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Default, Args)]
 pub struct RecordArgs {
     /// Save the rerun recording to this .rrd file (default: recordings/<run>.rrd).
     #[arg(long, value_name = "FILE.rrd")]
@@ -506,6 +522,16 @@ pub struct DemoArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub record: RecordArgs,
+}
+
+/// What `dahm` without a command runs.
+impl Default for DemoArgs {
+    fn default() -> Self {
+        Self {
+            out: PathBuf::from("out/demo"),
+            record: RecordArgs::default(),
+        }
+    }
 }
 
 #[derive(Debug, Subcommand)]

@@ -178,15 +178,30 @@ fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
-fn parse_vec3(text: &str, what: &str) -> Result<Vector3<f64>, String> {
+/// A vector attribute that is not three finite numbers.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+enum Vec3Error {
+    #[error("{what} {text:?} is not three numbers")]
+    NotNumbers { what: &'static str, text: String },
+    #[error("{what} {text:?} must be three finite numbers")]
+    NotThreeFinite { what: &'static str, text: String },
+}
+
+fn parse_vec3(text: &str, what: &'static str) -> Result<Vector3<f64>, Vec3Error> {
     let v: Vec<f64> = text
         .split_whitespace()
         .map(str::parse::<f64>)
         .collect::<Result<_, _>>()
-        .map_err(|_| format!("{what} {text:?} is not three numbers"))?;
+        .map_err(|_| Vec3Error::NotNumbers {
+            what,
+            text: text.to_owned(),
+        })?;
     match v.as_slice() {
         [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok(Vector3::new(*x, *y, *z)),
-        _ => Err(format!("{what} {text:?} must be three finite numbers")),
+        _ => Err(Vec3Error::NotThreeFinite {
+            what,
+            text: text.to_owned(),
+        }),
     }
 }
 
@@ -220,8 +235,8 @@ fn read_extensions(text: &str) -> Result<Extensions, ModelErrorKind> {
             let p_bq = child("ball_constraint_p_BQ", "value")
                 .ok_or_else(|| problem("missing ball_constraint_p_BQ value".into()))?;
             balls.push(BallConstraint {
-                p_ap_m: parse_vec3(&p_ap, "p_AP").map_err(problem)?,
-                p_bq_m: parse_vec3(&p_bq, "p_BQ").map_err(problem)?,
+                p_ap_m: parse_vec3(&p_ap, "p_AP").map_err(|e| problem(e.to_string()))?,
+                p_bq_m: parse_vec3(&p_bq, "p_BQ").map_err(|e| problem(e.to_string()))?,
                 body_a,
                 body_b,
             });

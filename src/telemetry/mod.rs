@@ -18,6 +18,7 @@
 //! Timelines: `step` (planner steps: one per commanded configuration) and `sim_time`
 //! (seconds; the constant-speed replay of a plan, each change taking one second).
 
+pub mod files;
 pub mod plot;
 pub mod rerun_log;
 

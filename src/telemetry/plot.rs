@@ -14,11 +14,8 @@ use crate::planner::Plan;
 /// A picture that could not be written; one line naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: std::path::PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] super::files::WriteError),
     #[error("{}: cannot draw: {message}", path.display())]
     Draw {
         path: std::path::PathBuf,
@@ -42,14 +39,8 @@ fn write_svg(
     size: (u32, u32),
     paint: impl FnOnce(&Area<'_>) -> Result<(), DrawFailure>,
 ) -> Result<(), PlotError> {
-    let io = |source| PlotError::Io {
-        path: path.to_owned(),
-        source,
-    };
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(io)?;
-    }
-    let tmp = path.with_extension("svg.tmp");
+    super::files::create_parent(path)?;
+    let tmp = super::files::temp_sibling(path);
     {
         let root = SVGBackend::new(&tmp, size).into_drawing_area();
         paint(&root)
@@ -59,7 +50,7 @@ fn write_svg(
                 message,
             })?;
     }
-    std::fs::rename(&tmp, path).map_err(io)
+    Ok(super::files::rename_into_place(&tmp, path)?)
 }
 
 /// Draw a planar plan to `path` (written to a temporary file, then renamed).

@@ -105,9 +105,7 @@ impl Recorder {
                 message: e.to_string(),
             })?;
         }
-        let mut tmp = path.as_os_str().to_owned();
-        tmp.push(".tmp");
-        let tmp = PathBuf::from(tmp);
+        let tmp = super::files::temp_sibling(path);
         let stream = builder.save(&tmp).map_err(rr)?;
         Ok(Self {
             stream: Some(stream),

@@ -440,6 +440,16 @@ impl TransitionRun {
 }
 
 impl Calibration {
+    /// The JSON `dahm twin calibrate --json` prints.
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "stroke_time_s": self.stroke_time_s,
+            "flows": self.flows,
+            "extension": self.extension.cylinders,
+            "retraction": self.retraction.cylinders,
+        })
+    }
+
     /// The calibration file's text for the model at `model_path`.
     pub fn file_text(&self, model_path: &std::path::Path) -> Result<String, toml::ser::Error> {
         let file = super::pneumatic::CalibrationFile {

@@ -23,15 +23,7 @@ use crate::twin::inputs::{MissingCalibration, TwinInputs};
 
 pub fn dispatch(cli: Cli) -> Result<(), Failure> {
     match cli.command {
-        None => demo::run(&super::args::DemoArgs {
-            out: PathBuf::from("out/demo"),
-            record: super::args::RecordArgs {
-                save: None,
-                spawn: false,
-                connect: None,
-                no_record: false,
-            },
-        }),
+        None => demo::run(&super::args::DemoArgs::default()),
         Some(Command::Demo(args)) => demo::run(&args),
         Some(Command::Fk(args)) => fk::run(&args),
         Some(Command::Model(ModelCommand::Generate(args))) => model::generate(&args),
@@ -71,20 +63,9 @@ pub(crate) fn parse_code(
         .map_err(|e| Failure::bad(format!("{flag}: {e} ({})", arm.name())))
 }
 
-/// Write a file atomically: a temporary sibling, then rename, so an interrupted run
-/// never leaves a half-written output in place of a good one.
+/// Write a file through a temporary sibling; failing is a failure of the run.
 pub(crate) fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), Failure> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| Failure::run(format!("{}: cannot create folder: {e}", dir.display())))?;
-    }
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, contents)
-        .map_err(|e| Failure::run(format!("{}: cannot write: {e}", tmp.display())))?;
-    std::fs::rename(&tmp, path)
-        .map_err(|e| Failure::run(format!("{}: cannot rename into place: {e}", path.display())))
+    crate::telemetry::files::write_atomic(path, contents).map_err(Failure::run)
 }
 
 /// Print `value` as pretty JSON on stdout.
@@ -96,14 +77,9 @@ pub(crate) fn print_json(value: &impl serde::Serialize) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Write `value` as pretty JSON to `path`, atomically.
+/// Write `value` as pretty JSON to `path` through a temporary sibling.
 pub(crate) fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), Failure> {
-    write_atomic(
-        path,
-        serde_json::to_string_pretty(value)
-            .map_err(Failure::run)?
-            .as_bytes(),
-    )
+    crate::telemetry::files::write_json(path, value).map_err(Failure::run)
 }
 
 /// A model file shipped with dahm: relative to the working directory when present,

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse_obstacles};
 use super::{print_json, twin_inputs, write_atomic};
 use crate::cli::Failure;
+use crate::cli::args::seconds_in;
 use crate::cli::args::{
     TwinAuditArgs, TwinCalibrateArgs, TwinStaticArgs, TwinTraceArgs, TwinTransitionArgs,
 };
@@ -16,12 +17,7 @@ use crate::twin::replay::{self, TransitionRun, audit_markdown, run_transition};
 use crate::twin::world::Twin;
 
 pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
-    if !(args.stroke_time_s.is_finite() && args.stroke_time_s > 0.05 && args.stroke_time_s < 30.0) {
-        return Err(Failure::bad(format!(
-            "--stroke-time-s: expected 0.05..30 s, found {}",
-            args.stroke_time_s
-        )));
-    }
+    seconds_in("--stroke-time-s", args.stroke_time_s, 0.05, 30.0)?;
     let inputs = twin_inputs(&args.files)?;
     let model = inputs.model().map_err(Failure::run)?;
     let start = vec![inputs.pneumatics.default_flow; model.cylinders.len()];
@@ -31,12 +27,7 @@ pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
     let text = cal.file_text(&args.files.model).map_err(Failure::run)?;
     write_atomic(out, text.as_bytes())?;
     if args.json {
-        print_json(&serde_json::json!({
-            "stroke_time_s": cal.stroke_time_s,
-            "flows": cal.flows,
-            "extension": cal.extension.cylinders,
-            "retraction": cal.retraction.cylinders,
-        }))?;
+        print_json(&cal.json())?;
     } else {
         println!(
             "{}\n{}",
@@ -53,11 +44,7 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     let from = parse_code(&inputs.model.arm, "--from", &args.from)?;
     let to = parse_code(&inputs.model.arm, "--to", &args.to)?;
     let duration = args.duration_s.unwrap_or(2.5 * inputs.stroke_time_s);
-    if !(duration.is_finite() && duration > 0.0 && duration <= 600.0) {
-        return Err(Failure::bad(format!(
-            "--duration-s: expected 0..600 s, found {duration}"
-        )));
-    }
+    seconds_in("--duration-s", duration, 0.0, 600.0)?;
     if !inputs.calibrated() {
         eprintln!(
             "note: {} not found; using the uncalibrated default flow settings",
@@ -96,12 +83,7 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
 
 pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     let inputs = twin_inputs(&args.files)?;
-    if !(args.settle_s.is_finite() && args.settle_s > 0.0 && args.settle_s <= 60.0) {
-        return Err(Failure::bad(format!(
-            "--settle-s: expected 0..60 s, found {}",
-            args.settle_s
-        )));
-    }
+    seconds_in("--settle-s", args.settle_s, 0.0, 60.0)?;
     let model = inputs.model().map_err(Failure::run)?;
     let stride = if args.all { 1 } else { 16 };
     let total = 8usize
