@@ -10,5 +10,6 @@ pub mod kinematics;
 pub mod model;
 pub mod planner;
 pub mod scenario;
+pub mod table;
 pub mod telemetry;
 pub mod twin;

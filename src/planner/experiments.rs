@@ -5,7 +5,6 @@
 //! arguments, runs them in its thread pool, prints and writes.
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
 
@@ -21,6 +20,7 @@ use crate::collision::{
 };
 use crate::kinematics::{Chain, KinematicsError, Module, RpsModule, VgtModule};
 use crate::model::{Model, ModelErrorKind};
+use crate::table::markdown_table;
 use crate::with_chain;
 
 /// Why an experiment could not run.
@@ -235,65 +235,84 @@ pub fn table1(spec: &SetSpec, progress: &dyn Progress) -> Result<Table1, Experim
 impl Table1 {
     /// The tables as printed by `dahm bench table1`.
     pub fn markdown(&self) -> String {
-        let mut s = String::new();
         let o = &self.opts;
-        let _ = writeln!(
-            s,
-            "Table I: {} random real problems per case (seed {}), 2 precision frames = {}, ramp {}, epsilon {}\n",
-            self.problems, self.seed, o.precision_frames, o.ramp, o.allowable_error
-        );
-        s.push_str("| case | method | Error I (x1e-2) | Error II (x1e-2) | median ms | mean ms | success | collision-free (exact) | paper Error I (x1e-2) | paper CPU s |\n|---|---|---|---|---|---|---|---|---|---|\n");
         let cells = || {
             Case::ALL
                 .into_iter()
                 .filter_map(|case| Some((case, self.cells.get(case.name())?)))
         };
-        for (case, cell) in cells() {
+        let methods = cells().flat_map(|(case, cell)| {
             let paper = case.paper_table1();
-            for (label, m, p) in [
+            [
                 ("RFC", &cell.rfc.summary, paper[0]),
                 ("GA", &cell.ga.summary, paper[1]),
-            ] {
-                let _ = writeln!(
-                    s,
-                    "| {} | {label} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0}% | {} | {:.3} | {:.3} |",
-                    case.name(),
-                    m.error1 * 100.0,
-                    m.error2 * 100.0,
-                    m.median_seconds * 1e3,
-                    m.mean_seconds * 1e3,
-                    m.success_rate * 100.0,
+            ]
+            .map(|(label, m, p)| {
+                vec![
+                    case.name().to_owned(),
+                    label.to_owned(),
+                    format!("{:.3}", m.error1 * 100.0),
+                    format!("{:.3}", m.error2 * 100.0),
+                    format!("{:.3}", m.median_seconds * 1e3),
+                    format!("{:.3}", m.mean_seconds * 1e3),
+                    format!("{:.0}%", m.success_rate * 100.0),
                     m.collision_free_rate
                         .map_or("-".to_owned(), |r| format!("{:.0}%", r * 100.0)),
-                    p.0,
-                    p.1
-                );
-            }
-        }
-        s.push_str("\n| case | GA/RFC Error I | paper | GA/RFC mean time | paper | RFC speed-up over the paper |\n|---|---|---|---|---|---|\n");
-        for (case, cell) in cells() {
+                    format!("{:.3}", p.0),
+                    format!("{:.3}", p.1),
+                ]
+            })
+        });
+        let ratios = cells().map(|(case, cell)| {
             let paper = case.paper_table1();
             let (r, g) = (&cell.rfc.summary, &cell.ga.summary);
-            let _ = writeln!(
-                s,
-                "| {} | {:.2} | {:.2} | {:.1} | {:.1} | {:.0}x |",
-                case.name(),
-                g.error1 / r.error1.max(1e-300),
-                paper[1].0 / paper[0].0,
-                g.mean_seconds / r.mean_seconds.max(1e-300),
-                paper[1].1 / paper[0].1,
-                paper[0].1 / r.mean_seconds.max(1e-300)
-            );
-        }
-        let _ = write!(
-            s,
-            "\nwall {:.2} s for {} plans on {} threads; planning time summed over plans {:.2} s",
+            vec![
+                case.name().to_owned(),
+                format!("{:.2}", g.error1 / r.error1.max(1e-300)),
+                format!("{:.2}", paper[1].0 / paper[0].0),
+                format!("{:.1}", g.mean_seconds / r.mean_seconds.max(1e-300)),
+                format!("{:.1}", paper[1].1 / paper[0].1),
+                format!("{:.0}x", paper[0].1 / r.mean_seconds.max(1e-300)),
+            ]
+        });
+        format!(
+            "Table I: {} random real problems per case (seed {}), 2 precision frames = {}, ramp {}, epsilon {}\n\n{}\n\n{}\n\nwall {:.2} s for {} plans on {} threads; planning time summed over plans {:.2} s",
+            self.problems,
+            self.seed,
+            o.precision_frames,
+            o.ramp,
+            o.allowable_error,
+            markdown_table(
+                &[
+                    "case",
+                    "method",
+                    "Error I (x1e-2)",
+                    "Error II (x1e-2)",
+                    "median ms",
+                    "mean ms",
+                    "success",
+                    "collision-free (exact)",
+                    "paper Error I (x1e-2)",
+                    "paper CPU s",
+                ],
+                methods
+            ),
+            markdown_table(
+                &[
+                    "case",
+                    "GA/RFC Error I",
+                    "paper",
+                    "GA/RFC mean time",
+                    "paper",
+                    "RFC speed-up over the paper",
+                ],
+                ratios
+            ),
             self.wall_seconds,
             8 * self.problems,
             self.threads,
             self.planning_cpu_seconds
-        );
-        s
+        )
     }
 }
 
@@ -384,35 +403,36 @@ pub fn figure(
 
 /// The figure's table as printed by `dahm bench fig8|fig9`.
 pub fn figure_markdown(fig: Figure, problems: usize, points: &[FigPoint]) -> String {
-    let mut s = String::new();
     let title = match fig {
         Figure::Ramp => "Fig. 9: error and time vs ramp",
         Figure::PrecisionFrames => "Fig. 8: error II and time vs precision frames",
     };
-    let _ = writeln!(
-        s,
-        "{title} ({problems} random real problems per point, RFC, crosses)"
-    );
-    let _ = writeln!(
-        s,
-        "| case | {} | Error I | Error II | mean ms | median ms | success |\n|---|---|---|---|---|---|---|",
-        fig.x_name()
-    );
-    for p in points {
-        let _ = writeln!(
-            s,
-            "| {} | {} | {:.5} | {:.5} | {:.3} | {:.3} | {:.0}% |",
-            p.case,
-            p.x,
-            p.error1,
-            p.error2,
-            p.mean_ms,
-            p.median_ms,
-            p.success_rate * 100.0
-        );
-    }
-    s.pop();
-    s
+    let rows = points.iter().map(|p| {
+        vec![
+            p.case.clone(),
+            p.x.to_string(),
+            format!("{:.5}", p.error1),
+            format!("{:.5}", p.error2),
+            format!("{:.3}", p.mean_ms),
+            format!("{:.3}", p.median_ms),
+            format!("{:.0}%", p.success_rate * 100.0),
+        ]
+    });
+    format!(
+        "{title} ({problems} random real problems per point, RFC, crosses)\n{}",
+        markdown_table(
+            &[
+                "case",
+                fig.x_name(),
+                "Error I",
+                "Error II",
+                "mean ms",
+                "median ms",
+                "success",
+            ],
+            rows
+        )
+    )
 }
 
 /// Two-by-two against exhaustive search on 4-, 5- and 6-module VGT and 3-RPS arms of the
@@ -461,21 +481,28 @@ pub fn ik_gap_study(
 
 /// The ik-gap table as printed by `dahm bench ik-gap`.
 pub fn ik_gap_markdown(targets: usize, seed: u64, rows: &[IkGap]) -> String {
-    let mut s = format!(
-        "Two-by-two (2 x modules iterations from 88...8) against exhaustive search, {targets} targets per arm (seed {seed}); targets are random end-frames moved by up to 1 cm and 0.1 rad\n| arm | mean optimum | mean TbT | mean gap | p95 gap | TbT optimal |\n|---|---|---|---|---|---|"
-    );
-    for r in rows {
-        let _ = write!(
-            s,
-            "\n| {}{} | {:.5} | {:.5} | {:.5} | {:.5} | {:.0}% |",
-            r.kind,
-            r.modules,
-            r.mean_optimum,
-            r.mean_tbt,
-            r.mean_gap,
-            r.p95_gap,
-            r.optimal_fraction * 100.0
-        );
-    }
-    s
+    let rows = rows.iter().map(|r| {
+        vec![
+            format!("{}{}", r.kind, r.modules),
+            format!("{:.5}", r.mean_optimum),
+            format!("{:.5}", r.mean_tbt),
+            format!("{:.5}", r.mean_gap),
+            format!("{:.5}", r.p95_gap),
+            format!("{:.0}%", r.optimal_fraction * 100.0),
+        ]
+    });
+    format!(
+        "Two-by-two (2 x modules iterations from 88...8) against exhaustive search, {targets} targets per arm (seed {seed}); targets are random end-frames moved by up to 1 cm and 0.1 rad\n{}",
+        markdown_table(
+            &[
+                "arm",
+                "mean optimum",
+                "mean TbT",
+                "mean gap",
+                "p95 gap",
+                "TbT optimal",
+            ],
+            rows
+        )
+    )
 }

@@ -3,7 +3,6 @@
 //! and the trace of a planned line executed in the twin (the paper's Figs. 14-15). Each
 //! returns a serialisable result; the CLI prints and writes it.
 
-use std::fmt::Write as _;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -17,6 +16,7 @@ use crate::kinematics::Code;
 use crate::planner::{
     Method, OptionsError, PlanErrors, PlannerOptions, Problem, TbtOptions, evaluate, plan,
 };
+use crate::table::markdown_table;
 
 /// Why a twin experiment could not run.
 #[derive(Debug, thiserror::Error)]
@@ -206,30 +206,42 @@ pub fn solver_markdown(
     stride: usize,
 ) -> String {
     let (from, to) = (Code::uniform(modules, 2), Code::uniform(modules, 5));
-    let mut s = format!(
-        "Twin at {} Hz on one thread: {BENCH_DURATION_S} s of {from} -> {to} (fastest of {repeats}), static fidelity over every {stride}th code after 0.5 s\n",
-        (1.0 / dt_s).round()
-    );
-    s.push_str("| solver iterations | PGS | warm-start joints | ms per 2.5 s | RTF | µs/step | worst frame error mm | deg | closure drift mm | m1c2 max dev | m1c2 start s |\n|---|---|---|---|---|---|---|---|---|---|---|");
-    for r in rows {
-        let _ = write!(
-            s,
-            "\n| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.3} | {:.3} | {:.3} | {:.1} % | {} |",
-            r.solver_iterations,
-            r.pgs_iterations,
-            if r.warmstart_joints { "yes" } else { "no" },
-            r.wall_ms,
-            r.real_time_factor,
-            r.us_per_step,
-            r.worst_frame_error_m * 1e3,
-            r.worst_frame_error_rad.to_degrees(),
-            r.worst_closure_drift_m * 1e3,
-            r.m1c2_max_dev * 100.0,
+    let rows = rows.iter().map(|r| {
+        vec![
+            r.solver_iterations.to_string(),
+            r.pgs_iterations.to_string(),
+            if r.warmstart_joints { "yes" } else { "no" }.to_owned(),
+            format!("{:.1}", r.wall_ms),
+            format!("{:.1}", r.real_time_factor),
+            format!("{:.1}", r.us_per_step),
+            format!("{:.3}", r.worst_frame_error_m * 1e3),
+            format!("{:.3}", r.worst_frame_error_rad.to_degrees()),
+            format!("{:.3}", r.worst_closure_drift_m * 1e3),
+            format!("{:.1} %", r.m1c2_max_dev * 100.0),
             r.m1c2_start_delay_s
-                .map_or("-".to_owned(), |s| format!("{s:.3}"))
-        );
-    }
-    s
+                .map_or("-".to_owned(), |s| format!("{s:.3}")),
+        ]
+    });
+    format!(
+        "Twin at {} Hz on one thread: {BENCH_DURATION_S} s of {from} -> {to} (fastest of {repeats}), static fidelity over every {stride}th code after 0.5 s\n{}",
+        (1.0 / dt_s).round(),
+        markdown_table(
+            &[
+                "solver iterations",
+                "PGS",
+                "warm-start joints",
+                "ms per 2.5 s",
+                "RTF",
+                "µs/step",
+                "worst frame error mm",
+                "deg",
+                "closure drift mm",
+                "m1c2 max dev",
+                "m1c2 start s",
+            ],
+            rows
+        )
+    )
 }
 
 /// How a line is traced: the planner's ramp, allowable error (m, position only) and seed.
@@ -318,23 +330,32 @@ pub fn trace(
 
 /// The trace table as printed by `dahm twin trace`.
 pub fn trace_markdown(from: &Code, to: &Code, spec: &TraceSpec, rows: &[TraceRow]) -> String {
-    let mut s = format!(
-        "Tracing the line from the end-frame origin of {from} to that of {to} (RFC, obstacle-free, ramp {}, epsilon {} m)\n",
-        spec.ramp, spec.epsilon_m
-    );
-    s.push_str("| precision frames | commanded | error I const. speed [mm] | error I twin [mm] | error II const. speed [mm] | error II twin [mm] | twin time s |\n|---|---|---|---|---|---|---|");
-    for r in rows {
-        let _ = write!(
-            s,
-            "\n| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
-            r.precision_frames,
-            r.sequence.len() - 1,
-            r.constant_speed.error1.distance * 1e3,
-            r.twin.error1.distance * 1e3,
-            r.constant_speed.error2.distance * 1e3,
-            r.twin.error2.distance * 1e3,
-            r.twin_duration_s
-        );
-    }
-    s
+    let rows = rows.iter().map(|r| {
+        vec![
+            r.precision_frames.to_string(),
+            (r.sequence.len() - 1).to_string(),
+            format!("{:.2}", r.constant_speed.error1.distance * 1e3),
+            format!("{:.2}", r.twin.error1.distance * 1e3),
+            format!("{:.2}", r.constant_speed.error2.distance * 1e3),
+            format!("{:.2}", r.twin.error2.distance * 1e3),
+            format!("{:.2}", r.twin_duration_s),
+        ]
+    });
+    format!(
+        "Tracing the line from the end-frame origin of {from} to that of {to} (RFC, obstacle-free, ramp {}, epsilon {} m)\n{}",
+        spec.ramp,
+        spec.epsilon_m,
+        markdown_table(
+            &[
+                "precision frames",
+                "commanded",
+                "error I const. speed [mm]",
+                "error I twin [mm]",
+                "error II const. speed [mm]",
+                "error II twin [mm]",
+                "twin time s",
+            ],
+            rows
+        )
+    )
 }

@@ -10,6 +10,7 @@ use std::sync::Arc;
 use super::pneumatic::FlowSettings;
 use super::world::{Twin, TwinError, TwinModel};
 use crate::kinematics::{Code, Pose as _, actuator_bits};
+use crate::table::markdown_table;
 
 /// Fraction of the stroke that counts as "started" and "arrived".
 pub const MOTION_THRESHOLD: f64 = 0.02;
@@ -394,32 +395,39 @@ pub fn audit(
 impl TransitionRun {
     /// The per-cylinder table as `dahm twin transition` prints it.
     pub fn markdown(&self) -> String {
-        use std::fmt::Write as _;
-        let mut s = format!(
-            "{} -> {} (stroke time {} s): final tip error {:.3} mm, {:.3} deg; max closure drift {:.3} mm\n",
+        let opt = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{x:.3}"));
+        let rows = self.cylinders.iter().map(|c| {
+            vec![
+                c.module.to_string(),
+                c.cylinder.to_string(),
+                if c.moves { "yes" } else { "no" }.to_owned(),
+                format!("{:.3}", c.max_dev),
+                format!("{:.3}", c.rms_dev),
+                opt(c.start_delay_s),
+                opt(c.arrival_s),
+            ]
+        });
+        format!(
+            "{} -> {} (stroke time {} s): final tip error {:.3} mm, {:.3} deg; max closure drift {:.3} mm\n{}",
             self.from,
             self.to,
             self.stroke_time_s,
             self.final_tip_error_m * 1e3,
             self.final_tip_error_rad.to_degrees(),
-            self.max_closure_drift_m * 1e3
-        );
-        s.push_str("| module | cylinder | moves | max dev (stroke) | rms dev | start delay s | arrival s |\n|---|---|---|---|---|---|---|");
-        let opt = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{x:.3}"));
-        for c in &self.cylinders {
-            let _ = write!(
-                s,
-                "\n| {} | {} | {} | {:.3} | {:.3} | {} | {} |",
-                c.module,
-                c.cylinder,
-                if c.moves { "yes" } else { "no" },
-                c.max_dev,
-                c.rms_dev,
-                opt(c.start_delay_s),
-                opt(c.arrival_s)
-            );
-        }
-        s
+            self.max_closure_drift_m * 1e3,
+            markdown_table(
+                &[
+                    "module",
+                    "cylinder",
+                    "moves",
+                    "max dev (stroke)",
+                    "rms dev",
+                    "start delay s",
+                    "arrival s",
+                ],
+                rows
+            )
+        )
     }
 
     /// The JSON `dahm twin transition --json` prints (with the time series if asked).
@@ -469,31 +477,33 @@ impl Calibration {
 
 /// The audit table as `dahm twin audit` prints it.
 pub fn audit_markdown(steps: &[AuditStep]) -> String {
-    use std::fmt::Write as _;
-    let mut s = String::from(
-        "| change | grid (constant speed) | twin contact steps | max penetration mm | missed by the grid |\n|---|---|---|---|---|",
-    );
-    for a in steps {
-        let _ = write!(
-            s,
-            "\n| {} -> {} | {} | {} | {:.2} | {} |",
-            a.from,
-            a.to,
+    let rows = steps.iter().map(|a| {
+        vec![
+            format!("{} -> {}", a.from, a.to),
             if a.grid_collision_free {
                 "free"
             } else {
                 "collision"
-            },
-            a.contact_steps,
-            a.max_penetration_m * 1e3,
-            if a.missed_by_grid { "YES" } else { "no" }
-        );
-    }
+            }
+            .to_owned(),
+            a.contact_steps.to_string(),
+            format!("{:.2}", a.max_penetration_m * 1e3),
+            if a.missed_by_grid { "YES" } else { "no" }.to_owned(),
+        ]
+    });
     let missed = steps.iter().filter(|a| a.missed_by_grid).count();
-    let _ = write!(
-        s,
-        "\n{missed} of {} changes touch an obstacle in the twin although the grid called them free",
+    format!(
+        "{}\n{missed} of {} changes touch an obstacle in the twin although the grid called them free",
+        markdown_table(
+            &[
+                "change",
+                "grid (constant speed)",
+                "twin contact steps",
+                "max penetration mm",
+                "missed by the grid",
+            ],
+            rows
+        ),
         steps.len()
-    );
-    s
+    )
 }
