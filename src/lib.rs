@@ -1,8 +1,11 @@
 //! dahm: digital twin and motion planner for discretely actuated hyper-redundant
 //! manipulators (binary manipulators), after Motahari, Zohoor and Korayem, Robotica 2015.
 //!
-//! Data flows one way: `kinematics` (codes, frames, module formulas, chains) ->
-//! `model` (URDF in and out) -> `collision` -> `planner` -> `cli`.
+//! Data flows one way: `kinematics` (codes, frames, module formulas, chains) and `model`
+//! (URDF in and out) -> `collision` (the `ValidityChecker` seam) -> `planner`
+//! (`planner::plan`, the paper's experiments) -> `twin` (an immutable `TwinModel`, running
+//! `Twin` states) -> `telemetry` (rerun, plots, output files) -> `scenario` -> `cli`.
+//! `ARCHITECTURE.md` is the map.
 
 pub mod cli;
 pub mod collision;
