@@ -4,7 +4,7 @@ use dahm::collision::obstacles::rasterise;
 use dahm::collision::{CheckMode, Grid, GridChecker, ObstacleBox, ObstacleField, Verdict};
 use dahm::kinematics::pose::planar;
 use dahm::kinematics::{Chain, Code, Module, Pose, RpsModule, VgtModule};
-use dahm::planner::bench::run_problem_set;
+use dahm::planner::bench::{SetCheckers, run_problem_set};
 use dahm::planner::{
     Ga, GaOptions, Method, PlanContext, PlanStatus, PlannerOptions, Problem, Rfc, SubSubSolver,
     TbtOptions, evaluate, plan, plan_with_solver, random_real_problem, two_by_two,
@@ -276,7 +276,12 @@ fn same_seed_same_plans_on_one_and_two_threads() {
         pool.install(|| {
             let mut out = Vec::new();
             for method in [Method::Rfc, Method::Ga] {
-                let recs = run_problem_set(v, &c, None, &opts, method, 8, 11, &|| {}).unwrap();
+                let checkers = SetCheckers {
+                    planner: &c,
+                    problems: &c,
+                    audit: None,
+                };
+                let recs = run_problem_set(v, checkers, &opts, method, 8, 11, &|| {}).unwrap();
                 out.extend(
                     recs.into_iter()
                         .map(|r| (r.sequence, r.error1.to_bits(), r.error2.to_bits())),
@@ -369,4 +374,63 @@ fn plans_with_the_exact_checker_through_the_validity_trait() {
             assert_eq!(as_trait.check_motion(&w[0], &w[1]), Verdict::Free);
         }
     }
+}
+
+#[test]
+fn the_table_ik_finds_the_exhaustive_optimum_on_four_modules() {
+    use dahm::planner::bench::exhaustive_best;
+    use dahm::planner::ik::{Ik, solve};
+    let v = vgt(4);
+    let r = Chain::new("rps4", vec![RpsModule::case_study(); 4]).unwrap();
+    let all: Vec<usize> = (0..4).collect();
+    let tables = TbtOptions {
+        ik: Ik::Tables,
+        ..TbtOptions::default()
+    };
+    let paper = TbtOptions {
+        ik: Ik::TwoByTwo,
+        ..TbtOptions::default()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (mut tbt_worse, mut targets) = (0, 0);
+    for code in [
+        "1234", "8765", "3636", "5151", "2827", "4444", "7162", "6318",
+    ] {
+        let code: Code = code.parse().unwrap();
+        // Targets between configurations: the optimum is rarely an exact hit.
+        let other: Code = "4725".parse().unwrap();
+        let planar_target = v.tip(&code).interpolate(&v.tip(&other), 0.37);
+        let spatial_target = r.tip(&code).interpolate(&r.tip(&other), 0.37);
+        let start = Code::uniform(4, 7);
+        let opt_v = exhaustive_best(&v, &planar_target, tables.w_rot_m_per_rad);
+        let got_v = solve(&v, &start, &planar_target, &all, &tables, &mut rng);
+        // Equal up to the rounding of a different composition order.
+        assert!(
+            (got_v.distance - opt_v).abs() < 1e-12,
+            "vgt4 towards {code}"
+        );
+        let d = v.tip(&got_v.code).distance(&planar_target, 0.05);
+        assert!((d - opt_v).abs() < 1e-12);
+        let opt_r = exhaustive_best(&r, &spatial_target, tables.w_rot_m_per_rad);
+        let got_r = solve(&r, &start, &spatial_target, &all, &tables, &mut rng);
+        assert!(
+            (got_r.distance - opt_r).abs() < 1e-12,
+            "rps4 towards {code}"
+        );
+        for (chain_opt, tbt) in [
+            (
+                opt_v,
+                solve(&v, &start, &planar_target, &all, &paper, &mut rng).distance,
+            ),
+            (
+                opt_r,
+                solve(&r, &start, &spatial_target, &all, &paper, &mut rng).distance,
+            ),
+        ] {
+            targets += 1;
+            tbt_worse += usize::from(tbt > chain_opt + 1e-12);
+        }
+    }
+    // Two-by-two misses the optimum on most of these targets (the gap the tables close).
+    assert!(tbt_worse * 2 > targets, "{tbt_worse} of {targets}");
 }

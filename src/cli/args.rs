@@ -318,10 +318,15 @@ pub struct PlannerArgs {
     /// Two-by-two iterations per changeable module.
     #[arg(long, default_value_t = 2)]
     pub tbt_iterations: usize,
+    /// Inverse kinematics: tables (suffix tables, the default) | tbt (the paper's
+    /// two-by-two).
+    #[arg(long, default_value = "tables")]
+    pub ik: crate::planner::Ik,
     /// Passes of the ramp per sub-problem (1 = the paper; more restart the ramp from the
-    /// improved configuration while a pass gets closer).
-    #[arg(long, default_value_t = 1)]
-    pub passes: usize,
+    /// improved configuration while a pass gets closer). Default: 1 with --ik tbt, 3 with
+    /// --ik tables.
+    #[arg(long)]
+    pub passes: Option<usize>,
     /// Extra RFC attempts (two-by-two from a random configuration) when an attempt finds
     /// no closer collision-free change; 0 = the paper's single attempt.
     #[arg(long, default_value_t = 2)]
@@ -345,8 +350,9 @@ impl PlannerArgs {
             tbt: crate::planner::TbtOptions {
                 iterations_per_module: self.tbt_iterations,
                 w_rot_m_per_rad: self.w_rot,
+                ik: self.ik,
             },
-            passes: self.passes,
+            passes: self.passes.unwrap_or(self.ik.default_passes()),
             rfc_restarts: self.rfc_restarts,
             ..crate::planner::PlannerOptions::default()
         }
@@ -458,6 +464,9 @@ pub struct FigArgs {
 
 #[derive(Debug, Args)]
 pub struct IkGapArgs {
+    /// Inverse kinematics measured: tables | tbt.
+    #[arg(long, default_value = "tables")]
+    pub ik: crate::planner::Ik,
     /// Random targets per arm.
     #[arg(long, default_value_t = 200)]
     pub targets: usize,

@@ -192,6 +192,10 @@ impl<P: Pose> GridChecker<P> {
     /// Core sweep. Without `swept`, only obstacle cells are slab-tested and the first hit
     /// stops; with it, every swept cell is recorded and no early exit is taken.
     fn sweep(&self, from: &Code, to: &Code, mut swept: Option<&mut CellSet>) -> Verdict {
+        // Without obstacle cells nothing can collide, whatever the mode's sampling.
+        if swept.is_none() && self.counts.total() == 0 {
+            return Verdict::Free;
+        }
         let plan = self.segment_plan(from, to);
         let stride = self.table.steps / plan.segments;
         let samples = plan.segments + 1;

@@ -142,6 +142,11 @@ pub struct CellCounts {
 }
 
 impl CellCounts {
+    /// Set cells in the whole grid.
+    pub fn total(&self) -> u32 {
+        self.sums.last().copied().unwrap_or(0)
+    }
+
     pub fn new(grid: &Grid, cells: &CellSet) -> Self {
         let n = grid.cells_per_axis;
         let side = n + 1;

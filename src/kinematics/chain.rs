@@ -3,9 +3,12 @@
 //! prefix/suffix products that let a search re-evaluate one or two changed modules in a
 //! few compositions instead of recomputing the chain.
 
+use std::sync::{Arc, Mutex};
+
 use nalgebra::{Isometry3, Vector3};
 
 use super::code::{Code, STATES_PER_MODULE};
+use super::index::FrameIndex;
 use super::module::{EnclosingBall, KinematicsError, Module, enclosing_ball};
 use super::pose::Pose;
 
@@ -26,6 +29,42 @@ pub struct Chain<M: Module> {
     states: Vec<[StateInfo<M::Pose>; STATES_PER_MODULE]>,
     /// Paper's L_max: sum over modules of the largest base-to-top displacement.
     pub length_max_m: f64,
+    /// Suffix tables built so far, per rotation weight (shared by clones).
+    suffix_tables: SuffixCache<M::Pose>,
+}
+
+type SuffixCache<P> = Arc<Mutex<Vec<(u64, Arc<SuffixTables<P>>)>>>;
+
+/// Largest suffix a table covers: 8^6 = 262 144 frames.
+pub const MAX_SUFFIX_MODULES: usize = 6;
+
+/// Every relative frame of the last `k` modules of a chain (tip in the base frame of
+/// module `n - k`), for `k = 1 ..= K`, each indexed for nearest-frame queries. Entry
+/// `i` of table `k` is the suffix whose states are the base-8 digits of `i`, module
+/// `n - k` most significant.
+#[derive(Debug)]
+pub struct SuffixTables<P: Pose> {
+    /// `tables[k - 1]` covers the last `k` modules.
+    pub tables: Vec<FrameIndex<P>>,
+    /// Wall time the build took, s.
+    pub build_seconds: f64,
+}
+
+impl<P: Pose> SuffixTables<P> {
+    /// The table of the last `k` modules (`1 ..= tables.len()`).
+    pub fn table(&self, k: usize) -> Option<&FrameIndex<P>> {
+        self.tables.get(k.checked_sub(1)?)
+    }
+
+    /// Frames stored over all tables.
+    pub fn frames(&self) -> usize {
+        self.tables.iter().map(|t| t.frames.len()).sum()
+    }
+
+    /// The states of entry `index` of the `k`-module table, base-most first.
+    pub fn states(k: usize, index: usize) -> impl Iterator<Item = u8> {
+        (0..k).map(move |t| ((index >> (3 * (k - 1 - t))) & 7) as u8)
+    }
 }
 
 impl<M: Module> Chain<M> {
@@ -57,7 +96,42 @@ impl<M: Module> Chain<M> {
             modules,
             states,
             length_max_m,
+            suffix_tables: SuffixCache::default(),
         })
+    }
+
+    /// The suffix tables of the last `1 ..= min(K, n)` modules for rotation weight
+    /// `w_rot_m_per_rad`, built on first use (about 0.1-0.3 s for K = 6) and shared by
+    /// every clone of this chain and every thread.
+    pub fn suffix_tables(&self, w_rot_m_per_rad: f64) -> Arc<SuffixTables<M::Pose>> {
+        let key = w_rot_m_per_rad.to_bits();
+        let mut cache = match self.suffix_tables.lock() {
+            Ok(c) => c,
+            Err(poisoned) => poisoned.into_inner(),
+        };
+        if let Some((_, t)) = cache.iter().find(|(k, _)| *k == key) {
+            return Arc::clone(t);
+        }
+        let t0 = std::time::Instant::now();
+        let n = self.module_count();
+        let mut tables: Vec<FrameIndex<M::Pose>> = Vec::new();
+        let mut previous: Vec<M::Pose> = vec![M::Pose::identity()];
+        for k in 1..=MAX_SUFFIX_MODULES.min(n) {
+            let module = n - k;
+            let mut frames = Vec::with_capacity(previous.len() * STATES_PER_MODULE);
+            for s in 0..STATES_PER_MODULE as u8 {
+                let m = self.top_from_base(module, s);
+                frames.extend(previous.iter().map(|rest| m.compose(rest)));
+            }
+            previous = frames.clone();
+            tables.push(FrameIndex::new(frames, w_rot_m_per_rad));
+        }
+        let built = Arc::new(SuffixTables {
+            tables,
+            build_seconds: t0.elapsed().as_secs_f64(),
+        });
+        cache.push((key, Arc::clone(&built)));
+        built
     }
 
     pub fn module_count(&self) -> usize {

@@ -12,7 +12,9 @@ use nalgebra::{
 pub const DEFAULT_W_ROT_M_PER_RAD: f64 = 1.0 / 20.0;
 
 /// A rigid frame of a planar or spatial arm.
-pub trait Pose: Copy + std::fmt::Debug + PartialEq + Send + Sync + 'static {
+pub trait Pose:
+    Copy + std::fmt::Debug + PartialEq + Send + Sync + 'static + super::index::Embedding
+{
     /// 2 for planar arms, 3 for spatial ones.
     const DIM: usize;
     fn identity() -> Self;

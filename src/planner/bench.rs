@@ -4,16 +4,15 @@
 //! one seeded generator each, so results do not depend on the thread count. The
 //! paper's experiments built on it are in [`super::experiments`].
 
-use std::time::Instant;
-
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use super::ik::solve;
 use super::motion::{PlanStatus, evaluate};
 use super::options::PlannerOptions;
 use super::problem::random_real_problem;
-use super::tbt::{TbtOptions, two_by_two};
+use super::tbt::TbtOptions;
 use super::{Method, plan};
 use crate::collision::ValidityChecker;
 use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose, STATES_PER_MODULE};
@@ -35,6 +34,14 @@ pub struct ProblemRecord {
     pub exact_collision_free: Option<bool>,
 }
 
+impl ProblemRecord {
+    /// Every precision frame reached within the allowable error, and no change the exact
+    /// checker (when it audited the plan) finds colliding.
+    pub fn succeeded(&self) -> bool {
+        self.status == PlanStatus::Exact && self.exact_collision_free != Some(false)
+    }
+}
+
 /// Aggregates of one method on one problem set.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct MethodSummary {
@@ -42,7 +49,8 @@ pub struct MethodSummary {
     pub error2: f64,
     pub median_seconds: f64,
     pub mean_seconds: f64,
-    /// Plans whose status is exact (every precision frame within the allowable error).
+    /// Plans whose status is exact (every precision frame within the allowable error)
+    /// and, when audited, whose every change the exact checker finds collision-free.
     pub success_rate: f64,
     /// Plans whose every change the exact checker finds collision-free (if audited).
     pub collision_free_rate: Option<f64>,
@@ -70,11 +78,7 @@ pub fn summarise(records: &[ProblemRecord]) -> MethodSummary {
         error2: records.iter().map(|r| r.error2).sum::<f64>() / n,
         median_seconds: median,
         mean_seconds: secs.iter().sum::<f64>() / n,
-        success_rate: records
-            .iter()
-            .filter(|r| r.status == PlanStatus::Exact)
-            .count() as f64
-            / n,
+        success_rate: records.iter().filter(|r| r.succeeded()).count() as f64 / n,
         collision_free_rate: (!audited.is_empty())
             .then(|| audited.iter().filter(|b| **b).count() as f64 / audited.len() as f64),
         mean_collision_checks: records
@@ -104,23 +108,50 @@ fn planner_seed(seed: u64, i: usize, method: Method) -> u64 {
         }
 }
 
-/// Plan `count` random real problems of `seed` with `method`.
-#[allow(clippy::too_many_arguments)]
+/// Who checks what in a problem set.
+#[derive(Clone, Copy)]
+pub struct SetCheckers<'a> {
+    /// The checker the planner plans with.
+    pub planner: &'a dyn ValidityChecker,
+    /// The checker that draws the random real problems (the exact one, so every mode
+    /// and method of a seed plans the same problems).
+    pub problems: &'a dyn ValidityChecker,
+    /// The checker that audits every commanded change, if any.
+    pub audit: Option<&'a dyn ValidityChecker>,
+}
+
+impl std::fmt::Debug for SetCheckers<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "SetCheckers(planner {}, problems {}, audit {:?})",
+            self.planner.name(),
+            self.problems.name(),
+            self.audit.map(|a| a.name())
+        )
+    }
+}
+
+/// Plan `count` random real problems of `seed` with `method`. Tables the IK needs are
+/// built before the first problem, so no problem's time includes them.
 pub fn run_problem_set<M: Module>(
     chain: &Chain<M>,
-    checker: &dyn ValidityChecker,
-    exact: Option<&dyn ValidityChecker>,
+    checkers: SetCheckers<'_>,
     opts: &PlannerOptions,
     method: Method,
     count: usize,
     seed: u64,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<ProblemRecord>, KinematicsError> {
+    if opts.tbt.ik == super::Ik::Tables && method == Method::Rfc {
+        chain.suffix_tables(opts.tbt.w_rot_m_per_rad);
+    }
+    let checker = checkers.planner;
     (0..count)
         .into_par_iter()
         .map(|i| {
-            let Some((problem, goal)) = random_real_problem(chain, checker, problem_seed(seed, i))
-            else {
+            let drawn = random_real_problem(chain, checkers.problems, problem_seed(seed, i));
+            let Some((problem, goal)) = drawn else {
                 // No real problem exists: every change from the start collides.
                 progress();
                 let start = Code::uniform(chain.module_count(), 7).to_string();
@@ -137,7 +168,8 @@ pub fn run_problem_set<M: Module>(
                     exact_collision_free: None,
                 });
             };
-            let t0 = Instant::now();
+            // Thread CPU time: what planning costs, whatever else the machine does.
+            let t0 = cpu_time::ThreadTime::now();
             let mut p = plan(
                 chain,
                 checker,
@@ -148,7 +180,7 @@ pub fn run_problem_set<M: Module>(
             );
             let seconds = t0.elapsed().as_secs_f64();
             evaluate(chain, &mut p, opts)?;
-            let exact_collision_free = exact.map(|e| sequence_is_free(e, &p.sequence));
+            let exact_collision_free = checkers.audit.map(|e| sequence_is_free(e, &p.sequence));
             progress();
             Ok(ProblemRecord {
                 index: i,
@@ -208,7 +240,7 @@ pub fn ik_gap<M: Module>(
             let target = perturb(&chain.tip(&goal), &mut rng);
             let all: Vec<usize> = (0..n).collect();
             let start = Code::uniform(n, 7);
-            let tbt_d = two_by_two(chain, &start, &target, &all, tbt, &mut rng).distance;
+            let tbt_d = solve(chain, &start, &target, &all, tbt, &mut rng).distance;
             (tbt_d, exhaustive_best(chain, &target, w))
         })
         .collect();
@@ -259,4 +291,37 @@ pub fn exhaustive_best<M: Module>(chain: &Chain<M>, target: &M::Pose, w_rot: f64
         recurse(chain, 0, &M::Pose::identity(), target, w_rot, &mut best);
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(status: PlanStatus, exact: Option<bool>) -> ProblemRecord {
+        ProblemRecord {
+            index: 0,
+            start: "8".into(),
+            target_config: "1".into(),
+            status,
+            sequence: vec!["8".into(), "1".into()],
+            error1: 0.001,
+            error2: 0.002,
+            seconds: 0.001,
+            collision_checks: 3,
+            exact_collision_free: exact,
+        }
+    }
+
+    #[test]
+    fn a_plan_the_exact_checker_refuses_is_not_a_success() {
+        let records = [
+            record(PlanStatus::Exact, Some(true)),
+            record(PlanStatus::Exact, Some(false)),
+            record(PlanStatus::Exact, None),
+            record(PlanStatus::Approximate, Some(true)),
+        ];
+        let s = summarise(&records);
+        assert_eq!(s.success_rate, 0.5);
+        assert_eq!(s.collision_free_rate, Some(2.0 / 3.0));
+    }
 }

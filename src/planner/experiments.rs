@@ -6,13 +6,16 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::OnceLock;
 use std::time::Instant;
 
 use rand::Rng;
 use serde::Serialize;
 
 use super::Method;
-use super::bench::{IkGap, MethodSummary, ProblemRecord, ik_gap, run_problem_set, summarise};
+use super::bench::{
+    IkGap, MethodSummary, ProblemRecord, SetCheckers, ik_gap, run_problem_set, summarise,
+};
 use super::options::PlannerOptions;
 use super::tbt::TbtOptions;
 use crate::collision::{
@@ -68,14 +71,21 @@ impl Case {
     }
 
     /// The case study's arm: the committed `models/vgt20.urdf` or `models/rps20.urdf`
-    /// (built into the library, so experiments run from any folder).
-    pub fn model(self) -> Result<Model, ExperimentError> {
-        let (file, text) = match self {
-            Case::PlanarCrosses | Case::PlanarFree => ("models/vgt20.urdf", VGT20_URDF),
-            Case::SpatialCrosses | Case::SpatialFree => ("models/rps20.urdf", RPS20_URDF),
+    /// (built into the library, so experiments run from any folder), parsed once per
+    /// process so every experiment shares its chain and the chain's IK tables.
+    pub fn model(self) -> Result<&'static Model, ExperimentError> {
+        static PLANAR: OnceLock<Model> = OnceLock::new();
+        static SPATIAL: OnceLock<Model> = OnceLock::new();
+        let (file, text, cell) = match self {
+            Case::PlanarCrosses | Case::PlanarFree => ("models/vgt20.urdf", VGT20_URDF, &PLANAR),
+            Case::SpatialCrosses | Case::SpatialFree => ("models/rps20.urdf", RPS20_URDF, &SPATIAL),
         };
-        crate::model::parse(text, Path::new(file))
-            .map_err(|source| ExperimentError::Model { file, source })
+        if let Some(m) = cell.get() {
+            return Ok(m);
+        }
+        let parsed = crate::model::parse(text, Path::new(file))
+            .map_err(|source| ExperimentError::Model { file, source })?;
+        Ok(cell.get_or_init(|| parsed))
     }
 
     /// The paper's crosses, or no obstacles.
@@ -135,6 +145,37 @@ pub fn run_case(
     with_chain!(&model.arm, c => run_chain(c, &field, method, spec, progress))
 }
 
+/// The IK tables of one case-study arm: how many frames and how long they took to build.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TablesInfo {
+    pub arm: String,
+    pub frames: usize,
+    pub build_seconds: f64,
+}
+
+/// The suffix tables `opts` plans with on the case-study arms (built if not yet).
+pub fn tables_info(opts: &PlannerOptions) -> Result<Vec<TablesInfo>, ExperimentError> {
+    if opts.tbt.ik != super::Ik::Tables {
+        return Ok(Vec::new());
+    }
+    let w = opts.tbt.w_rot_m_per_rad;
+    [Case::PlanarCrosses, Case::SpatialCrosses]
+        .into_iter()
+        .map(|case| {
+            let model = case.model()?;
+            let (frames, build_seconds) = with_chain!(&model.arm, c => {
+                let t = c.suffix_tables(w);
+                (t.frames(), t.build_seconds)
+            });
+            Ok(TablesInfo {
+                arm: model.arm.name().to_owned(),
+                frames,
+                build_seconds,
+            })
+        })
+        .collect()
+}
+
 fn run_chain<M: Module + PartialEq + Sync>(
     chain: &Chain<M>,
     field: &ObstacleField,
@@ -146,21 +187,18 @@ where
     M::Pose: Sync,
 {
     let checker = GridChecker::for_field(chain, field, spec.collision, spec.cells)?;
-    let exact = if spec.audit {
-        Some(ExactChecker::new(
-            chain,
-            &obstacles::shapes(field, &checker.grid),
-        )?)
-    } else {
-        None
-    };
+    let exact = ExactChecker::new(chain, &obstacles::shapes(field, &checker.grid))?;
     let tick = || progress.tick();
+    let checkers = SetCheckers {
+        planner: &checker,
+        problems: &exact,
+        audit: spec
+            .audit
+            .then_some(&exact as &dyn crate::collision::ValidityChecker),
+    };
     Ok(run_problem_set(
         chain,
-        &checker,
-        exact
-            .as_ref()
-            .map(|e| e as &dyn crate::collision::ValidityChecker),
+        checkers,
         &spec.opts,
         method,
         spec.problems,
@@ -194,6 +232,8 @@ pub struct Table1 {
     pub wall_seconds: f64,
     pub planning_cpu_seconds: f64,
     pub cells: BTreeMap<String, Table1Cell>,
+    /// The IK's suffix tables, built once per arm before the problems.
+    pub ik_tables: Vec<TablesInfo>,
     #[serde(skip)]
     opts: PlannerOptions,
 }
@@ -221,6 +261,7 @@ pub fn table1(spec: &SetSpec, progress: &dyn Progress) -> Result<Table1, Experim
         .map(|p| p.seconds)
         .sum();
     Ok(Table1 {
+        ik_tables: tables_info(&spec.opts)?,
         problems: spec.problems,
         seed: spec.seed,
         threads: rayon::current_num_threads(),
@@ -276,12 +317,14 @@ impl Table1 {
             ]
         });
         format!(
-            "Table I: {} random real problems per case (seed {}), 2 precision frames = {}, ramp {}, epsilon {}\n\n{}\n\n{}\n\nwall {:.2} s for {} plans on {} threads; planning time summed over plans {:.2} s",
+            "Table I: {} random real problems per case (seed {}, drawn with the exact checker), {} precision frames, ramp {}, epsilon {}, IK {}, {} pass(es); times are thread CPU time\n\n{}\n\n{}\n\nwall {:.2} s for {} plans on {} threads; planning CPU time summed over plans {:.2} s{}",
             self.problems,
             self.seed,
             o.precision_frames,
             o.ramp,
             o.allowable_error,
+            o.tbt.ik,
+            o.passes,
             markdown_table(
                 &[
                     "case",
@@ -311,7 +354,14 @@ impl Table1 {
             self.wall_seconds,
             8 * self.problems,
             self.threads,
-            self.planning_cpu_seconds
+            self.planning_cpu_seconds,
+            self.ik_tables
+                .iter()
+                .map(|t| format!(
+                    "\nIK tables of {}: {} frames, built once in {:.2} s",
+                    t.arm, t.frames, t.build_seconds
+                ))
+                .collect::<String>()
         )
     }
 }
@@ -378,6 +428,7 @@ pub fn figure(
     progress: &dyn Progress,
 ) -> Result<Vec<FigPoint>, ExperimentError> {
     let mut points = Vec::new();
+    tables_info(&spec.opts)?;
     for case in [Case::PlanarCrosses, Case::SpatialCrosses] {
         for x in fig.xs() {
             let mut set = *spec;
@@ -440,9 +491,13 @@ pub fn figure_markdown(fig: Figure, problems: usize, points: &[FigPoint]) -> Str
 pub fn ik_gap_study(
     targets: usize,
     seed: u64,
+    ik: super::Ik,
     progress: &dyn Progress,
 ) -> Result<Vec<IkGap>, ExperimentError> {
-    let tbt = TbtOptions::default();
+    let tbt = TbtOptions {
+        ik,
+        ..TbtOptions::default()
+    };
     let mut rows = Vec::new();
     for n in [4usize, 5, 6] {
         let vgt = Chain::new(format!("vgt{n}"), vec![VgtModule::case_study(); n])?;

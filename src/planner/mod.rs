@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod experiments;
 pub mod ga;
+pub mod ik;
 pub mod metrics;
 pub mod motion;
 pub mod options;
@@ -21,6 +22,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 pub use ga::{Ga, GaOptions};
+pub use ik::Ik;
 pub use metrics::{DistanceParts, ErrorSampling, PlanErrors};
 pub use motion::{
     Plan, PlanContext, PlanStatus, SubProblemReport, SubSubSolver, evaluate, plan_with_solver,

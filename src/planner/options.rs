@@ -31,8 +31,9 @@ pub struct PlannerOptions {
     pub collision_weight: f64,
     pub tbt: TbtOptions,
     pub sampling: ErrorSampling,
-    /// Passes of the ramp per sub-problem (default: 1, the paper's algorithm); a further
-    /// pass runs only while the previous one got closer.
+    /// Passes of the ramp per sub-problem (default: the IK's, [`super::Ik::default_passes`]:
+    /// 1 with two-by-two, the paper's algorithm, 3 with tables); a further pass runs
+    /// only while the previous one got closer.
     pub passes: usize,
     /// Extra RFC attempts from random configurations when an attempt finds no closer
     /// collision-free change (default: 2; 0 = the paper).
@@ -55,7 +56,7 @@ impl Default for PlannerOptions {
             collision_weight: 10.0,
             tbt: TbtOptions::default(),
             sampling: ErrorSampling::default(),
-            passes: 1,
+            passes: super::Ik::default().default_passes(),
             rfc_restarts: DEFAULT_RFC_RESTARTS,
             sub_problem_retries: 2,
             retry_error_m: 0.05,

@@ -14,8 +14,8 @@
 
 use rand::{Rng, RngCore};
 
+use super::ik::solve;
 use super::motion::{PlanContext, SubSubSolver};
-use super::tbt::two_by_two;
 use crate::collision::Verdict;
 use crate::kinematics::{Code, Module, STATES_PER_MODULE};
 
@@ -97,7 +97,7 @@ impl Rfc {
     ) -> Option<Code> {
         let &lowest = changeable.first()?;
         let tbt = &ctx.opts.tbt;
-        let mut candidate = two_by_two(ctx.chain, seed, target, changeable, tbt, rng).code;
+        let mut candidate = solve(ctx.chain, seed, target, changeable, tbt, rng).code;
         self.last_rounds = 0;
         // The closest collision-free change seen on the way: returned when the removal
         // fails (the paper would report no solution for this sub-sub-problem).
@@ -126,7 +126,7 @@ impl Rfc {
             candidate = removed;
             let anterior: Vec<usize> = changeable.iter().copied().filter(|&k| k > m_f).collect();
             if !anterior.is_empty() {
-                candidate = two_by_two(ctx.chain, &candidate, target, &anterior, tbt, rng).code;
+                candidate = solve(ctx.chain, &candidate, target, &anterior, tbt, rng).code;
             }
         }
         best_free.map(|(_, c)| c)

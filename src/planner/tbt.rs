@@ -15,6 +15,8 @@ pub struct TbtOptions {
     pub iterations_per_module: usize,
     /// Weight of the angle in the frame distance, m/rad (default: 1/20).
     pub w_rot_m_per_rad: f64,
+    /// Which search (default: the paper's two-by-two).
+    pub ik: super::ik::Ik,
 }
 
 impl Default for TbtOptions {
@@ -22,6 +24,7 @@ impl Default for TbtOptions {
         Self {
             iterations_per_module: 2,
             w_rot_m_per_rad: crate::kinematics::DEFAULT_W_ROT_M_PER_RAD,
+            ik: super::ik::Ik::default(),
         }
     }
 }
@@ -109,7 +112,7 @@ pub fn two_by_two<M: Module, R: Rng + ?Sized>(
 }
 
 /// A random pair `i < j` of changeable modules, non-adjacent whenever the set allows.
-fn pick_pair<R: Rng + ?Sized>(changeable: &[usize], rng: &mut R) -> (usize, usize) {
+pub(crate) fn pick_pair<R: Rng + ?Sized>(changeable: &[usize], rng: &mut R) -> (usize, usize) {
     let n = changeable.len();
     let has_non_adjacent = changeable.windows(2).any(|w| w[1] > w[0] + 1) || n >= 3;
     loop {

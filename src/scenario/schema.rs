@@ -81,7 +81,9 @@ impl PlannerSection {
             tbt: TbtOptions {
                 iterations_per_module: self.tbt_iterations_per_module,
                 w_rot_m_per_rad: self.w_rot_m_per_rad,
+                ik: self.ik,
             },
+            passes: self.ik.default_passes(),
             rfc_restarts: self.rfc_restarts,
             ..PlannerOptions::default()
         }
@@ -106,6 +108,9 @@ pub struct PlannerSection {
     pub collision_weight: f64,
     /// Two-by-two iterations per changeable module (default: 2).
     pub tbt_iterations_per_module: usize,
+    /// Inverse kinematics: tables | two_by_two (the paper's) (default: tables). The ramp
+    /// runs 3 passes with tables and 1 (the paper) with two_by_two.
+    pub ik: crate::planner::Ik,
     /// Seed of the planner (default: 1).
     pub seed: u64,
     /// paper | certified (default: paper).
@@ -128,6 +133,7 @@ impl Default for PlannerSection {
             w_rot_m_per_rad: 0.05,
             collision_weight: 10.0,
             tbt_iterations_per_module: 2,
+            ik: crate::planner::Ik::default(),
             seed: 1,
             collision_mode: CheckMode::Paper,
             cells_per_axis: None,

@@ -68,7 +68,7 @@ pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
     }
     let rows = {
         let bar = Bar::new(6, "ik-gap");
-        ex::ik_gap_study(args.targets, args.seed, &bar).map_err(Failure::run)?
+        ex::ik_gap_study(args.targets, args.seed, args.ik, &bar).map_err(Failure::run)?
     };
     println!("{}", ex::ik_gap_markdown(args.targets, args.seed, &rows));
     if let Some(path) = &args.json {

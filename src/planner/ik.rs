@@ -1,0 +1,252 @@
+//! The inverse kinematics inside the paper's decomposition: which configuration of the
+//! changeable modules brings the end-frame closest to a frame. Two searches:
+//!
+//! - `two-by-two` (the paper, section 3.2): random pairs of changeable modules, all 64
+//!   state combinations each;
+//! - `tables` (dahm): meet in the middle. The changeable modules are always the last m
+//!   (the ramp and RFC's anterior modules are suffixes), so the last k = min(m, 6)
+//!   modules are looked up in the chain's suffix table (every one of their 8^k relative
+//!   frames in a k-d tree, see [`crate::kinematics::SuffixTables`]): for a frame F at
+//!   the base of module n - k the best suffix is the table's nearest frame to
+//!   F^-1 target, because the metric is invariant under rigid motions. With m <= 6 the
+//!   answer is the exact optimum; with more, the m - k modules above the table are
+//!   searched two-by-two, each of the 64 combinations scored with its best suffix.
+
+use rand::Rng;
+
+use super::tbt::{TbtOptions, TbtResult, pick_pair, two_by_two};
+use crate::kinematics::{
+    Chain, ChainCache, Code, FrameIndex, Module, Nearest, Pose, STATES_PER_MODULE, SuffixTables,
+};
+
+/// Which search solves the reaching step.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Ik {
+    /// The paper's two-by-two searching method.
+    TwoByTwo,
+    /// Two-by-two above a suffix table, exact on suffixes of up to 6 modules (default).
+    #[default]
+    Tables,
+}
+
+impl Ik {
+    /// Passes of the ramp per sub-problem by default: 1 with two-by-two (the paper's
+    /// algorithm), 3 with tables (a pass restarting the ramp from the improved
+    /// configuration lets the exact small-suffix stages polish what the large ones
+    /// moved; measured in the README's Table I).
+    pub fn default_passes(self) -> usize {
+        match self {
+            Ik::TwoByTwo => 1,
+            Ik::Tables => 3,
+        }
+    }
+
+    /// The name files and flags use (`tbt`, `tables`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Ik::TwoByTwo => "tbt",
+            Ik::Tables => "tables",
+        }
+    }
+}
+
+impl std::fmt::Display for Ik {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Ik {
+    type Err = crate::collision::UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "tbt" => Ok(Ik::TwoByTwo),
+            "tables" => Ok(Ik::Tables),
+            _ => Err(crate::collision::UnknownName {
+                expected: "tbt or tables",
+                found: s.to_owned(),
+            }),
+        }
+    }
+}
+
+/// Search from `start`, changing only `changeable` (sorted, 0-based), with the IK
+/// `opts.ik` selects.
+pub fn solve<M: Module, R: Rng + ?Sized>(
+    chain: &Chain<M>,
+    start: &Code,
+    target: &M::Pose,
+    changeable: &[usize],
+    opts: &TbtOptions,
+    rng: &mut R,
+) -> TbtResult {
+    match opts.ik {
+        Ik::TwoByTwo => two_by_two(chain, start, target, changeable, opts, rng),
+        Ik::Tables => table_search(chain, start, target, changeable, opts, rng),
+    }
+}
+
+/// Write entry `index` of the `k`-module suffix table into `code`'s last `k` modules.
+fn set_suffix(code: &mut Code, k: usize, index: usize) {
+    let n = code.len();
+    for (t, s) in SuffixTables::<nalgebra::Isometry2<f64>>::states(k, index).enumerate() {
+        code.set_state(n - k + t, s);
+    }
+}
+
+/// Tables up to this size are searched exactly; larger ones to within
+/// [`RELATIVE_SLACK`] of their best distance (an exact search far from every entry would
+/// visit most of a 262 144-frame table and gain nothing a later step keeps).
+const EXACT_TABLE_FRAMES: usize = 4096;
+const RELATIVE_SLACK: f64 = 0.02;
+/// Feature neighbours re-ranked at most in a large table.
+const MAX_CANDIDATES: usize = 128;
+
+/// The best suffix for a frame `f` at the base of the table's first module: exact (up
+/// to the slack above) when `exact`, else the approximate neighbour.
+fn best_suffix<P: Pose>(table: &FrameIndex<P>, f: &P, target: &P, exact: bool) -> Option<Nearest> {
+    let relative = f.inverse().compose(target);
+    if !exact {
+        return table.nearest_approx(&relative);
+    }
+    if table.frames.len() <= EXACT_TABLE_FRAMES {
+        return table.nearest_exact(&relative);
+    }
+    let rough = table.nearest_approx(&relative)?;
+    table.nearest_within(&relative, RELATIVE_SLACK * rough.distance, MAX_CANDIDATES)
+}
+
+/// The `tables` search (see the module docs). Changeable sets that are not a suffix of
+/// the chain fall back to two-by-two.
+pub fn table_search<M: Module, R: Rng + ?Sized>(
+    chain: &Chain<M>,
+    start: &Code,
+    target: &M::Pose,
+    changeable: &[usize],
+    opts: &TbtOptions,
+    rng: &mut R,
+) -> TbtResult {
+    let n = chain.module_count();
+    let m = changeable.len();
+    let is_suffix = m > 0 && changeable.iter().enumerate().all(|(t, &k)| k == n - m + t);
+    if !is_suffix {
+        return two_by_two(chain, start, target, changeable, opts, rng);
+    }
+    let w = opts.w_rot_m_per_rad;
+    let tables = chain.suffix_tables(w);
+    let k = m.min(tables.tables.len());
+    let Some(table) = tables.table(k) else {
+        return two_by_two(chain, start, target, changeable, opts, rng);
+    };
+    let table_base = n - k;
+    let upper = &changeable[..m - k];
+    let mut code = start.clone();
+    let mut cache = ChainCache::new(chain, &code);
+    let mut distance = cache.tip().distance(target, w);
+    let mut evaluations = 0;
+    // The current prefix with its best suffix.
+    if let Some(r) = best_suffix(table, &cache.prefix[table_base], target, upper.is_empty()) {
+        evaluations += 1;
+        if r.distance < distance - 1e-12 {
+            set_suffix(&mut code, k, r.index);
+            cache = ChainCache::new(chain, &code);
+            distance = cache.tip().distance(target, w);
+        }
+    }
+    if upper.is_empty() {
+        return TbtResult {
+            code,
+            distance,
+            evaluations,
+        };
+    }
+    let n_states = STATES_PER_MODULE as u8;
+    // Up to `iterations_per_module x m` steps, as two-by-two; a run of as many steps
+    // without improvement as there are modules above the table ends the search early
+    // (each step costs 64 table queries, so a converged search should not go on).
+    let mut stalled = 0;
+    for _ in 0..opts.iterations_per_module * m {
+        if stalled >= upper.len() {
+            break;
+        }
+        // Above the table: one module (8 states) or a pair (64 combinations), the rest
+        // of the prefix as it is.
+        let (i, j) = if upper.len() == 1 {
+            (upper[0], upper[0])
+        } else {
+            pick_pair(upper, rng)
+        };
+        let to_table = |after: usize| {
+            cache.prefix[after + 1]
+                .inverse()
+                .compose(&cache.prefix[table_base])
+        };
+        let mut best: Option<(f64, u8, u8, usize)> = None;
+        let consider = |f: M::Pose, si: u8, sj: u8, best: &mut Option<(f64, u8, u8, usize)>| {
+            if let Some(r) = best_suffix(table, &f, target, false) {
+                let bound = best.map_or(distance - 1e-12, |b| b.0);
+                if r.distance < bound {
+                    *best = Some((r.distance, si, sj, r.index));
+                }
+            }
+        };
+        if i == j {
+            let right = to_table(i);
+            for si in 0..n_states {
+                let f = cache.prefix[i]
+                    .compose(chain.top_from_base(i, si))
+                    .compose(&right);
+                consider(f, si, si, &mut best);
+            }
+            evaluations += STATES_PER_MODULE;
+        } else {
+            let middle = cache.middle(i, j);
+            let right = to_table(j);
+            let ys: [M::Pose; STATES_PER_MODULE] =
+                std::array::from_fn(|sj| chain.top_from_base(j, sj as u8).compose(&right));
+            for si in 0..n_states {
+                let left = cache.prefix[i]
+                    .compose(chain.top_from_base(i, si))
+                    .compose(&middle);
+                for (sj, y) in ys.iter().enumerate() {
+                    consider(left.compose(y), si, sj as u8, &mut best);
+                }
+            }
+            evaluations += STATES_PER_MODULE * STATES_PER_MODULE;
+        }
+        stalled += 1;
+        if let Some((_, si, sj, index)) = best {
+            stalled = 0;
+            code.set_state(i, si);
+            code.set_state(j, sj);
+            set_suffix(&mut code, k, index);
+            cache = ChainCache::new(chain, &code);
+            distance = cache.tip().distance(target, w);
+        }
+    }
+    // The exact best suffix of the final prefix.
+    if let Some(r) = best_suffix(table, &cache.prefix[table_base], target, true) {
+        evaluations += 1;
+        if r.distance < distance - 1e-12 {
+            set_suffix(&mut code, k, r.index);
+            distance = ChainCache::new(chain, &code).tip().distance(target, w);
+        }
+    }
+    TbtResult {
+        code,
+        distance,
+        evaluations,
+    }
+}
