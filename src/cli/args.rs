@@ -262,6 +262,9 @@ pub struct TwinStaticArgs {
     /// Settling time per code, s.
     #[arg(long, default_value_t = 0.5)]
     pub settle_s: f64,
+    /// Worker threads, one twin state per code (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// Where a run's recording goes (one sink per run).

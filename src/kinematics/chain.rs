@@ -60,11 +60,11 @@ impl<P: Pose> SuffixTables<P> {
     pub fn frames(&self) -> usize {
         self.tables.iter().map(|t| t.frames.len()).sum()
     }
+}
 
-    /// The states of entry `index` of the `k`-module table, base-most first.
-    pub fn states(k: usize, index: usize) -> impl Iterator<Item = u8> {
-        (0..k).map(move |t| ((index >> (3 * (k - 1 - t))) & 7) as u8)
-    }
+/// The states of entry `index` of a `k`-module suffix table, base-most module first.
+pub fn suffix_states(k: usize, index: usize) -> impl Iterator<Item = u8> {
+    (0..k).map(move |t| ((index >> (3 * (k - 1 - t))) & 7) as u8)
 }
 
 impl<M: Module> Chain<M> {

@@ -9,14 +9,16 @@
 //!   frames in a k-d tree, see [`crate::kinematics::SuffixTables`]): for a frame F at
 //!   the base of module n - k the best suffix is the table's nearest frame to
 //!   F^-1 target, because the metric is invariant under rigid motions. With m <= 6 the
-//!   answer is the exact optimum; with more, the m - k modules above the table are
-//!   searched two-by-two, each of the 64 combinations scored with its best suffix.
+//!   answer is the optimum (exactly for tables of up to 4 096 frames, within 2 % of the
+//!   best distance beyond); with more, the m - k modules above the table are searched
+//!   two-by-two, each of the 64 combinations scored with its best suffix.
 
 use rand::Rng;
 
 use super::tbt::{TbtOptions, TbtResult, pick_pair, two_by_two};
+use crate::kinematics::chain::suffix_states;
 use crate::kinematics::{
-    Chain, ChainCache, Code, FrameIndex, Module, Nearest, Pose, STATES_PER_MODULE, SuffixTables,
+    Chain, ChainCache, Code, FrameIndex, Module, Nearest, Pose, STATES_PER_MODULE,
 };
 
 /// Which search solves the reaching step.
@@ -101,7 +103,7 @@ pub fn solve<M: Module, R: Rng + ?Sized>(
 /// Write entry `index` of the `k`-module suffix table into `code`'s last `k` modules.
 fn set_suffix(code: &mut Code, k: usize, index: usize) {
     let n = code.len();
-    for (t, s) in SuffixTables::<nalgebra::Isometry2<f64>>::states(k, index).enumerate() {
+    for (t, s) in suffix_states(k, index).enumerate() {
         code.set_state(n - k + t, s);
     }
 }

@@ -6,6 +6,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
+use rayon::prelude::*;
 use serde::Serialize;
 
 use super::inputs::TwinInputs;
@@ -56,7 +57,9 @@ pub struct StaticSweep {
     pub codes: usize,
 }
 
-/// Settle every `stride`-th code of `model` for `settle_s` each.
+/// Settle every `stride`-th code of `model` for `settle_s` each, one twin state per
+/// code on the current rayon pool; the worst is taken in code order afterwards, so the
+/// result is identical whatever the thread count.
 pub fn static_sweep(
     model: &Arc<TwinModel>,
     stride: usize,
@@ -72,9 +75,17 @@ pub fn static_sweep(
         worst_code: String::new(),
         codes: 0,
     };
-    for code in sampled_codes(model.chain.module_count(), stride) {
-        let mut twin = Twin::new(Arc::clone(model), &code)?;
-        let f = settle(&mut twin, &code, settle_s)?;
+    let codes: Vec<Code> = sampled_codes(model.chain.module_count(), stride).collect();
+    let settled: Vec<StaticFidelity> = codes
+        .par_iter()
+        .map(|code| {
+            let mut twin = Twin::new(Arc::clone(model), code)?;
+            let f = settle(&mut twin, code, settle_s);
+            progress.tick();
+            f
+        })
+        .collect::<Result<_, TwinError>>()?;
+    for (code, f) in codes.iter().zip(settled) {
         let w = &mut sweep.worst;
         if f.frame_error_m > w.frame_error_m {
             sweep.worst_code = code.to_string();
@@ -83,7 +94,6 @@ pub fn static_sweep(
         w.frame_error_rad = w.frame_error_rad.max(f.frame_error_rad);
         w.closure_drift_m = w.closure_drift_m.max(f.closure_drift_m);
         sweep.codes += 1;
-        progress.tick();
     }
     Ok(sweep)
 }

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse_obstacles};
+use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse_obstacles, pool};
 use super::{print_json, twin_inputs, write_atomic};
 use crate::cli::Failure;
 use crate::cli::args::seconds_in;
@@ -92,7 +92,9 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     let t0 = std::time::Instant::now();
     let sweep = {
         let bar = Bar::new(total, "twin static");
-        ex::static_sweep(&model, stride, args.settle_s, &bar).map_err(Failure::run)?
+        pool(args.threads)?
+            .install(|| ex::static_sweep(&model, stride, args.settle_s, &bar))
+            .map_err(Failure::run)?
     };
     println!(
         "{} configurations settled for {} s each: worst module-frame error {:.3} mm (at {}), {:.3} deg; worst closure drift {:.3} mm; {:.1} s wall",
