@@ -279,3 +279,97 @@ fn bad_twin_parameter_files_exit_2_naming_file_and_field() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn inputs_past_their_bounds_exit_2_before_any_work() {
+    let huge = "18446744073709551615";
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &[
+                "check",
+                "collision",
+                "--model",
+                "models/vgt20.urdf",
+                "--transitions",
+                huge,
+            ],
+            "--transitions",
+        ),
+        (
+            &[
+                "check",
+                "collision",
+                "--model",
+                "models/vgt20.urdf",
+                "--transitions",
+                "999999999",
+            ],
+            "--transitions",
+        ),
+        (
+            &[
+                "plan",
+                "--model",
+                "models/vgt20.urdf",
+                "--target",
+                "11111111111111111111",
+                "--precision-frames",
+                huge,
+            ],
+            "--precision-frames",
+        ),
+        (&["bench", "ik-gap", "--targets", huge], "--targets"),
+        (&["bench", "table1", "--threads", "100000"], "--threads"),
+        (&["bench", "table1", "--problems", huge], "--problems"),
+        (&["bench", "table1", "--cells", "0"], "--cells"),
+        (&["bench", "table1", "--passes", "0"], "--passes"),
+        (&["bench", "twin", "--repeats", huge], "--repeats"),
+        (&["twin", "static", "--settle-s", "1e308"], "--settle-s"),
+        (&["twin", "static", "--settle-s", "nan"], "--settle-s"),
+        (&["twin", "static", "--settle-s=-1"], "--settle-s"),
+        (
+            &[
+                "twin",
+                "calibrate",
+                "--iterations",
+                "0",
+                "-o",
+                "/tmp/never.toml",
+            ],
+            "--iterations",
+        ),
+        (
+            &[
+                "twin",
+                "transition",
+                "--from",
+                "111",
+                "--to",
+                "888",
+                "--duration-s",
+                "0.0004",
+                "--plot",
+                "/tmp/never.svg",
+            ],
+            "--duration-s",
+        ),
+        (
+            &[
+                "plan",
+                "--model",
+                "models/rps20.urdf",
+                "--target",
+                "11111111111111111111",
+                "--cells",
+                "1024",
+            ],
+            "at most 256",
+        ),
+    ];
+    for (args, needle) in cases {
+        assert_bad_input(&dahm(args), &format!("{args:?}"), &[needle]);
+    }
+    // Refused before the work: nothing was written.
+    assert!(!std::path::Path::new("/tmp/never.toml").exists());
+    assert!(!std::path::Path::new("/tmp/never.svg").exists());
+}

@@ -81,7 +81,7 @@ pub struct TwinModelArgs {
     pub solver: TwinSolverArgs,
 }
 
-/// `value` seconds within (`above`, `at_most`], or bad input naming `flag`.
+/// `value` seconds within [`at_least`, `at_most`] (0 excluded), or bad input naming `flag`.
 pub fn seconds_in(
     flag: &str,
     value: f64,

@@ -10,10 +10,22 @@ use nalgebra::Vector3;
 pub enum GridError {
     #[error("grid cells per axis must be at least 1, found {0}")]
     ZeroCells(usize),
-    #[error("grid cells per axis must be at most 1024, found {0}")]
-    TooManyCells(usize),
+    #[error(
+        "grid cells per axis must be at most {max} in {dim}D (the obstacle tables grow with cells^{dim}), found {found}"
+    )]
+    TooManyCells {
+        dim: usize,
+        max: usize,
+        found: usize,
+    },
     #[error("case-space half side must be positive and finite, found {0} m")]
     BadHalfSide(f64),
+}
+
+/// Most cells per axis: 1024 in 2D (a 4 MB obstacle table), 256 in 3D (68 MB; 1024 would
+/// need 4.3 GB).
+pub fn max_cells_per_axis(dim: usize) -> usize {
+    if dim == 3 { 256 } else { 1024 }
 }
 
 /// Geometry of the gridded case space.
@@ -34,8 +46,13 @@ impl Grid {
         if cells_per_axis == 0 {
             return Err(GridError::ZeroCells(cells_per_axis));
         }
-        if cells_per_axis > 1024 {
-            return Err(GridError::TooManyCells(cells_per_axis));
+        let max = max_cells_per_axis(dim);
+        if cells_per_axis > max {
+            return Err(GridError::TooManyCells {
+                dim,
+                max,
+                found: cells_per_axis,
+            });
         }
         if !(half_side_m.is_finite() && half_side_m > 0.0) {
             return Err(GridError::BadHalfSide(half_side_m));

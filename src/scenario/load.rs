@@ -134,14 +134,31 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
         code("twin.transition.from", &t.from)?;
         code("twin.transition.to", &t.to)?;
         if let Some(d) = t.duration_s
-            && !(d.is_finite() && d > 0.0 && d <= 600.0)
+            && !(d.is_finite() && (0.01..=600.0).contains(&d))
         {
             return Err(err(
                 path,
                 String::new(),
-                format!("twin.transition.duration_s: expected 0..600 s, found {d}"),
+                format!("twin.transition.duration_s: expected 0.01..600 s, found {d}"),
             ));
         }
+    }
+    if scenario.twin.transition.is_none()
+        && (scenario.expect.twin_max_dev_max.is_some()
+            || scenario.expect.twin_paper_orderings.is_some())
+    {
+        return Err(err(
+            path,
+            String::new(),
+            "expect.twin_max_dev_max / expect.twin_paper_orderings: need a twin.transition to check",
+        ));
+    }
+    if scenario.expect.twin_contact_free.is_some() && !scenario.twin.execute_plan {
+        return Err(err(
+            path,
+            String::new(),
+            "expect.twin_contact_free: needs twin.execute_plan = true",
+        ));
     }
     if let Some(m) = scenario
         .expect

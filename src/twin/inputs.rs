@@ -34,7 +34,7 @@ pub enum InputsError {
     },
     #[error("{}: flow: expected {expected} [[flow]] entries with positive conductances", path.display())]
     Flows { path: PathBuf, expected: usize },
-    #[error("{}: stroke_time_s: expected a positive number of seconds, found {found}", path.display())]
+    #[error("{}: stroke_time_s: expected 0..30 s, found {found}", path.display())]
     StrokeTime { path: PathBuf, found: f64 },
     #[error("{}: cannot read: no such file (run `dahm twin calibrate` first)", path.display())]
     NoCalibration { path: PathBuf },
@@ -133,7 +133,7 @@ impl TwinInputs {
                     expected: cylinders,
                 });
             }
-            if !(c.stroke_time_s.is_finite() && c.stroke_time_s > 0.0) {
+            if !(c.stroke_time_s.is_finite() && c.stroke_time_s > 0.0 && c.stroke_time_s <= 30.0) {
                 return Err(InputsError::StrokeTime {
                     path: calibration_path,
                     found: c.stroke_time_s,

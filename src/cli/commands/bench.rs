@@ -2,7 +2,7 @@
 //! solver benchmark (library code in `planner::experiments` and `twin::experiments`),
 //! printed as tables, with JSON and SVG outputs.
 
-use super::{Bar, pool, twin_inputs, write_json};
+use super::{Bar, count_in, pool, twin_inputs, write_json};
 use crate::cli::Failure;
 use crate::cli::args::{BenchTwinArgs, FigArgs, IkGapArgs, PlannerArgs, Table1Args};
 use crate::planner::experiments::{self as ex, Figure, SetSpec};
@@ -14,8 +14,15 @@ fn set_spec(
     seed: u64,
     audit: bool,
 ) -> Result<SetSpec, Failure> {
-    if problems == 0 {
-        return Err(Failure::bad("--problems: expected at least 1"));
+    count_in("--problems", problems, 1, 1_000_000)?;
+    if let Some(cells) = planner.cells {
+        // The case studies include the 3-RPS arm, whose grid is cubic.
+        count_in(
+            "--cells",
+            cells,
+            1,
+            crate::collision::grid::max_cells_per_axis(3),
+        )?;
     }
     Ok(SetSpec {
         opts: planner.options()?,
@@ -63,9 +70,7 @@ pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
 }
 
 pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
-    if args.targets == 0 {
-        return Err(Failure::bad("--targets: expected at least 1"));
-    }
+    count_in("--targets", args.targets, 1, 100_000)?;
     let rows = {
         let bar = Bar::new(6, "ik-gap");
         ex::ik_gap_study(args.targets, args.seed, args.ik, &bar).map_err(Failure::run)?
@@ -80,11 +85,8 @@ pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
 
 /// `dahm bench twin`: real-time factor and static fidelity per solver setting.
 pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
-    if args.repeats == 0 || args.static_stride == 0 {
-        return Err(Failure::bad(
-            "--repeats and --static-stride: expected at least 1",
-        ));
-    }
+    count_in("--repeats", args.repeats, 1, 100)?;
+    count_in("--static-stride", args.static_stride, 1, 1 << 24)?;
     let inputs = twin_inputs(&args.files)?;
     let base = inputs.settings;
     let settings = if args.sweep {

@@ -10,9 +10,7 @@ use crate::model::Arm;
 pub fn collision(args: &CheckCollisionArgs) -> Result<(), Failure> {
     let model = load_model(&args.model)?;
     let field = parse_obstacles(&args.obstacles)?;
-    if args.transitions == 0 {
-        return Err(Failure::bad("--transitions: expected at least 1"));
-    }
+    super::count_in("--transitions", args.transitions, 1, 1_000_000)?;
     if args.steps == 0 || args.steps > 64 {
         return Err(Failure::bad(format!(
             "--steps: expected 1..=64, found {}",

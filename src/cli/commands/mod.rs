@@ -133,16 +133,24 @@ pub(crate) fn grid_checker<M: Module + PartialEq>(
     })
 }
 
-/// A worker pool of `threads` (default: all cores).
+/// A worker pool of `threads` (default: all cores; at most 256).
 pub(crate) fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool, Failure> {
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(t) = threads {
-        if t == 0 {
-            return Err(Failure::bad("--threads: expected at least 1"));
-        }
-        b = b.num_threads(t);
+        b = b.num_threads(count_in("--threads", t, 1, 256)?);
     }
     b.build().map_err(Failure::run)
+}
+
+/// `value` within `lo..=hi`, or bad input naming `flag` and the bounds.
+pub(crate) fn count_in(flag: &str, value: usize, lo: usize, hi: usize) -> Result<usize, Failure> {
+    if (lo..=hi).contains(&value) {
+        Ok(value)
+    } else {
+        Err(Failure::bad(format!(
+            "{flag}: expected {lo}..={hi}, found {value}"
+        )))
+    }
 }
 
 /// A progress bar on stderr (hidden when stderr is not a terminal).

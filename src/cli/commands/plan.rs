@@ -37,6 +37,11 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     with_chain!(&model.arm, c => {
         let checker = grid_checker(c, &field, args.planner.collision, args.planner.cells)?;
         let problem = Problem { start: start.clone(), target: c.tip(&goal) };
+        if opts.tbt.ik == crate::planner::Ik::Tables {
+            // Built once per arm (cached on the chain); not part of the planning time.
+            let tables = c.suffix_tables(opts.tbt.w_rot_m_per_rad);
+            eprintln!("IK tables: {} frames built in {:.3} s", tables.frames(), tables.build_seconds);
+        }
         let t0 = std::time::Instant::now();
         let mut plan = plan(c, &checker, &problem, &opts, args.method, args.seed);
         let seconds = t0.elapsed().as_secs_f64();

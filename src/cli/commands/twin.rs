@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse_obstacles, pool};
-use super::{print_json, twin_inputs, write_atomic};
+use super::{count_in, print_json, twin_inputs, write_atomic};
 use crate::cli::Failure;
 use crate::cli::args::seconds_in;
 use crate::cli::args::{
@@ -18,6 +18,7 @@ use crate::twin::world::Twin;
 
 pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
     seconds_in("--stroke-time-s", args.stroke_time_s, 0.05, 30.0)?;
+    count_in("--iterations", args.iterations, 1, 100)?;
     let inputs = twin_inputs(&args.files)?;
     let model = inputs.model().map_err(Failure::run)?;
     let start = vec![inputs.pneumatics.default_flow; model.cylinders.len()];
@@ -44,7 +45,8 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     let from = parse_code(&inputs.model.arm, "--from", &args.from)?;
     let to = parse_code(&inputs.model.arm, "--to", &args.to)?;
     let duration = args.duration_s.unwrap_or(2.5 * inputs.stroke_time_s);
-    seconds_in("--duration-s", duration, 0.0, 600.0)?;
+    // At least ten steps of the 1 ms world.
+    seconds_in("--duration-s", duration, 0.01, 600.0)?;
     if !inputs.calibrated() {
         eprintln!(
             "note: {} not found; using the uncalibrated default flow settings",
