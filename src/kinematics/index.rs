@@ -210,3 +210,60 @@ impl<P: Pose> FrameIndex<P> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn brute<P: Pose>(frames: &[P], q: &P, w: f64) -> f64 {
+        frames
+            .iter()
+            .map(|f| f.distance(q, w))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn the_exact_search_is_the_brute_force_minimum() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let w = 0.05;
+        let spatial = |rng: &mut ChaCha8Rng| {
+            let axis = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            Isometry3::from_parts(
+                Translation3::new(
+                    rng.random_range(-0.3..0.3),
+                    rng.random_range(-0.3..0.3),
+                    rng.random_range(0.0..0.4),
+                ),
+                UnitQuaternion::from_scaled_axis(axis.normalize() * rng.random_range(0.0..3.1)),
+            )
+        };
+        let frames: Vec<Isometry3<f64>> = (0..5000).map(|_| spatial(&mut rng)).collect();
+        let index = FrameIndex::new(frames.clone(), w);
+        for _ in 0..200 {
+            let q = spatial(&mut rng);
+            let got = index.nearest_exact(&q).unwrap();
+            assert_eq!(got.distance, brute(&frames, &q, w));
+            let rough = index.nearest_approx(&q).unwrap();
+            assert!(rough.distance >= got.distance);
+        }
+        let planar = |rng: &mut ChaCha8Rng| {
+            Isometry2::new(
+                nalgebra::Vector2::new(rng.random_range(-0.5..0.5), rng.random_range(0.0..0.5)),
+                rng.random_range(-3.1..3.1),
+            )
+        };
+        let frames: Vec<Isometry2<f64>> = (0..5000).map(|_| planar(&mut rng)).collect();
+        let index = FrameIndex::new(frames.clone(), w);
+        for _ in 0..200 {
+            let q = planar(&mut rng);
+            assert_eq!(index.nearest_exact(&q).unwrap().distance, brute(&frames, &q, w));
+        }
+    }
+}

@@ -241,11 +241,13 @@ pub fn calibrate(
         let mut twin = Twin::new(Arc::new(model.with_flows(flows)?), from)?;
         run_transition(&mut twin, from, to, stroke_time_s, duration, &mut NoSink)
     };
+    // Both directions at once, one twin state each (identical to running them in turn).
     let runs = |flows: &[FlowSettings]| -> Result<(TransitionRun, TransitionRun), TwinError> {
-        Ok((
-            run(&retracted, &extended, flows)?,
-            run(&extended, &retracted, flows)?,
-        ))
+        let (e, r) = rayon::join(
+            || run(&retracted, &extended, flows),
+            || run(&extended, &retracted, flows),
+        );
+        Ok((e?, r?))
     };
     for _ in 0..iterations.max(1) {
         let (e, r) = runs(&flows)?;
