@@ -203,3 +203,76 @@ fn twin_recording_has_100_hz_frames_and_the_final_lengths() {
         "{last_logged} vs {final_len}"
     );
 }
+
+#[test]
+fn every_svg_the_project_writes_has_a_title_and_a_legend() {
+    let dir = std::env::temp_dir().join(format!("dahm-svg-{}", std::process::id()));
+    let demo = dir.join("demo");
+    let out = crate::cli::dahm_ok(&["demo", "--out", demo.to_str().unwrap(), "--no-record"]);
+    assert!(out.status.success());
+    let fig = dir.join("fig");
+    crate::cli::dahm_ok(&[
+        "bench",
+        "fig9",
+        "--problems",
+        "1",
+        "--out",
+        fig.to_str().unwrap(),
+    ]);
+    let trace = dir.join("trace.svg");
+    crate::cli::dahm_ok(&[
+        "twin",
+        "trace",
+        "--no-record",
+        "--plot",
+        trace.to_str().unwrap(),
+    ]);
+    let cases: [(std::path::PathBuf, &str, &[&str]); 4] = [
+        (
+            demo.join("plan_2d_crosses.svg"),
+            "RFC, 20-module VGT among crosses",
+            &[
+                "obstacle cells (grid)",
+                "desired straight trajectory",
+                "end-frame path at constant speed",
+                "target end-frame",
+            ],
+        ),
+        (
+            demo.join("twin_333_666.svg"),
+            "Twin 333 -&gt; 666",
+            &["constant speed", "twin"],
+        ),
+        (
+            fig.join("fig9.svg"),
+            "Fig. 9: error and time vs ramp",
+            &["error I", "error II", "RFC"],
+        ),
+        (
+            trace,
+            "Traced line: errors I and II",
+            &["constant speed", "twin"],
+        ),
+    ];
+    for (path, title, legend) in cases {
+        let svg = std::fs::read_to_string(&path).unwrap();
+        // The text of every <text> element.
+        let texts: Vec<&str> = svg
+            .split("</text>")
+            .filter_map(|chunk| chunk.rsplit_once('>').map(|(_, t)| t.trim()))
+            .collect();
+        assert!(
+            texts.iter().any(|t| t.starts_with(title)),
+            "{}: no title {title:?}",
+            path.display()
+        );
+        for entry in legend {
+            assert!(
+                texts.contains(entry),
+                "{}: no legend entry {entry:?}",
+                path.display()
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -263,7 +263,10 @@ mod tests {
         let index = FrameIndex::new(frames.clone(), w);
         for _ in 0..200 {
             let q = planar(&mut rng);
-            assert_eq!(index.nearest_exact(&q).unwrap().distance, brute(&frames, &q, w));
+            assert_eq!(
+                index.nearest_exact(&q).unwrap().distance,
+                brute(&frames, &q, w)
+            );
         }
     }
 }

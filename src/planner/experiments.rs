@@ -384,6 +384,14 @@ impl Figure {
         }
     }
 
+    /// The figure's title.
+    pub fn title(self) -> &'static str {
+        match self {
+            Figure::Ramp => "Fig. 9: error and time vs ramp",
+            Figure::PrecisionFrames => "Fig. 8: error and time vs precision frames",
+        }
+    }
+
     /// The swept setting's name, for axes and table headers.
     pub fn x_name(self) -> &'static str {
         match self {

@@ -80,6 +80,8 @@ pub fn plot_planar_plan(
             .draw()
             .map_err(draw)?;
         let h = grid.cell_m;
+        let obstacle_colour = RGBColor(200, 80, 60);
+        let grey = RGBColor(170, 170, 170);
         chart
             .draw_series(obstacles.iter().map(|i| {
                 let c = grid.cell_centre_m(i);
@@ -88,24 +90,40 @@ pub fn plot_planar_plan(
                         (c.x - 0.5 * h, c.z - 0.5 * h),
                         (c.x + 0.5 * h, c.z + 0.5 * h),
                     ],
-                    RGBColor(200, 80, 60).filled(),
+                    obstacle_colour.filled(),
                 )
             }))
-            .map_err(draw)?;
+            .map_err(draw)?
+            .label("obstacle cells (grid)")
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 12, y + 5)], obstacle_colour.filled())
+            });
         let n = plan.sequence.len();
+        let (mut ends_labelled, mut between_labelled) = (false, n <= 2);
         for (k, code) in plan.sequence.iter().enumerate() {
-            let colour = if k == 0 || k + 1 == n {
-                BLACK
-            } else {
-                RGBColor(170, 170, 170)
-            };
-            chart
+            let end = k == 0 || k + 1 == n;
+            let colour = if end { BLACK } else { grey };
+            let series = chart
                 .draw_series(
                     arm_segments(chain, code)
                         .into_iter()
                         .map(|s| PathElement::new(s, colour.stroke_width(1))),
                 )
                 .map_err(draw)?;
+            let label = if end && !ends_labelled {
+                ends_labelled = true;
+                Some("start and final configuration")
+            } else if !end && !between_labelled {
+                between_labelled = true;
+                Some("commanded configurations between")
+            } else {
+                None
+            };
+            if let Some(label) = label {
+                series
+                    .label(label)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+            }
         }
         if let (Some(a), Some(b)) = (plan.precision_frames.first(), plan.precision_frames.last()) {
             let (pa, pb) = (a.origin_m(), b.origin_m());
@@ -116,7 +134,19 @@ pub fn plot_planar_plan(
                     4,
                     BLUE.stroke_width(2),
                 ))
-                .map_err(draw)?;
+                .map_err(draw)?
+                .label("desired straight trajectory")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+            chart
+                .draw_series([Circle::new((pa.x, pa.z), 5, BLACK.filled())])
+                .map_err(draw)?
+                .label("start end-frame")
+                .legend(|(x, y)| Circle::new((x + 10, y), 5, BLACK.filled()));
+            chart
+                .draw_series([TriangleMarker::new((pb.x, pb.z), 7, BLUE.filled())])
+                .map_err(draw)?
+                .label("target end-frame")
+                .legend(|(x, y)| TriangleMarker::new((x + 10, y), 7, BLUE.filled()));
         }
         let mut traced = Vec::new();
         for w in plan.sequence.windows(2) {
@@ -129,6 +159,16 @@ pub fn plot_planar_plan(
         }
         chart
             .draw_series(LineSeries::new(traced, RED.stroke_width(2)))
+            .map_err(draw)?
+            .label("end-frame path at constant speed")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
             .map_err(draw)?;
         Ok(())
     })
@@ -160,8 +200,17 @@ pub fn plot_cylinders(
     path: &Path,
     run: &crate::twin::replay::TransitionRun,
 ) -> Result<(), PlotError> {
-    write_svg(path, (1200, 900), |root| {
+    write_svg(path, (1200, 940), |root| {
         root.fill(&WHITE).map_err(draw)?;
+        let root = root
+            .titled(
+                &format!(
+                    "Twin {} -> {} (stroke time {} s): cylinder length, twin (blue) vs constant speed (black)",
+                    run.from, run.to, run.stroke_time_s
+                ),
+                ("sans-serif", 20),
+            )
+            .map_err(draw)?;
         let rows = run.cylinders.len().div_ceil(3).max(1);
         let panels = root.split_evenly((rows, 3));
         let t_max = run.times_s.last().copied().unwrap_or(1.0);
@@ -207,12 +256,33 @@ pub fn plot_cylinders(
                     run.times_s.iter().copied().zip(ideal.iter().copied()),
                     BLACK.stroke_width(2),
                 ))
-                .map_err(draw)?;
+                .map_err(draw)?
+                .label("constant speed")
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2))
+                });
             chart
                 .draw_series(LineSeries::new(
                     run.times_s.iter().copied().zip(len.iter().copied()),
                     BLUE.stroke_width(2),
                 ))
+                .map_err(draw)?
+                .label("twin")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+            // Extending cylinders rise, retracting ones fall: the legend goes where the
+            // lines are not at the end of the run.
+            let rising = ideal.last() > ideal.first();
+            chart
+                .configure_series_labels()
+                .position(if rising {
+                    SeriesLabelPosition::LowerRight
+                } else {
+                    SeriesLabelPosition::UpperRight
+                })
+                .background_style(WHITE.mix(0.9))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 12))
+                .draw()
                 .map_err(draw)?;
         }
         Ok(())
@@ -242,6 +312,12 @@ pub fn plot_trace_errors(
         .collect();
     write_svg(path, (1000, 450), |root| {
         root.fill(&WHITE).map_err(draw)?;
+        let root = root
+            .titled(
+                "Traced line: errors I and II, twin vs constant-speed assumption (Fig. 15)",
+                ("sans-serif", 18),
+            )
+            .map_err(draw)?;
         let panels = root.split_evenly((1, 2));
         let x_max = points.iter().map(|p| p.0).max().unwrap_or(2) as f64 + 0.5;
         for (panel, (name, ideal_i, twin_i)) in panels
@@ -253,7 +329,7 @@ pub fn plot_trace_errors(
                 .flat_map(|p| [p.1[ideal_i], p.1[twin_i]])
                 .fold(0.0, f64::max)
                 * 1e3
-                * 1.2
+                * 1.6
                 + 1e-6;
             let mut chart = ChartBuilder::on(panel)
                 .caption(name, ("sans-serif", 18))
@@ -265,6 +341,9 @@ pub fn plot_trace_errors(
             chart
                 .configure_mesh()
                 .x_desc("precision frames")
+                .y_desc(name)
+                .x_labels(x_max as usize + 1)
+                .x_label_formatter(&|x| format!("{x:.0}"))
                 .draw()
                 .map_err(draw)?;
             let ideal: Vec<(f64, f64)> = points
@@ -282,15 +361,29 @@ pub fn plot_trace_errors(
                     4,
                     BLACK.stroke_width(2),
                 ))
-                .map_err(draw)?;
+                .map_err(draw)?
+                .label("constant speed")
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2))
+                });
             chart
                 .draw_series(LineSeries::new(twin.clone(), BLUE.stroke_width(2)))
-                .map_err(draw)?;
+                .map_err(draw)?
+                .label("twin")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
             chart
                 .draw_series(twin.iter().map(|p| Circle::new(*p, 4, BLUE.filled())))
                 .map_err(draw)?;
             chart
                 .draw_series(ideal.iter().map(|p| Circle::new(*p, 4, BLACK.filled())))
+                .map_err(draw)?;
+            // The y range leaves the top third free for the legend.
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.9))
+                .border_style(BLACK)
+                .draw()
                 .map_err(draw)?;
         }
         Ok(())
@@ -303,14 +396,16 @@ pub fn plot_figure(
     path: &Path,
     points: &[crate::planner::experiments::FigPoint],
     xname: &str,
+    title: &str,
 ) -> Result<(), PlotError> {
-    write_svg(path, (1000, 700), |root| {
+    write_svg(path, (1000, 740), |root| {
         root.fill(&WHITE).map_err(draw)?;
+        let root = root.titled(title, ("sans-serif", 20)).map_err(draw)?;
         let panels = root.split_evenly((2, 2));
         for (row, case) in ["2d_crosses", "3d_crosses"].iter().enumerate() {
             let pts: Vec<_> = points.iter().filter(|p| p.case == *case).collect();
             let x_max = pts.iter().map(|p| p.x).max().unwrap_or(1) as f64;
-            for (col, (label, value)) in [("error", 0usize), ("mean time [ms]", 1)]
+            for (col, (label, value)) in [("error [m + w rad]", 0usize), ("mean time [ms]", 1)]
                 .iter()
                 .enumerate()
             {
@@ -322,7 +417,8 @@ pub fn plot_figure(
                 } else {
                     vec![pts.iter().map(|p| (p.x as f64, p.mean_ms)).collect()]
                 };
-                let y_max = series.iter().flatten().map(|p| p.1).fold(0.0, f64::max) * 1.15 + 1e-9;
+                // The top third stays free for the legend.
+                let y_max = series.iter().flatten().map(|p| p.1).fold(0.0, f64::max) * 1.6 + 1e-9;
                 let area = &panels[row * 2 + col];
                 let mut chart = ChartBuilder::on(area)
                     .caption(format!("{case}: {label}"), ("sans-serif", 18))
@@ -331,7 +427,14 @@ pub fn plot_figure(
                     .y_label_area_size(60)
                     .build_cartesian_2d(0.0..x_max + 1.0, 0.0..y_max)
                     .map_err(draw)?;
-                chart.configure_mesh().x_desc(xname).draw().map_err(draw)?;
+                chart
+                    .configure_mesh()
+                    .x_desc(xname)
+                    .y_desc(*label)
+                    .x_labels(x_max as usize + 2)
+                    .x_label_formatter(&|x| format!("{x:.0}"))
+                    .draw()
+                    .map_err(draw)?;
                 let colours = [BLUE, RED];
                 let names = if *value == 0 {
                     vec!["error I", "error II"]
@@ -351,6 +454,8 @@ pub fn plot_figure(
                 }
                 chart
                     .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperRight)
+                    .background_style(WHITE.mix(0.9))
                     .border_style(BLACK)
                     .draw()
                     .map_err(draw)?;

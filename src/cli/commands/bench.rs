@@ -64,7 +64,12 @@ pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
     let json = args.out.join(format!("{}.json", fig.stem()));
     write_json(&json, &points)?;
     let svg = args.out.join(format!("{}.svg", fig.stem()));
-    crate::telemetry::plot::plot_figure(&svg, &points, fig.x_name()).map_err(Failure::run)?;
+    let title = format!(
+        "{}: RFC among crosses, {problems} problems per point",
+        fig.title()
+    );
+    crate::telemetry::plot::plot_figure(&svg, &points, fig.x_name(), &title)
+        .map_err(Failure::run)?;
     println!("outputs: {}, {}", json.display(), svg.display());
     Ok(())
 }
