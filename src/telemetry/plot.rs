@@ -53,6 +53,28 @@ fn write_svg(
     Ok(super::files::rename_into_place(&tmp, path)?)
 }
 
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// The series legend of `chart` at `position`, on a white box with a black border.
+fn draw_legend<'a, 'b: 'a>(
+    chart: &mut Chart<'a, 'b>,
+    position: SeriesLabelPosition,
+    font_px: u32,
+) -> Result<(), DrawFailure> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", font_px))
+        .draw()
+        .map_err(draw)
+}
+
 /// Draw a planar plan to `path` (written to a temporary file, then renamed).
 pub fn plot_planar_plan(
     path: &Path,
@@ -162,14 +184,7 @@ pub fn plot_planar_plan(
             .map_err(draw)?
             .label("end-frame path at constant speed")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(draw)?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight, 14)?;
         Ok(())
     })
 }
@@ -272,18 +287,12 @@ pub fn plot_cylinders(
             // Extending cylinders rise, retracting ones fall: the legend goes where the
             // lines are not at the end of the run.
             let rising = ideal.last() > ideal.first();
-            chart
-                .configure_series_labels()
-                .position(if rising {
-                    SeriesLabelPosition::LowerRight
-                } else {
-                    SeriesLabelPosition::UpperRight
-                })
-                .background_style(WHITE.mix(0.9))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 12))
-                .draw()
-                .map_err(draw)?;
+            let corner = if rising {
+                SeriesLabelPosition::LowerRight
+            } else {
+                SeriesLabelPosition::UpperRight
+            };
+            draw_legend(&mut chart, corner, 12)?;
         }
         Ok(())
     })
@@ -378,13 +387,7 @@ pub fn plot_trace_errors(
                 .draw_series(ideal.iter().map(|p| Circle::new(*p, 4, BLACK.filled())))
                 .map_err(draw)?;
             // The y range leaves the top third free for the legend.
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.9))
-                .border_style(BLACK)
-                .draw()
-                .map_err(draw)?;
+            draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 12)?;
         }
         Ok(())
     })
@@ -452,13 +455,7 @@ pub fn plot_figure(
                         .draw_series(s.iter().map(|p| Circle::new(*p, 3, colour.filled())))
                         .map_err(draw)?;
                 }
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperRight)
-                    .background_style(WHITE.mix(0.9))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(draw)?;
+                draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 12)?;
             }
         }
         Ok(())
