@@ -62,10 +62,12 @@ fn plan_recording_has_the_documented_entities_and_fk_values() {
         "--save",
         rrd.to_str().unwrap(),
     ]);
-    assert!(
-        !dir.join("plan.rrd.tmp").exists(),
-        "the temporary file was renamed"
-    );
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(left.is_empty(), "the temporary file was renamed: {left:?}");
     let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let sequence: Vec<String> = plan["sequence"]
         .as_array()
@@ -274,5 +276,39 @@ fn every_svg_the_project_writes_has_a_title_and_a_legend() {
             );
         }
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn two_runs_writing_one_path_leave_a_complete_file() {
+    let dir = std::env::temp_dir().join(format!("dahm-two-writers-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("gap.json");
+    let spawn = || {
+        std::process::Command::new(env!("CARGO_BIN_EXE_dahm"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "bench",
+                "ik-gap",
+                "--targets",
+                "40",
+                "--json",
+                json.to_str().unwrap(),
+            ])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let (mut a, mut b) = (spawn(), spawn());
+    assert!(a.wait().unwrap().success() && b.wait().unwrap().success());
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(rows.as_array().unwrap().len(), 6);
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .collect();
+    assert_eq!(names, ["gap.json"], "no temporary file left");
     let _ = std::fs::remove_dir_all(&dir);
 }

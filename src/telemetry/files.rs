@@ -3,6 +3,7 @@
 //! place when complete.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// An output that could not be written; one line naming the path.
 #[derive(Debug, thiserror::Error)]
@@ -29,10 +30,14 @@ pub enum WriteError {
     },
 }
 
-/// The temporary sibling `path` is written as before it is renamed (`x.json.tmp`).
+/// The temporary sibling `path` is written as before it is renamed: unique per process and
+/// write (`x.json.<pid>.<n>.tmp`), so two runs writing one path never share a temporary
+/// file; the last to finish wins with a complete file.
 pub fn temp_sibling(path: &Path) -> PathBuf {
+    static WRITES: AtomicU64 = AtomicU64::new(0);
+    let n = WRITES.fetch_add(1, Ordering::Relaxed);
     let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
+    tmp.push(format!(".{}.{n}.tmp", std::process::id()));
     PathBuf::from(tmp)
 }
 
@@ -47,11 +52,14 @@ pub fn create_parent(path: &Path) -> Result<(), WriteError> {
     }
 }
 
-/// Move a complete temporary file into place.
+/// Move a complete temporary file into place (removing it if that fails).
 pub fn rename_into_place(tmp: &Path, path: &Path) -> Result<(), WriteError> {
-    std::fs::rename(tmp, path).map_err(|source| WriteError::Rename {
-        path: path.to_owned(),
-        source,
+    std::fs::rename(tmp, path).map_err(|source| {
+        let _ = std::fs::remove_file(tmp);
+        WriteError::Rename {
+            path: path.to_owned(),
+            source,
+        }
     })
 }
 
@@ -59,9 +67,12 @@ pub fn rename_into_place(tmp: &Path, path: &Path) -> Result<(), WriteError> {
 pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), WriteError> {
     create_parent(path)?;
     let tmp = temp_sibling(path);
-    std::fs::write(&tmp, contents).map_err(|source| WriteError::Write {
-        path: tmp.clone(),
-        source,
+    std::fs::write(&tmp, contents).map_err(|source| {
+        let _ = std::fs::remove_file(&tmp);
+        WriteError::Write {
+            path: tmp.clone(),
+            source,
+        }
     })?;
     rename_into_place(&tmp, path)
 }

@@ -45,9 +45,12 @@ fn write_svg(
         let root = SVGBackend::new(&tmp, size).into_drawing_area();
         paint(&root)
             .and_then(|()| root.present().map_err(draw))
-            .map_err(|DrawFailure(message)| PlotError::Draw {
-                path: path.to_owned(),
-                message,
+            .map_err(|DrawFailure(message)| {
+                let _ = std::fs::remove_file(&tmp);
+                PlotError::Draw {
+                    path: path.to_owned(),
+                    message,
+                }
             })?;
     }
     Ok(super::files::rename_into_place(&tmp, path)?)

@@ -28,7 +28,8 @@ fn rr<E: std::fmt::Display>(e: E) -> TelemetryError {
 /// Where a run's recording goes (one sink per run).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RecordOptions {
-    /// Write an `.rrd` file here (written to `<file>.tmp` and renamed when complete).
+    /// Write an `.rrd` file here (written to a unique `<file>.<pid>.<n>.tmp` and renamed
+    /// when complete).
     pub save: Option<PathBuf>,
     /// Stream to a viewer spawned from `PATH` instead.
     pub spawn: bool,
