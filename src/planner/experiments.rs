@@ -388,7 +388,7 @@ impl Figure {
     pub fn title(self) -> &'static str {
         match self {
             Figure::Ramp => "Fig. 9: error and time vs ramp",
-            Figure::PrecisionFrames => "Fig. 8: error and time vs precision frames",
+            Figure::PrecisionFrames => "Fig. 8: error II and time vs precision frames",
         }
     }
 
@@ -436,7 +436,6 @@ pub fn figure(
     progress: &dyn Progress,
 ) -> Result<Vec<FigPoint>, ExperimentError> {
     let mut points = Vec::new();
-    tables_info(&spec.opts)?;
     for case in [Case::PlanarCrosses, Case::SpatialCrosses] {
         for x in fig.xs() {
             let mut set = *spec;
@@ -462,10 +461,7 @@ pub fn figure(
 
 /// The figure's table as printed by `dahm bench fig8|fig9`.
 pub fn figure_markdown(fig: Figure, problems: usize, points: &[FigPoint]) -> String {
-    let title = match fig {
-        Figure::Ramp => "Fig. 9: error and time vs ramp",
-        Figure::PrecisionFrames => "Fig. 8: error II and time vs precision frames",
-    };
+    let title = fig.title();
     let rows = points.iter().map(|p| {
         vec![
             p.case.clone(),

@@ -1,8 +1,6 @@
 //! `dahm twin calibrate|transition|static|trace|audit`: the pneumatic prototype's twin
 //! (library code in `twin`), printed, plotted and recorded.
 
-use std::sync::Arc;
-
 use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse_obstacles, pool};
 use super::{count_in, print_json, twin_inputs, write_atomic};
 use crate::cli::Failure;
@@ -176,11 +174,8 @@ pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
         .map(|w| !checker.check(&w[0], &w[1]).is_collision())
         .collect();
     let shapes = obstacles::shapes(&field, &checker.grid);
-    let mut twin = Twin::new(
-        Arc::clone(&inputs.model().map_err(Failure::run)?),
-        &sequence[0],
-    )
-    .map_err(Failure::run)?;
+    let mut twin =
+        Twin::new(inputs.model().map_err(Failure::run)?, &sequence[0]).map_err(Failure::run)?;
     twin.add_obstacles(&shapes);
     let rec = open_recorder(&args.record, "recordings/twin_audit.rrd")?;
     log_scene(&rec, &checker.grid, &checker.obstacles, &shapes).map_err(Failure::run)?;
