@@ -206,15 +206,20 @@ fn bench_twin_measures_the_default_solver_and_rejects_bad_settings() {
         "1",
         "--static-stride",
         "200",
+        "--compare",
+        "0",
         "--json",
         json.to_str().unwrap(),
     ]);
     let rows: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let _ = std::fs::remove_file(&json);
-    let row = &rows.as_array().unwrap()[0];
+    // The default is the reference fidelity: one row, nothing to compare.
+    let row = &rows["settings"][0];
+    assert_eq!(rows["settings"].as_array().unwrap().len(), 1);
     assert_eq!(row["solver_iterations"], 8);
     assert_eq!(row["pgs_iterations"], 1);
+    assert!(rows["comparison"].is_null());
     // Codes 0, 200 and 400 of 512: 111, 421 and 731.
     assert_eq!(row["static_codes"], 3);
     assert!(row["worst_frame_error_m"].as_f64().unwrap() < 1e-3, "{row}");

@@ -412,3 +412,90 @@ fn states_of_one_model_clone_exactly_and_run_in_parallel() {
         "different starts end apart after 0.3 s"
     );
 }
+
+/// A rig with balanced chambers (2 bar gauge on the cap side, the rod side where the
+/// pressure force is zero) and the rod at mid-stroke, under `load_n`; returns the
+/// positions and speeds of `steps` 1 ms steps and the static and Coulomb friction.
+fn friction_rig(load_n: f64, steps: usize) -> (Vec<(f64, f64)>, f64, f64) {
+    use dahm::twin::pneumatic::CylinderState;
+    use dahm::twin::world::{CylinderRig, Fidelity};
+    let p = params();
+    let mut chambers = CylinderState::at_rest(&p, ValveState::Extend);
+    chambers.p_cap_pa = p.atmosphere_pa + 2e5;
+    chambers.p_rod_pa = (chambers.p_cap_pa * p.cap_area_m2() - p.atmosphere_pa * p.rod_area_m2())
+        / p.annulus_area_m2();
+    assert!(chambers.pressure_force_n(&p).abs() < 1e-9);
+    let (coulomb_n, static_n) = p.seal_friction_n(chambers.p_cap_pa, chambers.p_rod_pa);
+    let mut rig = CylinderRig::new(
+        p,
+        chambers,
+        0.2,
+        0.5 * p.stroke_m,
+        &Fidelity::Reference.settings(),
+    );
+    rig.load_n = load_n;
+    let series = (0..steps)
+        .map(|_| {
+            rig.step();
+            rig.state()
+        })
+        .collect();
+    (series, static_n, coulomb_n)
+}
+
+#[test]
+fn a_load_below_breakaway_holds_both_ways_without_chatter() {
+    let (_, static_n, _) = friction_rig(0.0, 1);
+    for load in [0.9 * static_n, -0.9 * static_n] {
+        let (series, _, _) = friction_rig(load, 1000);
+        let x0 = 0.5 * params().stroke_m;
+        let creep = series
+            .iter()
+            .map(|(x, _)| (x - x0).abs())
+            .fold(0.0, f64::max);
+        assert!(creep < 1e-6, "load {load} N: crept {creep} m");
+        // No chatter: the speed never swings from one side to the other.
+        let signs: Vec<f64> = series
+            .iter()
+            .filter(|(_, v)| v.abs() > 1e-6)
+            .map(|(_, v)| v.signum())
+            .collect();
+        let flips = signs.windows(2).filter(|w| w[0] != w[1]).count();
+        assert_eq!(flips, 0, "load {load} N");
+    }
+}
+
+#[test]
+fn a_load_just_above_breakaway_slips_at_the_viscous_speed() {
+    let p = params();
+    let (_, static_n, coulomb_n) = friction_rig(0.0, 1);
+    for sign in [1.0, -1.0] {
+        let load = sign * 1.1 * static_n;
+        let (series, _, _) = friction_rig(load, 200);
+        // Steady sliding: load = Coulomb + viscous.
+        let expected = sign * (1.1 * static_n - coulomb_n) / p.viscous_friction_n_s_per_m;
+        let (_, v) = series[150];
+        assert!(
+            (v - expected).abs() < 0.02 * expected.abs(),
+            "load {load} N: {v} m/s, expected {expected} m/s"
+        );
+    }
+}
+
+#[test]
+fn the_fidelity_comparison_finds_no_difference_between_equal_settings() {
+    use dahm::twin::experiments::compare_fidelity;
+    use dahm::twin::world::Fidelity;
+    let r = Fidelity::Reference.settings();
+    let c = compare_fidelity(inputs(), r, r, 2, 1).unwrap();
+    assert_eq!(c.transitions.len(), 5);
+    assert_eq!(c.worst_max_dev_diff, 0.0);
+    assert_eq!(c.worst_start_delay_diff_s, 0.0);
+    // And finds the fast settings' difference on 888 -> 111, the friction-bound start.
+    let f = compare_fidelity(inputs(), Fidelity::Fast.settings(), r, 0, 1).unwrap();
+    assert!(
+        f.transitions[1].start_delay_diff_s > 0.005,
+        "{}",
+        f.markdown()
+    );
+}

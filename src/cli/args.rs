@@ -97,41 +97,45 @@ pub fn seconds_in(
     }
 }
 
-/// Rapier solver settings of the twin (accuracy against speed; `dahm bench twin`
-/// measures both).
-#[derive(Debug, Clone, Args)]
+/// The twin's fidelity and rapier solver settings (accuracy against speed; `dahm bench
+/// twin` measures both). The flags override the fidelity's own settings.
+#[derive(Debug, Clone, Default, Args)]
 pub struct TwinSolverArgs {
-    /// Solver iterations (rapier substeps) per 1 ms step, 1..64.
-    #[arg(long, default_value_t = 8)]
-    pub solver_iterations: usize,
-    /// PGS iterations inside each solver iteration, 1..16.
-    #[arg(long, default_value_t = 1)]
-    pub pgs_iterations: usize,
-    /// Warm-start the joint impulses from the previous step.
+    /// reference (8 x 1 solver iterations, one relax pass, no warm start: the settings
+    /// of every earlier result) or fast (5 x 2 warm-started iterations, no relax pass:
+    /// 1.2x the speed, but up to 41 points of stroke off the reference on random
+    /// transitions); see docs/twin-fidelity.md [default: reference]
     #[arg(long)]
-    pub warmstart_joints: bool,
-}
-
-impl Default for TwinSolverArgs {
-    fn default() -> Self {
-        let s = crate::twin::world::TwinSettings::default();
-        Self {
-            solver_iterations: s.solver_iterations,
-            pgs_iterations: s.pgs_iterations,
-            warmstart_joints: s.warmstart_joints,
-        }
-    }
+    pub fidelity: Option<crate::twin::world::Fidelity>,
+    /// Solver iterations (rapier substeps) per 1 ms step, 1..64 [default: the fidelity's]
+    #[arg(long)]
+    pub solver_iterations: Option<usize>,
+    /// PGS iterations inside each solver iteration, 1..16 [default: the fidelity's]
+    #[arg(long)]
+    pub pgs_iterations: Option<usize>,
+    /// Stabilization iterations inside each solver iteration, 0..16 [default: the
+    /// fidelity's]
+    #[arg(long)]
+    pub stabilization_iterations: Option<usize>,
+    /// Warm-start the joint impulses from the previous step: true or false [default: the
+    /// fidelity's]
+    #[arg(long)]
+    pub warmstart_joints: Option<bool>,
 }
 
 impl TwinSolverArgs {
     /// The validated settings, or a one-line error naming the flag.
     pub fn settings(&self) -> Result<crate::twin::world::TwinSettings, crate::cli::Failure> {
-        let s = crate::twin::world::TwinSettings {
-            solver_iterations: self.solver_iterations,
-            pgs_iterations: self.pgs_iterations,
-            warmstart_joints: self.warmstart_joints,
-            ..crate::twin::world::TwinSettings::default()
-        };
+        let mut s = self
+            .fidelity
+            .unwrap_or(crate::twin::world::Fidelity::Reference)
+            .settings();
+        s.solver_iterations = self.solver_iterations.unwrap_or(s.solver_iterations);
+        s.pgs_iterations = self.pgs_iterations.unwrap_or(s.pgs_iterations);
+        s.stabilization_iterations = self
+            .stabilization_iterations
+            .unwrap_or(s.stabilization_iterations);
+        s.warmstart_joints = self.warmstart_joints.unwrap_or(s.warmstart_joints);
         s.validate().map_err(crate::cli::Failure::bad)?;
         Ok(s)
     }
@@ -412,9 +416,15 @@ pub enum BenchCommand {
 pub struct BenchTwinArgs {
     #[command(flatten)]
     pub files: TwinModelArgs,
-    /// Measure a fixed grid of solver settings instead of the flags' one.
+    /// Measure a fixed grid of solver settings instead of the flags' one beside the
+    /// reference.
     #[arg(long)]
     pub sweep: bool,
+    /// Random transitions on which the flags' settings are compared with the reference
+    /// fidelity, beside 111 -> 888, 888 -> 111 and 333 -> 666 (0..=1000; 0 with no
+    /// named ones either skips the comparison) [default: 20]
+    #[arg(long, default_value_t = 20)]
+    pub compare: usize,
     /// Timed runs per setting (the fastest counts).
     #[arg(long, default_value_t = 3)]
     pub repeats: usize,

@@ -4,13 +4,14 @@
 //! returns a serialisable result; the CLI prints and writes it.
 
 use std::sync::Arc;
-use std::time::Instant;
 
 use rayon::prelude::*;
 use serde::Serialize;
 
 use super::inputs::TwinInputs;
-use super::replay::{NoSink, StaticFidelity, TwinSink, execute, run_transition, settle};
+use super::replay::{
+    NoSink, StaticFidelity, TransitionRun, TwinSink, execute, run_transition, settle,
+};
 use super::world::{Twin, TwinError, TwinModel, TwinSettings};
 use crate::collision::{CheckMode, GridChecker, ObstacleField, SetupError};
 use crate::kinematics::Code;
@@ -104,8 +105,9 @@ pub struct SolverRow {
     pub solver_iterations: usize,
     pub pgs_iterations: usize,
     pub warmstart_joints: bool,
-    /// Fastest wall time of a 2.5 s 333 -> 666 run, ms.
-    pub wall_ms: f64,
+    pub stabilization_iterations: usize,
+    /// Least thread CPU time of a 2.5 s 333 -> 666 run, ms (the field keeps its name).
+    pub cpu_ms: f64,
     pub real_time_factor: f64,
     pub us_per_step: f64,
     pub static_codes: usize,
@@ -118,24 +120,27 @@ pub struct SolverRow {
 }
 
 /// The solver settings `dahm bench twin --sweep` measures: (solver iterations, PGS
-/// iterations, warm-started joints) around the default.
+/// iterations, warm-started joints, relax iterations) around the two fidelities.
 pub fn solver_grid(base: TwinSettings) -> Vec<TwinSettings> {
     [
-        (1, 1, false),
-        (2, 1, false),
-        (4, 1, false),
-        (8, 1, false),
-        (16, 1, false),
-        (2, 4, false),
-        (4, 2, true),
-        (4, 4, true),
-        (8, 1, true),
+        (1, 1, false, 1),
+        (2, 1, false, 1),
+        (4, 1, false, 1),
+        (8, 1, false, 1),
+        (16, 1, false, 1),
+        (2, 4, false, 1),
+        (4, 2, true, 0),
+        (4, 3, true, 0),
+        (5, 2, true, 0),
+        (6, 1, true, 0),
+        (8, 1, true, 1),
     ]
     .into_iter()
-    .map(|(it, pgs, ws)| TwinSettings {
+    .map(|(it, pgs, ws, relax)| TwinSettings {
         solver_iterations: it,
         pgs_iterations: pgs,
         warmstart_joints: ws,
+        stabilization_iterations: relax,
         ..base
     })
     .collect()
@@ -160,11 +165,11 @@ pub fn solver_sweep(
     for &s in settings {
         inputs.settings = s;
         let model = inputs.model()?;
-        let mut wall = f64::INFINITY;
+        let mut cpu = f64::INFINITY;
         let mut run = None;
         for _ in 0..repeats.max(1) {
             let mut twin = Twin::new(Arc::clone(&model), &from)?;
-            let t0 = Instant::now();
+            let t0 = cpu_time::ThreadTime::now();
             let r = run_transition(
                 &mut twin,
                 &from,
@@ -173,7 +178,7 @@ pub fn solver_sweep(
                 BENCH_DURATION_S,
                 &mut NoSink,
             )?;
-            wall = wall.min(t0.elapsed().as_secs_f64());
+            cpu = cpu.min(t0.elapsed().as_secs_f64());
             run = Some(r);
         }
         let Some(run) = run else { continue };
@@ -192,9 +197,10 @@ pub fn solver_sweep(
             solver_iterations: s.solver_iterations,
             pgs_iterations: s.pgs_iterations,
             warmstart_joints: s.warmstart_joints,
-            wall_ms: wall * 1e3,
-            real_time_factor: BENCH_DURATION_S / wall,
-            us_per_step: wall / (BENCH_DURATION_S / s.dt_s) * 1e6,
+            stabilization_iterations: s.stabilization_iterations,
+            cpu_ms: cpu * 1e3,
+            real_time_factor: BENCH_DURATION_S / cpu,
+            us_per_step: cpu / (BENCH_DURATION_S / s.dt_s) * 1e6,
             static_codes: sweep.codes,
             worst_frame_error_m: sweep.worst.frame_error_m,
             worst_frame_error_rad: sweep.worst.frame_error_rad,
@@ -221,7 +227,8 @@ pub fn solver_markdown(
             r.solver_iterations.to_string(),
             r.pgs_iterations.to_string(),
             if r.warmstart_joints { "yes" } else { "no" }.to_owned(),
-            format!("{:.1}", r.wall_ms),
+            r.stabilization_iterations.to_string(),
+            format!("{:.1}", r.cpu_ms),
             format!("{:.1}", r.real_time_factor),
             format!("{:.1}", r.us_per_step),
             format!("{:.3}", r.worst_frame_error_m * 1e3),
@@ -233,14 +240,15 @@ pub fn solver_markdown(
         ]
     });
     format!(
-        "Twin at {} Hz on one thread: {BENCH_DURATION_S} s of {from} -> {to} (fastest of {repeats}), static fidelity over every {stride}th code after 0.5 s\n{}",
+        "Twin at {} Hz on one thread: {BENCH_DURATION_S} s of {from} -> {to} (least CPU time of {repeats}), static fidelity over every {stride}th code after 0.5 s\n{}",
         (1.0 / dt_s).round(),
         markdown_table(
             &[
                 "solver iterations",
                 "PGS",
                 "warm-start joints",
-                "ms per 2.5 s",
+                "relax",
+                "CPU ms per 2.5 s",
                 "RTF",
                 "µs/step",
                 "worst frame error mm",
@@ -368,4 +376,141 @@ pub fn trace_markdown(from: &Code, to: &Code, spec: &TraceSpec, rows: &[TraceRow
             rows
         )
     )
+}
+
+/// One transition run at two fidelities.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TransitionDelta {
+    pub from: String,
+    pub to: String,
+    /// Largest |candidate - reference| over the cylinders: max deviation from the
+    /// constant-speed line (fraction of stroke) and start delay (s; a cylinder that
+    /// moves in one and not the other counts as infinitely far).
+    pub max_dev_diff: f64,
+    pub start_delay_diff_s: f64,
+}
+
+/// A candidate fidelity against the reference on the paper's three transitions and
+/// `random` random ones.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FidelityComparison {
+    pub transitions: Vec<TransitionDelta>,
+    pub worst_max_dev_diff: f64,
+    pub worst_start_delay_diff_s: f64,
+}
+
+/// Run 111 -> 888, 888 -> 111, 333 -> 666 (as uniform codes of the arm's length) and
+/// `random` transitions between codes drawn with `seed`, each for 2.5 calibrated stroke
+/// times at `candidate` and at `reference`, one twin per run on the current rayon pool
+/// (the result does not depend on the thread count).
+pub fn compare_fidelity(
+    inputs: &TwinInputs,
+    candidate: TwinSettings,
+    reference: TwinSettings,
+    random: usize,
+    seed: u64,
+) -> Result<FidelityComparison, TwinError> {
+    use rand::{Rng, SeedableRng};
+    let n = inputs.model.arm.module_count();
+    let mut pairs = vec![
+        (Code::uniform(n, 0), Code::uniform(n, 7)),
+        (Code::uniform(n, 7), Code::uniform(n, 0)),
+        (Code::uniform(n, 2), Code::uniform(n, 5)),
+    ];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut draw = || Code::from_states((0..n).map(|_| rng.random_range(0..8u8)).collect());
+    while pairs.len() < 3 + random {
+        if let (Some(a), Some(b)) = (draw(), draw())
+            && a != b
+        {
+            pairs.push((a, b));
+        }
+    }
+    let models = {
+        let mut i = inputs.clone();
+        i.settings = candidate;
+        let c = i.model()?;
+        i.settings = reference;
+        [c, i.model()?]
+    };
+    let duration = 2.5 * inputs.stroke_time_s;
+    let runs: Vec<[TransitionRun; 2]> = pairs
+        .par_iter()
+        .map(|(from, to)| {
+            let run = |m: &Arc<TwinModel>| {
+                let mut twin = Twin::new(Arc::clone(m), from)?;
+                run_transition(
+                    &mut twin,
+                    from,
+                    to,
+                    inputs.stroke_time_s,
+                    duration,
+                    &mut NoSink,
+                )
+            };
+            Ok([run(&models[0])?, run(&models[1])?])
+        })
+        .collect::<Result<_, TwinError>>()?;
+    let transitions: Vec<TransitionDelta> = runs
+        .iter()
+        .map(|[c, r]| {
+            let mut d = TransitionDelta {
+                from: c.from.clone(),
+                to: c.to.clone(),
+                max_dev_diff: 0.0,
+                start_delay_diff_s: 0.0,
+            };
+            for (a, b) in c.cylinders.iter().zip(&r.cylinders) {
+                d.max_dev_diff = d.max_dev_diff.max((a.max_dev - b.max_dev).abs());
+                let start = match (a.start_delay_s, b.start_delay_s) {
+                    (Some(x), Some(y)) => (x - y).abs(),
+                    (None, None) => 0.0,
+                    _ => f64::INFINITY,
+                };
+                d.start_delay_diff_s = d.start_delay_diff_s.max(start);
+            }
+            d
+        })
+        .collect();
+    Ok(FidelityComparison {
+        worst_max_dev_diff: transitions
+            .iter()
+            .map(|t| t.max_dev_diff)
+            .fold(0.0, f64::max),
+        worst_start_delay_diff_s: transitions
+            .iter()
+            .map(|t| t.start_delay_diff_s)
+            .fold(0.0, f64::max),
+        transitions,
+    })
+}
+
+impl FidelityComparison {
+    /// One row per transition, then the worst.
+    pub fn markdown(&self) -> String {
+        let mut rows: Vec<Vec<String>> = self
+            .transitions
+            .iter()
+            .map(|t| {
+                vec![
+                    format!("{} -> {}", t.from, t.to),
+                    format!("{:.2}", t.max_dev_diff * 100.0),
+                    format!("{:.1}", t.start_delay_diff_s * 1e3),
+                ]
+            })
+            .collect();
+        rows.push(vec![
+            "worst".into(),
+            format!("{:.2}", self.worst_max_dev_diff * 100.0),
+            format!("{:.1}", self.worst_start_delay_diff_s * 1e3),
+        ]);
+        markdown_table(
+            &[
+                "transition",
+                "max dev difference (% of stroke)",
+                "start delay difference (ms)",
+            ],
+            rows,
+        )
+    }
 }

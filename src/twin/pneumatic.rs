@@ -137,6 +137,15 @@ pub enum ValveState {
     Retract,
 }
 
+/// One step's seal friction (see [`CylinderState::seal_friction`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SealFriction {
+    /// Viscous force along the extension direction, N.
+    pub viscous_n: f64,
+    /// Largest dry friction force the seal can exert this step, N (>= 0).
+    pub dry_limit_n: f64,
+}
+
 /// Mutable state of one cylinder.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CylinderState {
@@ -178,9 +187,26 @@ impl CylinderState {
             - p.atmosphere_pa * p.rod_area_m2()
     }
 
-    /// Seal friction opposing the motion at the current chamber pressures, N; a stuck
-    /// piston (|v| below the stiction speed) cancels the applied force up to the static
-    /// friction.
+    /// The seal friction of a step at speed `v_m_per_s`, split the way a constraint
+    /// solver takes it: the viscous force is known from the speed and applied as a force;
+    /// the dry friction is a bound (static while stuck, Coulomb while sliding) on a
+    /// constraint that holds the axial speed at zero, so it holds a load pulling either
+    /// way and never pushes the piston past rest.
+    pub fn seal_friction(&self, p: &CylinderParams, v_m_per_s: f64) -> SealFriction {
+        let (coulomb_n, static_n) = p.seal_friction_n(self.p_cap_pa, self.p_rod_pa);
+        SealFriction {
+            viscous_n: -p.viscous_friction_n_s_per_m * v_m_per_s,
+            dry_limit_n: if v_m_per_s.abs() < p.stiction_speed_m_per_s {
+                static_n
+            } else {
+                coulomb_n
+            },
+        }
+    }
+
+    /// Seal friction opposing the motion at the current chamber pressures, N, for a
+    /// point mass whose whole applied force `applied_n` is known (the analytic rig): a
+    /// stuck piston (|v| below the stiction speed) cancels it up to the static friction.
     pub fn friction_force_n(&self, p: &CylinderParams, v_m_per_s: f64, applied_n: f64) -> f64 {
         let (coulomb_n, static_n) = p.seal_friction_n(self.p_cap_pa, self.p_rod_pa);
         if v_m_per_s.abs() < p.stiction_speed_m_per_s {

@@ -66,20 +66,80 @@ pub struct TwinSettings {
     pub pgs_iterations: usize,
     /// Warm-start the impulse joints from the previous step (default: false).
     pub warmstart_joints: bool,
+    /// Stabilization (unbiased relax) iterations inside each solver iteration (rapier's
+    /// default: 1; 0 skips the relax pass).
+    pub stabilization_iterations: usize,
     /// Gravity along -z, m/s^2 (default: 9.81).
     pub gravity_m_per_s2: f64,
 }
 
-impl Default for TwinSettings {
-    fn default() -> Self {
-        Self {
+/// A named set of twin solver settings: the reference is what every earlier result was
+/// measured with and the default; the fast one trades solver passes for speed and does
+/// not follow the reference closely enough to replace it (`dahm bench twin` measures
+/// both side by side; `docs/twin-fidelity.md` has the comparison).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fidelity {
+    Reference,
+    Fast,
+}
+
+impl std::fmt::Display for Fidelity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Fidelity::Reference => "reference",
+            Fidelity::Fast => "fast",
+        })
+    }
+}
+
+impl std::str::FromStr for Fidelity {
+    type Err = crate::collision::UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "reference" => Ok(Fidelity::Reference),
+            "fast" => Ok(Fidelity::Fast),
+            _ => Err(crate::collision::UnknownName {
+                expected: "reference or fast",
+                found: s.to_owned(),
+            }),
+        }
+    }
+}
+
+impl Fidelity {
+    /// The settings this fidelity names.
+    pub fn settings(self) -> TwinSettings {
+        let reference = TwinSettings {
             dt_s: 1e-3,
             pneumatic_substeps: 20,
             solver_iterations: 8,
             pgs_iterations: 1,
             warmstart_joints: false,
+            stabilization_iterations: 1,
             gravity_m_per_s2: 9.81,
+        };
+        match self {
+            Fidelity::Reference => reference,
+            Fidelity::Fast => TwinSettings {
+                solver_iterations: FAST_SOLVER_ITERATIONS,
+                pgs_iterations: FAST_PGS_ITERATIONS,
+                warmstart_joints: true,
+                stabilization_iterations: 0,
+                ..reference
+            },
         }
+    }
+}
+
+const FAST_SOLVER_ITERATIONS: usize = 5;
+const FAST_PGS_ITERATIONS: usize = 2;
+
+impl Default for TwinSettings {
+    /// The reference fidelity (the fast one does not pass the fidelity checks, see
+    /// `docs/twin-fidelity.md`).
+    fn default() -> Self {
+        Fidelity::Reference.settings()
     }
 }
 
@@ -90,6 +150,7 @@ pub enum SettingsField {
     PneumaticSubsteps,
     SolverIterations,
     PgsIterations,
+    StabilizationIterations,
     Gravity,
 }
 
@@ -100,6 +161,7 @@ impl SettingsField {
             SettingsField::PneumaticSubsteps => "pneumatic_substeps",
             SettingsField::SolverIterations => "--solver-iterations",
             SettingsField::PgsIterations => "--pgs-iterations",
+            SettingsField::StabilizationIterations => "--stabilization-iterations",
             SettingsField::Gravity => "gravity_m_per_s2",
         }
     }
@@ -116,7 +178,7 @@ pub struct SettingsError {
 
 impl TwinSettings {
     /// Check every field against its bounds: solver iterations 1..64, PGS iterations
-    /// 1..16, a step of 10 us..10 ms, 1..1000 pneumatic sub-steps, finite gravity.
+    /// 1..16, stabilization iterations 0..16, a step of 10 us..10 ms, 1..1000 pneumatic sub-steps, finite gravity.
     pub fn validate(&self) -> Result<(), SettingsError> {
         let bad = |field, expected, found: String| {
             Err(SettingsError {
@@ -137,6 +199,13 @@ impl TwinSettings {
                 SettingsField::PgsIterations,
                 "1..16",
                 self.pgs_iterations.to_string(),
+            );
+        }
+        if self.stabilization_iterations > 16 {
+            return bad(
+                SettingsField::StabilizationIterations,
+                "0..16",
+                self.stabilization_iterations.to_string(),
             );
         }
         if !(self.dt_s.is_finite() && (1e-5..=1e-2).contains(&self.dt_s)) {
@@ -170,6 +239,9 @@ pub struct TwinCylinder {
     /// Links (indices into the model's links) of the barrel and the rod.
     barrel: usize,
     rod: usize,
+    /// The prismatic joint's frame on the barrel and its axis there.
+    origin_on_barrel: Isometry3<f64>,
+    axis_on_barrel: Vector3<f64>,
     /// Node-to-node length when retracted (the prismatic lower limit).
     pub retracted_m: f64,
     pub flow: FlowSettings,
@@ -253,7 +325,7 @@ impl TwinModel {
                 .copied()
                 .ok_or_else(|| TwinError::MissingLink(name.to_owned()))
         };
-        let links = model
+        let links: Vec<LinkSpec> = model
             .robot
             .links
             .iter()
@@ -371,6 +443,8 @@ impl TwinModel {
                     leg,
                     barrel: j.parent,
                     rod: j.child,
+                    origin_on_barrel: j.origin,
+                    axis_on_barrel: j.axis.normalize(),
                     retracted_m: j.limits[0],
                     flow: flows[cylinders.len()],
                     joint,
@@ -469,6 +543,9 @@ pub struct Twin {
     pub world: PhysicsWorld,
     /// Rigid body of each model link.
     bodies: Vec<RigidBodyHandle>,
+    /// The joint along each cylinder's axis, whose velocity motor is the seal's dry
+    /// friction.
+    axial_joints: Vec<ImpulseJointHandle>,
     /// Chamber and valve state of each model cylinder.
     pub cylinders: Vec<CylinderState>,
     pub time_s: f64,
@@ -507,6 +584,7 @@ impl Clone for Twin {
                 ..PhysicsWorld::default()
             },
             bodies: self.bodies.clone(),
+            axial_joints: self.axial_joints.clone(),
             cylinders: self.cylinders.clone(),
             time_s: self.time_s,
         }
@@ -545,6 +623,154 @@ fn align_x(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
         .unwrap_or_else(|| UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::PI))
 }
 
+/// Damping of the friction motor: large enough that the motor is a hard velocity
+/// constraint (rapier's constraint softness 1 / (dt D) is below 1e-2 at the finest
+/// substep the settings allow) whose only limit is its force bound.
+const FRICTION_MOTOR_DAMPING: f32 = 1e9;
+
+/// The seal's dry friction as the solver sees it: a velocity motor on the joint's axis
+/// with target speed 0 whose force bound each step sets to the static or Coulomb
+/// friction at the chamber pressures, as MuJoCo's `frictionloss` does. Stick and slip
+/// then follow from the net force, gravity and joint reactions included, in both
+/// directions.
+fn friction_motor(g: GenericJointBuilder) -> GenericJointBuilder {
+    g.motor_velocity(JointAxis::LinX, 0.0, FRICTION_MOTOR_DAMPING)
+        .motor_max_force(JointAxis::LinX, 0.0)
+}
+
+/// Load one cylinder for the coming step: `axial_force_n` (pressure and viscous) as an
+/// equal and opposite pair on the barrel at its joint origin and on the rod end, and
+/// the dry friction as the force bound of the axial joint's motor.
+fn drive_cylinder(
+    world: &mut PhysicsWorld,
+    axial_joint: ImpulseJointHandle,
+    [barrel, end]: [RigidBodyHandle; 2],
+    ends: &CylinderEnds,
+    axial_force_n: f64,
+    dry_limit_n: f64,
+) {
+    if let Some(j) = world.impulse_joints.get_mut(axial_joint, false) {
+        j.data
+            .set_motor_max_force(JointAxis::LinX, dry_limit_n as f32);
+    }
+    let f = ends.axis * axial_force_n as f32;
+    if let Some(r) = world.bodies.get_mut(end) {
+        r.add_force_at_point(f, ends.end, false);
+    }
+    if let Some(b) = world.bodies.get_mut(barrel) {
+        b.add_force_at_point(-f, ends.base, false);
+    }
+}
+
+/// A single cylinder on a test bench, built and driven as the twin builds and drives
+/// each of its cylinders: a fixed barrel, a rod of `rod_mass_kg` on a prismatic joint
+/// with the stroke limits and the friction motor, chamber pressures held where they are
+/// set, and a constant external load along the axis. Gravity off; the axis is x.
+pub struct CylinderRig {
+    world: PhysicsWorld,
+    barrel: RigidBodyHandle,
+    rod: RigidBodyHandle,
+    joint: ImpulseJointHandle,
+    params: CylinderParams,
+    /// The chambers (pressures held: the rig does not step them).
+    pub chambers: CylinderState,
+    /// External load on the rod along +x (extension), N.
+    pub load_n: f64,
+}
+
+impl std::fmt::Debug for CylinderRig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "CylinderRig(load {} N, at {:?})",
+            self.load_n,
+            self.state()
+        )
+    }
+}
+
+impl CylinderRig {
+    /// The rig with the rod at `x_m` from the retracted end (0..stroke).
+    pub fn new(
+        params: CylinderParams,
+        chambers: CylinderState,
+        rod_mass_kg: f64,
+        x_m: f64,
+        settings: &TwinSettings,
+    ) -> Self {
+        let mut world = PhysicsWorld {
+            gravity: Vector::ZERO,
+            ..PhysicsWorld::default()
+        };
+        let ip = &mut world.integration_parameters;
+        ip.dt = settings.dt_s as f32;
+        ip.num_solver_iterations = settings.solver_iterations;
+        ip.num_internal_pgs_iterations = settings.pgs_iterations;
+        ip.num_internal_stabilization_iterations = settings.stabilization_iterations;
+        ip.warmstart_joints = settings.warmstart_joints;
+        let barrel = world.bodies.insert(RigidBodyBuilder::fixed().build());
+        let rod = world.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(x_m as f32, 0.0, 0.0))
+                .additional_mass_properties(MassProperties::new(
+                    Vector::ZERO,
+                    rod_mass_kg as f32,
+                    Vector::splat(1e-4),
+                ))
+                .can_sleep(false)
+                .build(),
+        );
+        let g = GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
+            .limits(JointAxis::LinX, [0.0, params.stroke_m as f32]);
+        let joint = world
+            .impulse_joints
+            .insert(barrel, rod, friction_motor(g).build(), true);
+        Self {
+            world,
+            barrel,
+            rod,
+            joint,
+            params,
+            chambers,
+            load_n: 0.0,
+        }
+    }
+
+    /// The rod's position from the retracted end and its speed, m and m/s.
+    pub fn state(&self) -> (f64, f64) {
+        self.world
+            .bodies
+            .get(self.rod)
+            .map_or((f64::NAN, f64::NAN), |r| {
+                (r.translation().x as f64, r.linvel().x as f64)
+            })
+    }
+
+    /// Advance one step.
+    pub fn step(&mut self) {
+        let (x, v) = self.state();
+        let friction = self.chambers.seal_friction(&self.params, v);
+        if let Some(r) = self.world.bodies.get_mut(self.rod) {
+            r.reset_forces(false);
+        }
+        let ends = CylinderEnds {
+            base: Vector::ZERO,
+            end: Vector::new(x as f32, 0.0, 0.0),
+            axis: Vector::X,
+            rate: v as f32,
+        };
+        drive_cylinder(
+            &mut self.world,
+            self.joint,
+            [self.barrel, self.rod],
+            &ends,
+            self.chambers.pressure_force_n(&self.params) + friction.viscous_n + self.load_n,
+            friction.dry_limit_n,
+        );
+        self.world.step();
+    }
+}
+
 /// Contacts between the arm and the obstacles at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ObstacleContacts {
@@ -552,6 +778,15 @@ pub struct ObstacleContacts {
     pub points: usize,
     /// Deepest penetration, m (0 without contact).
     pub max_penetration_m: f64,
+}
+
+/// A cylinder's ends in the world (rapier types).
+#[derive(Debug, Clone, Copy)]
+struct CylinderEnds {
+    base: Vector,
+    end: Vector,
+    axis: Vector,
+    rate: f32,
 }
 
 /// One leg in the world frame.
@@ -580,10 +815,12 @@ impl Twin {
             gravity: Vector::new(0.0, 0.0, -settings.gravity_m_per_s2 as f32),
             ..PhysicsWorld::default()
         };
-        world.integration_parameters.dt = settings.dt_s as f32;
-        world.integration_parameters.num_solver_iterations = settings.solver_iterations;
-        world.integration_parameters.num_internal_pgs_iterations = settings.pgs_iterations;
-        world.integration_parameters.warmstart_joints = settings.warmstart_joints;
+        let ip = &mut world.integration_parameters;
+        ip.dt = settings.dt_s as f32;
+        ip.num_solver_iterations = settings.solver_iterations;
+        ip.num_internal_pgs_iterations = settings.pgs_iterations;
+        ip.num_internal_stabilization_iterations = settings.stabilization_iterations;
+        ip.warmstart_joints = settings.warmstart_joints;
         let bodies: Vec<RigidBodyHandle> = model
             .links
             .iter()
@@ -601,6 +838,7 @@ impl Twin {
                 world.bodies.insert(b.build())
             })
             .collect();
+        let mut axial = HashMap::new();
         for j in &model.joints {
             let locked = match j.kind {
                 urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
@@ -610,6 +848,7 @@ impl Twin {
                 urdf_rs::JointType::Fixed => JointAxesMask::LOCKED_FIXED_AXES,
                 _ => continue,
             };
+            let cylinder = model.cylinders.iter().position(|c| c.joint == j.name);
             let align = align_x(&j.axis);
             let frame1 = j.origin * Isometry3::from_parts(Translation3::identity(), align);
             let frame2 = Isometry3::from_parts(Translation3::identity(), align);
@@ -620,9 +859,15 @@ impl Twin {
             if matches!(j.kind, urdf_rs::JointType::Prismatic) {
                 g = g.limits(JointAxis::LinX, [j.limits[0] as f32, j.limits[1] as f32]);
             }
-            world
+            if cylinder.is_some() {
+                g = friction_motor(g);
+            }
+            let h = world
                 .impulse_joints
                 .insert(bodies[j.parent], bodies[j.child], g.build(), true);
+            if let Some(i) = cylinder {
+                axial.insert(i, h);
+            }
         }
         for (a, pa, b, pb) in &model.closures {
             let joint = SphericalJointBuilder::new()
@@ -633,6 +878,19 @@ impl Twin {
                 .impulse_joints
                 .insert(bodies[*a], bodies[*b], joint.build(), true);
         }
+        let axial_joints = (0..model.cylinders.len())
+            .map(|i| {
+                axial.get(&i).copied().ok_or_else(|| {
+                    TwinError::Joint(model.cylinders[i].joint.clone(), "missing".into())
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        // A step of zero length applies the bodies' mass properties (rapier defers them
+        // to the first step), so the first forces act about the true centres of mass.
+        let dt = world.integration_parameters.dt;
+        world.integration_parameters.dt = 0.0;
+        world.step();
+        world.integration_parameters.dt = dt;
         let cylinders = model
             .cylinders
             .iter()
@@ -649,6 +907,7 @@ impl Twin {
             model,
             world,
             bodies,
+            axial_joints,
             cylinders,
             time_s: 0.0,
         })
@@ -671,15 +930,31 @@ impl Twin {
             .ok_or_else(|| TwinError::MissingBody(self.model.links[link].name.clone()))
     }
 
+    /// Cylinder `i`'s two ends in the world: the barrel's joint frame origin and the rod
+    /// origin, the axis, and the rod's velocity along it relative to the barrel.
+    fn ends(&self, i: usize) -> Result<CylinderEnds, TwinError> {
+        let c = &self.model.cylinders[i];
+        let b = self.body(c.barrel)?;
+        let barrel_pose = b.position();
+        let origin = barrel_pose * pose32(&c.origin_on_barrel);
+        let axis = origin.rotation * v32(&c.axis_on_barrel);
+        let r = self.body(c.rod)?;
+        let end = r.position().translation;
+        let rate = (r.velocity_at_point(end) - b.velocity_at_point(origin.translation)).dot(axis);
+        Ok(CylinderEnds {
+            base: origin.translation,
+            end,
+            axis,
+            rate,
+        })
+    }
+
     /// Node-to-node length and rate of cylinder `i` (model order).
     pub fn cylinder_length(&self, i: usize) -> Result<CylinderReading, TwinError> {
-        let c = &self.model.cylinders[i];
-        let (b, r) = (self.body(c.barrel)?, self.body(c.rod)?);
-        let axis = b.position().rotation * Vector::Z;
-        let (pb, pr) = (b.position().translation, r.position().translation);
+        let e = self.ends(i)?;
         Ok(CylinderReading {
-            length_m: (pr - pb).dot(axis) as f64,
-            rate_m_per_s: (r.velocity_at_point(pr) - b.velocity_at_point(pb)).dot(axis) as f64,
+            length_m: (e.end - e.base).dot(e.axis) as f64,
+            rate_m_per_s: e.rate as f64,
         })
     }
 
@@ -701,32 +976,37 @@ impl Twin {
         }
     }
 
-    /// Advance one rigid-body step.
+    /// Advance one rigid-body step: the chambers over the step at the current piston
+    /// positions, then the bodies under the pressure and viscous forces with each
+    /// cylinder's dry friction bounding its axial motor.
     pub fn step(&mut self) -> Result<(), TwinError> {
         let model = Arc::clone(&self.model);
         let dt = model.settings.dt_s;
         let sub = model.settings.pneumatic_substeps;
         let p = model.params;
+        for h in &self.bodies {
+            if let Some(b) = self.world.bodies.get_mut(*h) {
+                b.reset_forces(false);
+            }
+        }
         for (i, spec) in model.cylinders.iter().enumerate() {
-            let reading = self.cylinder_length(i)?;
-            let axis = self.body(spec.barrel)?.position().rotation * Vector::Z;
+            let e = self.ends(i)?;
+            let rate = e.rate as f64;
             let c = &mut self.cylinders[i];
-            let x = reading.length_m - spec.retracted_m;
+            let x = (e.end - e.base).dot(e.axis) as f64 - spec.retracted_m;
             for s in 1..=sub {
                 let t = self.time_s + dt * s as f64 / sub as f64;
-                c.step(&p, &spec.flow, x, reading.rate_m_per_s, dt / sub as f64, t);
+                c.step(&p, &spec.flow, x, rate, dt / sub as f64, t);
             }
-            let pressure = c.pressure_force_n(&p);
-            let force = pressure + c.friction_force_n(&p, reading.rate_m_per_s, pressure);
-            let f = axis * force as f32;
-            if let Some(r) = self.world.bodies.get_mut(self.bodies[spec.rod]) {
-                r.reset_forces(true);
-                r.add_force(f, true);
-            }
-            if let Some(b) = self.world.bodies.get_mut(self.bodies[spec.barrel]) {
-                b.reset_forces(true);
-                b.add_force(-f, true);
-            }
+            let friction = c.seal_friction(&p, rate);
+            drive_cylinder(
+                &mut self.world,
+                self.axial_joints[i],
+                [self.bodies[spec.barrel], self.bodies[spec.rod]],
+                &e,
+                c.pressure_force_n(&p) + friction.viscous_n,
+                friction.dry_limit_n,
+            );
         }
         self.world.step();
         self.time_s += dt;
@@ -822,15 +1102,14 @@ impl Twin {
             .collect()
     }
 
-    /// Every leg's base and top joint in the world frame: barrel and rod origins.
+    /// Every leg's base and top joint in the world frame: barrel origin and rod end.
     pub fn leg_segments(&self) -> Result<Vec<LegSegment>, TwinError> {
-        self.model
-            .cylinders
-            .iter()
-            .map(|c| {
+        (0..self.model.cylinders.len())
+            .map(|i| {
+                let e = self.ends(i)?;
                 Ok(LegSegment {
-                    base_m: v64(self.body(c.barrel)?.position().translation),
-                    top_m: v64(self.body(c.rod)?.position().translation),
+                    base_m: v64(e.base),
+                    top_m: v64(e.end),
                 })
             })
             .collect()

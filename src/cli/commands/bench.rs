@@ -7,6 +7,7 @@ use crate::cli::Failure;
 use crate::cli::args::{BenchTwinArgs, FigArgs, IkGapArgs, PlannerArgs, Table1Args};
 use crate::planner::experiments::{self as ex, Figure, SetSpec};
 use crate::twin::experiments as twin_ex;
+use crate::twin::world::Fidelity;
 
 fn set_spec(
     planner: &PlannerArgs,
@@ -88,17 +89,23 @@ pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// `dahm bench twin`: real-time factor and static fidelity per solver setting.
+/// `dahm bench twin`: real-time factor and static fidelity of the flags' settings
+/// beside the reference fidelity, and the two compared on transitions.
 pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     count_in("--repeats", args.repeats, 1, 100)?;
     count_in("--static-stride", args.static_stride, 1, 1 << 24)?;
+    count_in("--compare", args.compare, 0, 1000)?;
     let inputs = twin_inputs(&args.files)?;
     let base = inputs.settings;
-    let settings = if args.sweep {
+    let reference = Fidelity::Reference.settings();
+    let mut settings = if args.sweep {
         twin_ex::solver_grid(base)
     } else {
         vec![base]
     };
+    if !settings.contains(&reference) {
+        settings.push(reference);
+    }
     let rows = {
         let bar = Bar::new(settings.len(), "bench twin");
         twin_ex::solver_sweep(&inputs, &settings, args.repeats, args.static_stride, &bar)
@@ -109,8 +116,38 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         "{}",
         twin_ex::solver_markdown(&rows, modules, base.dt_s, args.repeats, args.static_stride)
     );
+    let speed = |s: &crate::twin::world::TwinSettings| {
+        settings
+            .iter()
+            .position(|x| x == s)
+            .and_then(|i| rows.get(i))
+            .map(|r| r.real_time_factor)
+    };
+    if let (Some(fast), Some(slow)) = (speed(&base), speed(&reference))
+        && base != reference
+    {
+        println!(
+            "\nthe flags' settings run {:.2}x the reference fidelity's speed ({fast:.1}x vs {slow:.1}x real time)",
+            fast / slow
+        );
+    }
+    let comparison = if base != reference {
+        let c = twin_ex::compare_fidelity(&inputs, base, reference, args.compare, 1)
+            .map_err(Failure::run)?;
+        println!(
+            "\nthe flags' settings against the reference, {} transitions of 2.5 stroke times:\n{}",
+            c.transitions.len(),
+            c.markdown()
+        );
+        Some(c)
+    } else {
+        None
+    };
     if let Some(path) = &args.json {
-        write_json(path, &rows)?;
+        write_json(
+            path,
+            &serde_json::json!({ "settings": rows, "comparison": comparison }),
+        )?;
         eprintln!("results: {}", path.display());
     }
     Ok(())
