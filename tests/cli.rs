@@ -378,3 +378,125 @@ fn inputs_past_their_bounds_exit_2_before_any_work() {
     assert!(!std::path::Path::new("/tmp/never.toml").exists());
     assert!(!std::path::Path::new("/tmp/never.svg").exists());
 }
+
+#[test]
+fn output_paths_and_a_named_calibration_are_checked_before_the_work() {
+    let t = std::time::Instant::now();
+    let out = dahm(&[
+        "bench",
+        "table1",
+        "--problems",
+        "1000",
+        "--json",
+        "/proc/dahm/x.json",
+    ]);
+    assert_bad_input(&out, "--json into /proc", &["--json", "/proc/dahm"]);
+    let out = dahm(&[
+        "twin",
+        "transition",
+        "--from",
+        "111",
+        "--to",
+        "888",
+        "--plot",
+        "/proc/x.svg",
+    ]);
+    assert_bad_input(&out, "--plot into /proc", &["--plot", "/proc/x.svg"]);
+    let out = dahm(&["twin", "static", "--calibration", "/nonexistent/cal.toml"]);
+    assert_bad_input(&out, "missing --calibration", &["/nonexistent/cal.toml"]);
+    // Refused at once, not after the run (the table alone takes seconds).
+    assert!(t.elapsed().as_secs_f64() < 10.0);
+}
+
+/// Start `dahm args`, wait until `ready` holds (or 20 s), then send `signal`; returns the
+/// exit status.
+fn interrupt(args: &[&str], signal: &str, ready: impl Fn() -> bool) -> std::process::ExitStatus {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dahm"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t = std::time::Instant::now();
+    while !ready() && t.elapsed().as_secs() < 20 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(ready(), "dahm {args:?} never got under way");
+    let pid = child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args([signal, &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    child.wait().unwrap()
+}
+
+fn temporaries_in(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect()
+}
+
+#[test]
+fn an_interrupted_run_leaves_earlier_outputs_intact_and_no_temporaries() {
+    let dir = std::env::temp_dir().join(format!("dahm-interrupt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("twin.rrd");
+    let json = dir.join("table1.json");
+    std::fs::write(&rrd, b"an earlier recording").unwrap();
+    std::fs::write(&json, b"{\"earlier\": true}").unwrap();
+    let started = |d: &std::path::Path| {
+        let d = d.to_owned();
+        move || !temporaries_in(&d).is_empty()
+    };
+    // A twin run recording a minute of simulated time, and a long Table I, each stopped
+    // while its temporary file exists: SIGTERM removes it, SIGKILL cannot but leaves the
+    // earlier file as it was.
+    let twin = [
+        "twin",
+        "transition",
+        "--from",
+        "333",
+        "--to",
+        "666",
+        "--duration-s",
+        "60",
+        "--save",
+        rrd.to_str().unwrap(),
+    ];
+    let status = interrupt(&twin, "-TERM", started(&dir));
+    assert_eq!(status.code(), Some(130));
+    assert_eq!(std::fs::read(&rrd).unwrap(), b"an earlier recording");
+    assert!(
+        temporaries_in(&dir).is_empty(),
+        "{:?}",
+        temporaries_in(&dir)
+    );
+    let status = interrupt(&twin, "-KILL", started(&dir));
+    assert_eq!(status.code(), None);
+    assert_eq!(std::fs::read(&rrd).unwrap(), b"an earlier recording");
+    for t in temporaries_in(&dir) {
+        std::fs::remove_file(dir.join(t)).unwrap();
+    }
+    // Table I writes its JSON only at the end: interrupted during the work, nothing is
+    // touched.
+    let table = [
+        "bench",
+        "table1",
+        "--problems",
+        "5000",
+        "--json",
+        json.to_str().unwrap(),
+    ];
+    let t0 = std::time::Instant::now();
+    let status = interrupt(&table, "-INT", move || t0.elapsed().as_millis() > 500);
+    assert_eq!(status.code(), Some(130));
+    assert_eq!(std::fs::read(&json).unwrap(), b"{\"earlier\": true}");
+    assert!(temporaries_in(&dir).is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,6 +1,6 @@
 //! Argument definitions (clap derive). `--help` on every command documents every flag.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
@@ -618,4 +618,69 @@ pub struct GenerateArgs {
     /// Output file (default: stdout).
     #[arg(long, short)]
     pub output: Option<PathBuf>,
+}
+
+/// An output the command was asked to write: a file, or a folder it writes files into.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output<'a> {
+    File(&'static str, &'a Path),
+    Folder(&'static str, &'a Path),
+}
+
+impl Cli {
+    /// Every output path named on the command line, with its flag, so that each can be
+    /// checked before the work starts.
+    pub fn outputs(&self) -> Vec<Output<'_>> {
+        use Output::{File, Folder};
+        fn file<'a>(out: &mut Vec<Output<'a>>, flag: &'static str, p: &'a Option<PathBuf>) {
+            if let Some(p) = p {
+                out.push(File(flag, p.as_path()));
+            }
+        }
+        fn record(r: &RecordArgs) -> Option<Output<'_>> {
+            r.save.as_ref().map(|p| File("--save", p.as_path()))
+        }
+        let mut out = Vec::new();
+        let mut extra = Vec::new();
+        match &self.command {
+            None | Some(Command::Fk(_)) | Some(Command::Scenario(_)) => {}
+            Some(Command::Check(_)) => {}
+            Some(Command::Demo(a)) => {
+                extra.push(Folder("--out", a.out.as_path()));
+                extra.extend(record(&a.record));
+            }
+            Some(Command::Plan(a)) => extra.extend(record(&a.record)),
+            Some(Command::Run(a)) => {
+                extra.push(Folder("--out", a.out.as_path()));
+                extra.extend(record(&a.record));
+            }
+            Some(Command::Model(ModelCommand::Generate(a))) => {
+                file(&mut out, "--output", &a.output)
+            }
+            Some(Command::Model(_)) => {}
+            Some(Command::Twin(t)) => match t {
+                TwinCommand::Calibrate(a) => file(&mut out, "--output", &a.output),
+                TwinCommand::Transition(a) => {
+                    file(&mut out, "--plot", &a.plot);
+                    extra.extend(record(&a.record));
+                }
+                TwinCommand::Trace(a) => {
+                    file(&mut out, "--plot", &a.plot);
+                    extra.extend(record(&a.record));
+                }
+                TwinCommand::Audit(a) => extra.extend(record(&a.record)),
+                TwinCommand::Static(_) => {}
+            },
+            Some(Command::Bench(b)) => match b {
+                BenchCommand::Table1(a) => file(&mut out, "--json", &a.json),
+                BenchCommand::Fig8(a) | BenchCommand::Fig9(a) => {
+                    extra.push(Folder("--out", a.out.as_path()))
+                }
+                BenchCommand::IkGap(a) => file(&mut out, "--json", &a.json),
+                BenchCommand::Twin(a) => file(&mut out, "--json", &a.json),
+            },
+        }
+        out.extend(extra);
+        out
+    }
 }

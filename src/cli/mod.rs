@@ -38,6 +38,11 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
             return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
         }
     };
+    crate::telemetry::files::remove_temporaries_on_interrupt();
+    if let Err(e) = check_outputs(&cli) {
+        eprintln!("error: {}", one_line(&e));
+        return ExitCode::from(2);
+    }
     match commands::dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::BadInput(msg)) => {
@@ -49,6 +54,20 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+/// Every output named on the command line can be written, before the work starts; the
+/// error names the flag and the path.
+fn check_outputs(cli: &Cli) -> Result<(), String> {
+    use crate::telemetry::files::{check_folder_writable, check_writable};
+    for output in cli.outputs() {
+        let (flag, checked) = match output {
+            args::Output::File(flag, path) => (flag, check_writable(path)),
+            args::Output::Folder(flag, dir) => (flag, check_folder_writable(dir)),
+        };
+        checked.map_err(|e| format!("{flag}: {e}"))?;
+    }
+    Ok(())
 }
 
 fn one_line(s: &str) -> String {

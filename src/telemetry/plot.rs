@@ -47,6 +47,7 @@ fn write_svg(
             .and_then(|()| root.present().map_err(draw))
             .map_err(|DrawFailure(message)| {
                 let _ = std::fs::remove_file(&tmp);
+                super::files::settle_temporary(&tmp);
                 PlotError::Draw {
                     path: path.to_owned(),
                     message,

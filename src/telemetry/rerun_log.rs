@@ -123,7 +123,9 @@ impl Recorder {
         drop(stream);
         match self.file.take() {
             Some((tmp, path)) => {
-                std::fs::rename(&tmp, &path).map_err(|e| TelemetryError::File {
+                let renamed = std::fs::rename(&tmp, &path);
+                super::files::settle_temporary(&tmp);
+                renamed.map_err(|e| TelemetryError::File {
                     path: path.display().to_string(),
                     message: format!("cannot move the finished recording into place: {e}"),
                 })?;

@@ -187,14 +187,30 @@ impl Drop for Bar {
 
 /// The twin's inputs named on the command line (uncalibrated defaults when the
 /// calibration file does not exist) with the solver settings of the flags.
+/// A `--calibration` named on the command line must exist; only the default path may
+/// be missing (the uncalibrated defaults are then used).
 pub(crate) fn twin_inputs(files: &super::args::TwinModelArgs) -> Result<TwinInputs, Failure> {
+    let missing = if files.calibration.is_some() {
+        MissingCalibration::Fail
+    } else {
+        MissingCalibration::UseDefaults
+    };
+    twin_inputs_with(files, missing)
+}
+
+/// The inputs with `missing` deciding what a missing calibration file means (`dahm twin
+/// calibrate` writes the file it names, so it may not exist yet).
+pub(crate) fn twin_inputs_with(
+    files: &super::args::TwinModelArgs,
+    missing: MissingCalibration,
+) -> Result<TwinInputs, Failure> {
     let model = load_model(&files.model)?;
     let mut inputs = TwinInputs::load(
         model,
         &files.model,
         files.pneumatics.as_deref(),
         files.calibration.as_deref(),
-        MissingCalibration::UseDefaults,
+        missing,
     )
     .map_err(Failure::bad)?;
     inputs.settings = files.solver.settings()?;

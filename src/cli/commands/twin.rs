@@ -2,7 +2,7 @@
 //! (library code in `twin`), printed, plotted and recorded.
 
 use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse_obstacles, pool};
-use super::{count_in, print_json, twin_inputs, write_atomic};
+use super::{count_in, print_json, twin_inputs, twin_inputs_with, write_atomic};
 use crate::cli::Failure;
 use crate::cli::args::seconds_in;
 use crate::cli::args::{
@@ -11,13 +11,14 @@ use crate::cli::args::{
 use crate::collision::{CheckMode, obstacles};
 use crate::telemetry::rerun_log::{TwinRecorder, log_scene};
 use crate::twin::experiments::{self as ex, TraceSpec};
+use crate::twin::inputs::MissingCalibration;
 use crate::twin::replay::{self, TransitionRun, audit_markdown, run_transition};
 use crate::twin::world::Twin;
 
 pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
     seconds_in("--stroke-time-s", args.stroke_time_s, 0.05, 30.0)?;
     count_in("--iterations", args.iterations, 1, 100)?;
-    let inputs = twin_inputs(&args.files)?;
+    let inputs = twin_inputs_with(&args.files, MissingCalibration::UseDefaults)?;
     let model = inputs.model().map_err(Failure::run)?;
     let start = vec![inputs.pneumatics.default_flow; model.cylinders.len()];
     let cal = replay::calibrate(&model, &start, args.stroke_time_s, args.iterations)
