@@ -13,6 +13,7 @@ pub mod kinematics;
 pub mod model;
 pub mod planner;
 pub mod scenario;
+pub mod shard;
 pub mod table;
 pub mod telemetry;
 pub mod twin;

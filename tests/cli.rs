@@ -500,3 +500,140 @@ fn an_interrupted_run_leaves_earlier_outputs_intact_and_no_temporaries() {
     assert!(temporaries_in(&dir).is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A JSON value without the fields that measure time (or the threads it ran on).
+fn without_timing(v: serde_json::Value) -> serde_json::Value {
+    use serde_json::Value;
+    const TIMING: [&str; 7] = [
+        "threads",
+        "wall_seconds",
+        "planning_cpu_seconds",
+        "seconds",
+        "median_seconds",
+        "mean_seconds",
+        "build_seconds",
+    ];
+    match v {
+        Value::Object(m) => Value::Object(
+            m.into_iter()
+                .filter(|(k, _)| !TIMING.contains(&k.as_str()))
+                .map(|(k, v)| (k, without_timing(v)))
+                .collect(),
+        ),
+        Value::Array(a) => Value::Array(a.into_iter().map(without_timing).collect()),
+        v => v,
+    }
+}
+
+#[test]
+fn sharded_runs_merge_into_the_unsharded_result_and_bad_sets_are_refused() {
+    let dir = std::env::temp_dir().join(format!("dahm-shards-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = |name: &str| dir.join(name).to_str().unwrap().to_owned();
+    let read = |name: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join(name)).unwrap()).unwrap()
+    };
+    // Table I in 4 shards, each its own process, then merged.
+    let shards: Vec<_> = (0..4)
+        .map(|k| {
+            Command::new(env!("CARGO_BIN_EXE_dahm"))
+                .current_dir(env!("CARGO_MANIFEST_DIR"))
+                .args(["bench", "table1", "--problems", "40", "--threads", "1"])
+                .args([
+                    "--shard",
+                    &format!("{k}/4"),
+                    "--json",
+                    &p(&format!("t{k}.json")),
+                ])
+                .output()
+                .unwrap()
+        })
+        .collect();
+    assert!(shards.iter().all(|o| o.status.success()));
+    let parts: Vec<String> = (0..4).rev().map(|k| p(&format!("t{k}.json"))).collect();
+    let merged = p("merged.json");
+    let mut merge = vec!["merge"];
+    merge.extend(parts.iter().map(String::as_str));
+    merge.extend(["--json", merged.as_str()]);
+    dahm_ok(&merge);
+    dahm_ok(&[
+        "bench",
+        "table1",
+        "--problems",
+        "40",
+        "--json",
+        &p("whole.json"),
+    ]);
+    assert_eq!(
+        without_timing(read("merged.json")),
+        without_timing(read("whole.json"))
+    );
+    // A shard missing, one given twice, one with other settings: refused, named.
+    let out = dahm(&[
+        "merge",
+        &parts[0],
+        &parts[1],
+        &parts[2],
+        "--json",
+        &p("m.json"),
+    ]);
+    assert_bad_input(&out, "missing shard", &["shard 0/4", "missing"]);
+    let out = dahm(&[
+        "merge",
+        &parts[0],
+        &parts[1],
+        &parts[2],
+        &parts[2],
+        "--json",
+        &p("m.json"),
+    ]);
+    assert_bad_input(&out, "duplicate shard", &["shard 1/4", "also in"]);
+    dahm_ok(&[
+        "bench",
+        "table1",
+        "--problems",
+        "40",
+        "--seed",
+        "2",
+        "--threads",
+        "1",
+        "--shard",
+        "0/4",
+        "--json",
+        &p("seed2.json"),
+    ]);
+    let out = dahm(&[
+        "merge",
+        &p("seed2.json"),
+        &parts[0],
+        &parts[1],
+        &parts[2],
+        "--json",
+        &p("m.json"),
+    ]);
+    assert_bad_input(&out, "other settings", &["settings differ"]);
+    assert!(!dir.join("m.json").exists());
+    // The twin's static sweep in 3 shards.
+    for k in 0..3 {
+        dahm_ok(&[
+            "twin",
+            "static",
+            "--shard",
+            &format!("{k}/3"),
+            "--json",
+            &p(&format!("s{k}.json")),
+        ]);
+    }
+    dahm_ok(&[
+        "merge",
+        &p("s0.json"),
+        &p("s1.json"),
+        &p("s2.json"),
+        "--json",
+        &p("static.json"),
+    ]);
+    dahm_ok(&["twin", "static", "--json", &p("static_whole.json")]);
+    assert_eq!(read("static.json"), read("static_whole.json"));
+    assert_eq!(read("static.json")["codes"], 32);
+    let _ = std::fs::remove_dir_all(&dir);
+}

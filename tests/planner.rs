@@ -4,7 +4,7 @@ use dahm::collision::obstacles::rasterise;
 use dahm::collision::{CheckMode, Grid, GridChecker, ObstacleBox, ObstacleField, Verdict};
 use dahm::kinematics::pose::planar;
 use dahm::kinematics::{Chain, Code, Module, Pose, RpsModule, VgtModule};
-use dahm::planner::bench::{SetCheckers, run_problem_set};
+use dahm::planner::bench::{ProblemSet, SetCheckers, run_problem_set};
 use dahm::planner::{
     Ga, GaOptions, Method, PlanContext, PlanStatus, PlannerOptions, Problem, Rfc, SubSubSolver,
     TbtOptions, evaluate, plan, plan_with_solver, random_real_problem, two_by_two,
@@ -281,7 +281,9 @@ fn same_seed_same_plans_on_one_and_two_threads() {
                     problems: &c,
                     audit: None,
                 };
-                let recs = run_problem_set(v, checkers, &opts, method, 8, 11, &|| {}).unwrap();
+                let recs =
+                    run_problem_set(v, checkers, &opts, method, ProblemSet::whole(8, 11), &|| {})
+                        .unwrap();
                 out.extend(
                     recs.into_iter()
                         .map(|r| (r.sequence, r.error1.to_bits(), r.error2.to_bits())),

@@ -39,6 +39,19 @@ pub enum Command {
     Scenario(ScenarioCommand),
     /// Run scenarios: plan, simulate, audit, write recording/plots/JSON, check [expect].
     Run(RunArgs),
+    /// Merge the parts of a study run with --shard K/N (every shard exactly once, one
+    /// dahm version, one set of settings) into the result an unsharded run writes.
+    Merge(MergeArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Part files written by `--shard K/N --json PART` (any order).
+    #[arg(required = true)]
+    pub parts: Vec<PathBuf>,
+    /// Where to write the merged result.
+    #[arg(long)]
+    pub json: PathBuf,
 }
 
 #[derive(Debug, Subcommand)]
@@ -269,6 +282,13 @@ pub struct TwinStaticArgs {
     /// Worker threads, one twin state per code (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Write the result (per code: frame error, angle, closure drift) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Settle only shard K of N (every N-th code from the K-th) and write a part for
+    /// `dahm merge` to --json (required with it).
+    #[arg(long, value_name = "K/N", requires = "json")]
+    pub shard: Option<crate::shard::Shard>,
 }
 
 /// Where a run's recording goes (one sink per run).
@@ -450,6 +470,10 @@ pub struct Table1Args {
     /// Write the full results (per problem: start, target, commanded codes) as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Plan only shard K of N (every N-th problem from the K-th, 0-based) and write a
+    /// part for `dahm merge` to --json (required with it).
+    #[arg(long, value_name = "K/N", requires = "json")]
+    pub shard: Option<crate::shard::Shard>,
     /// Audit every commanded change with the exact checker.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub audit: bool,
@@ -645,6 +669,7 @@ impl Cli {
         match &self.command {
             None | Some(Command::Fk(_)) | Some(Command::Scenario(_)) => {}
             Some(Command::Check(_)) => {}
+            Some(Command::Merge(a)) => out.push(File("--json", a.json.as_path())),
             Some(Command::Demo(a)) => {
                 extra.push(Folder("--out", a.out.as_path()));
                 extra.extend(record(&a.record));
@@ -669,7 +694,7 @@ impl Cli {
                     extra.extend(record(&a.record));
                 }
                 TwinCommand::Audit(a) => extra.extend(record(&a.record)),
-                TwinCommand::Static(_) => {}
+                TwinCommand::Static(a) => file(&mut out, "--json", &a.json),
             },
             Some(Command::Bench(b)) => match b {
                 BenchCommand::Table1(a) => file(&mut out, "--json", &a.json),

@@ -352,6 +352,14 @@ pub fn read_box_file(path: &Path) -> Result<ObstacleField, ObstacleError> {
         path: path.display().to_string(),
         message,
     };
+    let size = std::fs::metadata(path)
+        .map_err(|e| err(format!("cannot read: {e}")))?
+        .len();
+    if size > 16 << 20 {
+        return Err(err(format!(
+            "{size} bytes: a box list holds at most 16 MiB"
+        )));
+    }
     let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
     let file: BoxFile =
         toml::from_str(&text).map_err(|e| err(format!("not a box list: {}", e.message())))?;
@@ -361,8 +369,49 @@ pub fn read_box_file(path: &Path) -> Result<ObstacleField, ObstacleError> {
                 .into(),
         ));
     }
+    if file.boxes.len() > MAX_BOXES {
+        return Err(err(format!(
+            "{} boxes: a box list holds at most {MAX_BOXES}",
+            file.boxes.len()
+        )));
+    }
+    for (i, b) in file.boxes.iter().enumerate() {
+        let fields = [
+            (
+                "centre_m",
+                b.centre_m,
+                -MAX_BOX_M..=MAX_BOX_M,
+                "within ±1000 m",
+            ),
+            (
+                "half_extents_m",
+                b.half_extents_m,
+                1e-9..=MAX_BOX_M,
+                "in (0, 1000] m",
+            ),
+            (
+                "rpy_rad",
+                b.rpy_rad,
+                -1e3..=1e3,
+                "finite angles within ±1000 rad",
+            ),
+        ];
+        for (name, v, range, expected) in fields {
+            if let Some(x) = v.iter().find(|x| !range.contains(*x)) {
+                return Err(err(format!(
+                    "box[{i}].{name}: expected {expected}, found {x}"
+                )));
+            }
+        }
+    }
     Ok(ObstacleField::Boxes { boxes: file.boxes })
 }
+
+/// Most boxes a box list may hold.
+pub const MAX_BOXES: usize = 100_000;
+/// Largest box coordinate and half extent, m (the arms reach a few metres; the exact
+/// checker's GJK/EPA loses precision far beyond that).
+pub const MAX_BOX_M: f64 = 1000.0;
 
 #[cfg(test)]
 mod tests {

@@ -33,6 +33,10 @@ pub enum ModelErrorKind {
     Urdf(String),
     #[error("not valid XML: {0}")]
     Xml(String),
+    #[error("{size} bytes: a model file may hold at most {MAX_MODEL_BYTES} bytes")]
+    TooLarge { size: usize },
+    #[error("XML nested {depth} elements deep at byte {at}: a model nests at most {MAX_XML_DEPTH}")]
+    TooDeep { depth: usize, at: usize },
     #[error(
         "no modules found: expected joints named m1_ac/m1_ad/m1_bc (VGT) or m1_leg1..3 (3-RPS)"
     )]
@@ -120,12 +124,84 @@ pub fn load(path: &Path) -> Result<Model, ModelError> {
         path: path.to_owned(),
         kind,
     };
+    let size = std::fs::metadata(path)
+        .map_err(|e| err(ModelErrorKind::Io(e)))?
+        .len();
+    if size > MAX_MODEL_BYTES as u64 {
+        return Err(err(ModelErrorKind::TooLarge {
+            size: size as usize,
+        }));
+    }
     let text = std::fs::read_to_string(path).map_err(|e| err(ModelErrorKind::Io(e)))?;
     parse(&text, path).map_err(err)
 }
 
+/// Largest model file read, bytes (the 200-module arms are about 1 MB).
+pub const MAX_MODEL_BYTES: usize = 64 << 20;
+/// Deepest XML element nesting accepted (a URDF nests 4 deep; the XML parsers recurse).
+pub const MAX_XML_DEPTH: usize = 64;
+
+/// The deepest element nesting of `text` if it stays within `max`; otherwise where it
+/// went past. A byte scan that skips comments, CDATA, processing instructions and quoted
+/// attribute values, run before any parser that recurses sees the text.
+pub fn check_xml_depth(text: &str, max: usize) -> Result<usize, ModelErrorKind> {
+    let b = text.as_bytes();
+    let (mut depth, mut deepest, mut i) = (0usize, 0usize, 0usize);
+    let find = |from: usize, pat: &[u8]| {
+        b[from.min(b.len())..]
+            .windows(pat.len())
+            .position(|w| w == pat)
+            .map_or(b.len(), |k| from + k + pat.len())
+    };
+    while i < b.len() {
+        if b[i] != b'<' {
+            i += 1;
+            continue;
+        }
+        let rest = &b[i..];
+        if rest.starts_with(b"<!--") {
+            i = find(i + 4, b"-->");
+        } else if rest.starts_with(b"<![CDATA[") {
+            i = find(i + 9, b"]]>");
+        } else if rest.starts_with(b"<?") {
+            i = find(i + 2, b"?>");
+        } else if rest.starts_with(b"<!") {
+            i = find(i + 2, b">");
+        } else if rest.starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            i = find(i + 2, b">");
+        } else {
+            // An opening tag: find its end outside quotes.
+            let mut j = i + 1;
+            let mut quote = None;
+            while j < b.len() {
+                match (quote, b[j]) {
+                    (None, b'"' | b'\'') => quote = Some(b[j]),
+                    (Some(q), c) if c == q => quote = None,
+                    (None, b'>') => break,
+                    _ => {}
+                }
+                j += 1;
+            }
+            if j >= b.len() || b[j - 1] != b'/' {
+                depth += 1;
+                deepest = deepest.max(depth);
+                if depth > max {
+                    return Err(ModelErrorKind::TooDeep { depth, at: i });
+                }
+            }
+            i = j + 1;
+        }
+    }
+    Ok(deepest)
+}
+
 /// Parse model text; `path` only names the model.
 pub fn parse(text: &str, path: &Path) -> Result<Model, ModelErrorKind> {
+    if text.len() > MAX_MODEL_BYTES {
+        return Err(ModelErrorKind::TooLarge { size: text.len() });
+    }
+    check_xml_depth(text, MAX_XML_DEPTH)?;
     let robot = urdf_rs::read_from_string(text)
         .map_err(|e| ModelErrorKind::Urdf(one_line(&e.to_string())))?;
     let (ball_constraints, cylinders) = read_extensions(text)?;

@@ -18,7 +18,7 @@ use crate::collision::ValidityChecker;
 use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose, STATES_PER_MODULE};
 
 /// One planned problem, with what anyone needs to re-check it.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ProblemRecord {
     pub index: usize,
     pub start: String,
@@ -43,7 +43,7 @@ impl ProblemRecord {
 }
 
 /// Aggregates of one method on one problem set.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MethodSummary {
     pub error1: f64,
     pub error2: f64,
@@ -132,22 +132,44 @@ impl std::fmt::Debug for SetCheckers<'_> {
     }
 }
 
-/// Plan `count` random real problems of `seed` with `method`. Tables the IK needs are
-/// built before the first problem, so no problem's time includes them.
+/// Which random real problems a set holds: `count` of `seed`, of which a run plans
+/// those of `shard` (each problem depends only on its index).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProblemSet {
+    pub count: usize,
+    pub seed: u64,
+    pub shard: crate::shard::Shard,
+}
+
+impl ProblemSet {
+    /// All `count` problems of `seed`.
+    pub fn whole(count: usize, seed: u64) -> Self {
+        ProblemSet {
+            count,
+            seed,
+            shard: crate::shard::Shard::WHOLE,
+        }
+    }
+}
+
+/// Plan `count` random real problems of `seed` with `method` (those of `shard`: each
+/// problem depends only on its index). Tables the IK needs are built before the first
+/// problem, so no problem's time includes them.
 pub fn run_problem_set<M: Module>(
     chain: &Chain<M>,
     checkers: SetCheckers<'_>,
     opts: &PlannerOptions,
     method: Method,
-    count: usize,
-    seed: u64,
+    set: ProblemSet,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<ProblemRecord>, KinematicsError> {
+    let ProblemSet { count, seed, shard } = set;
     if opts.tbt.ik == super::Ik::Tables && method == Method::Rfc {
         chain.suffix_tables(opts.tbt.w_rot_m_per_rad);
     }
     let checker = checkers.planner;
-    (0..count)
+    let indices: Vec<usize> = (0..count).filter(|&i| shard.includes(i)).collect();
+    indices
         .into_par_iter()
         .map(|i| {
             let drawn = random_real_problem(chain, checkers.problems, problem_seed(seed, i));

@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use std::time::Instant;
 
 use rand::Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::Method;
 use super::bench::{
@@ -23,6 +23,7 @@ use crate::collision::{
 };
 use crate::kinematics::{Chain, KinematicsError, Module, RpsModule, VgtModule};
 use crate::model::{Model, ModelErrorKind};
+use crate::shard::Shard;
 use crate::table::markdown_table;
 use crate::with_chain;
 
@@ -131,6 +132,21 @@ pub struct SetSpec {
     pub problems: usize,
     pub seed: u64,
     pub audit: bool,
+    /// The problems this run plans (every problem depends only on its index).
+    pub shard: Shard,
+}
+
+impl SetSpec {
+    /// Every setting a problem set's results depend on, as a part header names them.
+    pub fn settings_text(&self) -> String {
+        format!(
+            "{:?}",
+            SetSpec {
+                shard: Shard::WHOLE,
+                ..*self
+            }
+        )
+    }
 }
 
 /// Plan `spec.problems` random real problems of `case` with `method`.
@@ -146,7 +162,7 @@ pub fn run_case(
 }
 
 /// The IK tables of one case-study arm: how many frames and how long they took to build.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TablesInfo {
     pub arm: String,
     pub frames: usize,
@@ -201,14 +217,17 @@ where
         checkers,
         &spec.opts,
         method,
-        spec.problems,
-        spec.seed,
+        super::bench::ProblemSet {
+            count: spec.problems,
+            seed: spec.seed,
+            shard: spec.shard,
+        },
         &tick,
     )?)
 }
 
 /// One method's aggregates and problems in one case.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct MethodCell {
     #[serde(flatten)]
     pub summary: MethodSummary,
@@ -216,14 +235,14 @@ pub struct MethodCell {
 }
 
 /// RFC and GA on the same problems.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Table1Cell {
     pub rfc: MethodCell,
     pub ga: MethodCell,
 }
 
 /// Table I: 2D/3D x crosses/free x RFC/GA.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Table1 {
     pub problems: usize,
     pub seed: u64,
@@ -271,6 +290,41 @@ pub fn table1(spec: &SetSpec, progress: &dyn Progress) -> Result<Table1, Experim
         cells,
         opts: spec.opts,
     })
+}
+
+impl Table1 {
+    /// One Table I from the results of every shard (checked by `shard::check_parts`):
+    /// each cell's problems in index order and its aggregates recomputed from them. The
+    /// timing fields (wall time, threads) are the slowest part's and the first part's.
+    pub fn merge(parts: Vec<Table1>) -> Option<Table1> {
+        let mut parts = parts.into_iter();
+        let mut merged = parts.next()?;
+        for p in parts {
+            merged.wall_seconds = merged.wall_seconds.max(p.wall_seconds);
+            merged.planning_cpu_seconds += p.planning_cpu_seconds;
+            for (case, cell) in p.cells {
+                let m = merged.cells.entry(case).or_insert_with(|| Table1Cell {
+                    rfc: MethodCell {
+                        summary: MethodSummary::default(),
+                        problems: Vec::new(),
+                    },
+                    ga: MethodCell {
+                        summary: MethodSummary::default(),
+                        problems: Vec::new(),
+                    },
+                });
+                m.rfc.problems.extend(cell.rfc.problems);
+                m.ga.problems.extend(cell.ga.problems);
+            }
+        }
+        for cell in merged.cells.values_mut() {
+            for m in [&mut cell.rfc, &mut cell.ga] {
+                m.problems.sort_by_key(|p| p.index);
+                m.summary = summarise(&m.problems);
+            }
+        }
+        Some(merged)
+    }
 }
 
 impl Table1 {

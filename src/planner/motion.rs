@@ -15,7 +15,7 @@ use crate::collision::{ValidityChecker, Verdict};
 use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose};
 
 /// What happened, in OMPL's sense.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PlanStatus {
     /// Every precision frame reached within the allowable error.

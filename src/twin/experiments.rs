@@ -6,7 +6,7 @@
 use std::sync::Arc;
 
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::inputs::TwinInputs;
 use super::replay::{
@@ -48,55 +48,89 @@ pub fn sampled_codes(n: usize, stride: usize) -> impl Iterator<Item = Code> {
         })
 }
 
-/// The worst of every `stride`-th code settled for `settle_s`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// One code settled.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SettledCode {
+    pub code: String,
+    #[serde(flatten)]
+    pub fidelity: StaticFidelity,
+}
+
+/// The worst of every `stride`-th code settled for `settle_s`, and every code's figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StaticSweep {
     /// Worst frame distance, frame angle and closure drift (each over all codes).
     pub worst: StaticFidelity,
-    /// The code with the worst frame distance.
+    /// The code with the worst frame distance (the first in code order).
     pub worst_code: String,
     pub codes: usize,
+    /// Every code settled, in code order.
+    pub settled: Vec<SettledCode>,
 }
 
-/// Settle every `stride`-th code of `model` for `settle_s` each, one twin state per
-/// code on the current rayon pool; the worst is taken in code order afterwards, so the
-/// result is identical whatever the thread count.
+impl StaticSweep {
+    /// The sweep of `settled` codes: sorted into code order, the worst taken in that
+    /// order (so a merge of shards equals the unsharded sweep).
+    pub fn from_settled(mut settled: Vec<SettledCode>) -> Self {
+        settled.sort_by(|a, b| (a.code.len(), &a.code).cmp(&(b.code.len(), &b.code)));
+        let mut worst = StaticFidelity {
+            frame_error_m: 0.0,
+            frame_error_rad: 0.0,
+            closure_drift_m: 0.0,
+        };
+        let mut worst_code = String::new();
+        for s in &settled {
+            let f = &s.fidelity;
+            if f.frame_error_m > worst.frame_error_m {
+                worst_code = s.code.clone();
+            }
+            worst.frame_error_m = worst.frame_error_m.max(f.frame_error_m);
+            worst.frame_error_rad = worst.frame_error_rad.max(f.frame_error_rad);
+            worst.closure_drift_m = worst.closure_drift_m.max(f.closure_drift_m);
+        }
+        StaticSweep {
+            worst,
+            worst_code,
+            codes: settled.len(),
+            settled,
+        }
+    }
+
+    /// One sweep from the sweeps of every shard.
+    pub fn merge(parts: Vec<StaticSweep>) -> Self {
+        Self::from_settled(parts.into_iter().flat_map(|p| p.settled).collect())
+    }
+}
+
+/// Settle every `stride`-th code of `model` (those of `shard`, counted in that
+/// sequence) for `settle_s` each, one twin state per code on the current rayon pool;
+/// the worst is taken in code order afterwards, so the result is identical whatever the
+/// thread count.
 pub fn static_sweep(
     model: &Arc<TwinModel>,
     stride: usize,
     settle_s: f64,
+    shard: crate::shard::Shard,
     progress: &dyn crate::planner::experiments::Progress,
 ) -> Result<StaticSweep, TwinError> {
-    let mut sweep = StaticSweep {
-        worst: StaticFidelity {
-            frame_error_m: 0.0,
-            frame_error_rad: 0.0,
-            closure_drift_m: 0.0,
-        },
-        worst_code: String::new(),
-        codes: 0,
-    };
-    let codes: Vec<Code> = sampled_codes(model.chain.module_count(), stride).collect();
-    let settled: Vec<StaticFidelity> = codes
+    let codes: Vec<Code> = sampled_codes(model.chain.module_count(), stride)
+        .enumerate()
+        .filter(|(i, _)| shard.includes(*i))
+        .map(|(_, c)| c)
+        .collect();
+    let settled: Vec<SettledCode> = codes
         .par_iter()
         .map(|code| {
             let mut twin = Twin::new(Arc::clone(model), code)?;
             let f = settle(&mut twin, code, settle_s);
             progress.tick();
-            f
+            Ok(SettledCode {
+                code: code.to_string(),
+                fidelity: f?,
+            })
         })
         .collect::<Result<_, TwinError>>()?;
-    for (code, f) in codes.iter().zip(settled) {
-        let w = &mut sweep.worst;
-        if f.frame_error_m > w.frame_error_m {
-            sweep.worst_code = code.to_string();
-        }
-        w.frame_error_m = w.frame_error_m.max(f.frame_error_m);
-        w.frame_error_rad = w.frame_error_rad.max(f.frame_error_rad);
-        w.closure_drift_m = w.closure_drift_m.max(f.closure_drift_m);
-        sweep.codes += 1;
-    }
-    Ok(sweep)
+    Ok(StaticSweep::from_settled(settled))
 }
 
 /// One solver setting's measured cost and accuracy.
@@ -191,6 +225,7 @@ pub fn solver_sweep(
             &model,
             static_stride,
             0.5,
+            crate::shard::Shard::WHOLE,
             &crate::planner::experiments::Silent,
         )?;
         rows.push(SolverRow {

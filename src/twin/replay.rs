@@ -177,7 +177,7 @@ pub fn run_transition(
 }
 
 /// How far a settled twin sits from forward kinematics.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct StaticFidelity {
     /// Largest position distance of any module's top frame from FK, m.
     pub frame_error_m: f64,

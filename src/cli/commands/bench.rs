@@ -14,6 +14,7 @@ fn set_spec(
     problems: usize,
     seed: u64,
     audit: bool,
+    shard: Option<crate::shard::Shard>,
 ) -> Result<SetSpec, Failure> {
     count_in("--problems", problems, 1, 1_000_000)?;
     if let Some(cells) = planner.cells {
@@ -32,17 +33,34 @@ fn set_spec(
         problems,
         seed,
         audit,
+        shard: shard.unwrap_or(crate::shard::Shard::WHOLE),
     })
 }
 
 pub fn table1(args: &Table1Args) -> Result<(), Failure> {
-    let spec = set_spec(&args.planner, args.problems, args.seed, args.audit)?;
+    let spec = set_spec(
+        &args.planner,
+        args.problems,
+        args.seed,
+        args.audit,
+        args.shard,
+    )?;
     let pool = pool(args.threads)?;
     let table = {
         let bar = Bar::new(8 * args.problems, "table1");
         pool.install(|| ex::table1(&spec, &bar))
             .map_err(Failure::run)?
     };
+    if let (Some(shard), Some(path)) = (args.shard, &args.json) {
+        let part = crate::shard::Part::new("table1", spec.settings_text(), shard, &table);
+        write_json(path, &part)?;
+        println!(
+            "shard {shard}: {} problems per case; part: {}",
+            (0..args.problems).filter(|&i| shard.includes(i)).count(),
+            path.display()
+        );
+        return Ok(());
+    }
     println!("{}", table.markdown());
     if let Some(path) = &args.json {
         write_json(path, &table)?;
@@ -54,7 +72,7 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
 /// Fig. 8 (precision frames) or Fig. 9 (ramp) on both case studies among crosses.
 pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
     let problems = args.problems.unwrap_or(fig.default_problems());
-    let spec = set_spec(&args.planner, problems, args.seed, false)?;
+    let spec = set_spec(&args.planner, problems, args.seed, false, None)?;
     let pool = pool(args.threads)?;
     let points = {
         let bar = Bar::new(2 * fig.xs().len() * problems, fig.stem());

@@ -4,6 +4,7 @@ mod bench;
 mod check;
 mod demo;
 mod fk;
+mod merge;
 mod model;
 mod plan;
 mod scenario;
@@ -45,6 +46,7 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Scenario(ScenarioCommand::Schema)) => scenario::schema(),
         Some(Command::Scenario(ScenarioCommand::Check { file })) => scenario::check(&file),
         Some(Command::Run(args)) => scenario::run(&args),
+        Some(Command::Merge(args)) => merge::run(&args),
     }
 }
 

@@ -2,7 +2,7 @@
 //! (library code in `twin`), printed, plotted and recorded.
 
 use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse_obstacles, pool};
-use super::{count_in, print_json, twin_inputs, twin_inputs_with, write_atomic};
+use super::{count_in, print_json, twin_inputs, twin_inputs_with, write_atomic, write_json};
 use crate::cli::Failure;
 use crate::cli::args::seconds_in;
 use crate::cli::args::{
@@ -87,16 +87,38 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     seconds_in("--settle-s", args.settle_s, 0.0, 60.0)?;
     let model = inputs.model().map_err(Failure::run)?;
     let stride = if args.all { 1 } else { 16 };
-    let total = 8usize
+    let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
+    let total = (0..8usize
         .pow(model.chain.module_count() as u32)
-        .div_ceil(stride);
+        .div_ceil(stride))
+        .filter(|&i| shard.includes(i))
+        .count();
     let t0 = std::time::Instant::now();
     let sweep = {
         let bar = Bar::new(total, "twin static");
         pool(args.threads)?
-            .install(|| ex::static_sweep(&model, stride, args.settle_s, &bar))
+            .install(|| ex::static_sweep(&model, stride, args.settle_s, shard, &bar))
             .map_err(Failure::run)?
     };
+    if let (Some(shard), Some(path)) = (args.shard, &args.json) {
+        // Everything the settled figures depend on: the files' contents and the settings.
+        let settings = format!(
+            "model {}, pneumatics {:?}, flows {:?}, settings {:?}, stride {stride}, settle {} s",
+            args.files.model.display(),
+            inputs.pneumatics,
+            inputs.flows,
+            inputs.settings,
+            args.settle_s
+        );
+        let part = crate::shard::Part::new("twin-static", settings, shard, &sweep);
+        write_json(path, &part)?;
+        println!(
+            "shard {shard}: {} codes settled; part: {}",
+            sweep.codes,
+            path.display()
+        );
+        return Ok(());
+    }
     println!(
         "{} configurations settled for {} s each: worst module-frame error {:.3} mm (at {}), {:.3} deg; worst closure drift {:.3} mm; {:.1} s wall",
         sweep.codes,
@@ -107,6 +129,10 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
         sweep.worst.closure_drift_m * 1e3,
         t0.elapsed().as_secs_f64()
     );
+    if let Some(path) = &args.json {
+        write_json(path, &sweep)?;
+        println!("results: {}", path.display());
+    }
     Ok(())
 }
 
