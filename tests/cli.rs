@@ -637,3 +637,129 @@ fn sharded_runs_merge_into_the_unsharded_result_and_bad_sets_are_refused() {
     assert_eq!(read("static.json")["codes"], 32);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn run_rows_speak_the_file_names_and_blame_the_right_method() {
+    let dir = std::env::temp_dir().join(format!("dahm-rows-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/vgt20.urdf");
+    let scenario = dir.join("ga_too_far.toml");
+    // RFC reaches 0.0016 on this problem, GA 0.0086: only GA breaks 0.005.
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"ga_too_far\"\nmodel = {:?}\ntarget = {{ random_problem = 1 }}\n[obstacles]\nkind = \"crosses\"\n[planner]\nmethod = \"both\"\n[expect]\nerror1_max = 0.005\n",
+            models.display().to_string()
+        ),
+    )
+    .unwrap();
+    let out_dir = dir.join("out");
+    let out = dahm(&[
+        "run",
+        scenario.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let row = |m: &str| {
+        stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("| ga_too_far | {m} |")))
+            .unwrap_or_else(|| panic!("no {m} row in {stdout}"))
+            .to_owned()
+    };
+    assert!(
+        row("rfc").contains("| rfc | exact |") && row("rfc").ends_with("| ok |"),
+        "{stdout}"
+    );
+    assert!(row("ga").contains("VIOLATED: ga: error I"), "{stdout}");
+    // The recording goes beside the JSON, under --out.
+    assert!(out_dir.join("ga_too_far.rrd").exists());
+    // The twin's column in percent, as every other report of a deviation.
+    let out = dahm(&[
+        "run",
+        "scenarios/prototype_111_888.toml",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("max dev 5.0 %"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn obstacle_errors_say_what_was_expected_and_where() {
+    let out = dahm(&[
+        "plan",
+        "--model",
+        "models/vgt20.urdf",
+        "--target",
+        "44444444444444444444",
+        "--obstacles",
+        "crossess",
+    ]);
+    assert_bad_input(
+        &out,
+        "a misspelt field",
+        &[
+            "--obstacles",
+            "expected crosses, none or a TOML box list",
+            "crossess",
+        ],
+    );
+    let bad = std::env::temp_dir().join(format!("dahm-box-{}.toml", std::process::id()));
+    std::fs::write(
+        &bad,
+        "[[box]]\ncentre_m = [0.5, 0.0, 1.0]\nhalf_extents_m = \"x\"\n",
+    )
+    .unwrap();
+    let out = dahm(&[
+        "plan",
+        "--model",
+        "models/vgt20.urdf",
+        "--target",
+        "44444444444444444444",
+        "--obstacles",
+        bad.to_str().unwrap(),
+    ]);
+    assert_bad_input(
+        &out,
+        "a bad box",
+        &[bad.to_str().unwrap(), "line 3, column 18"],
+    );
+    std::fs::write(
+        &bad,
+        "[[box]]\ncentre_m = [0.5, 0.0, 1.0]\nhalf_extents_m = [1e19, 0.1, 0.1]\n",
+    )
+    .unwrap();
+    let out = dahm(&[
+        "check",
+        "collision",
+        "--model",
+        "models/rps20.urdf",
+        "--obstacles",
+        bad.to_str().unwrap(),
+        "--transitions",
+        "10",
+    ]);
+    assert_bad_input(
+        &out,
+        "a huge box",
+        &["box[0].half_extents_m", "(0, 1000] m"],
+    );
+    let _ = std::fs::remove_file(&bad);
+    // A model nested past any URDF is refused before the XML parsers recurse into it.
+    let deep = std::env::temp_dir().join(format!("dahm-deep-{}.urdf", std::process::id()));
+    std::fs::write(
+        &deep,
+        format!(
+            "<robot name=\"x\">{}{}</robot>",
+            "<a>".repeat(20_000),
+            "</a>".repeat(20_000)
+        ),
+    )
+    .unwrap();
+    let out = dahm(&["model", "check", deep.to_str().unwrap()]);
+    assert_bad_input(&out, "deep XML", &["nested 65 elements deep"]);
+    let _ = std::fs::remove_file(&deep);
+}

@@ -182,7 +182,7 @@ pub struct TwinAuditArgs {
     /// Obstacles: `none` or a TOML box list (crosses need the 20-module grid).
     #[arg(long, default_value = "none")]
     pub obstacles: String,
-    /// Grid cells per axis of the constant-speed check (default: 4 x modules).
+    /// Grid cells per axis of the constant-speed check (default: 4 x modules, at most 256 in 3D and 1024 in 2D).
     #[arg(long)]
     pub cells: Option<usize>,
     /// Print JSON.
@@ -361,7 +361,7 @@ pub struct PlannerArgs {
     /// Collision checker used by the planner: paper | certified.
     #[arg(long, default_value = "paper")]
     pub collision: crate::collision::CheckMode,
-    /// Grid cells per axis (default: 4 x modules, the paper's choice).
+    /// Grid cells per axis (default: 4 x modules, the paper's choice, at most 256 in 3D and 1024 in 2D).
     #[arg(long)]
     pub cells: Option<usize>,
 }
@@ -537,7 +537,7 @@ pub struct CheckCollisionArgs {
     /// Seed of the change generator.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Grid cells per axis (default: 4 x modules).
+    /// Grid cells per axis (default: 4 x modules, at most 256 in 3D and 1024 in 2D).
     #[arg(long)]
     pub cells: Option<usize>,
     /// Straight segments per change in paper mode (the paper: 2).

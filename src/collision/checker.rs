@@ -134,14 +134,17 @@ impl<P: Pose> GridChecker<P> {
     }
 
     /// A checker on `chain`'s case space with `cells` per axis (default: 4 x modules,
-    /// the paper's) and `field` rasterised into it; paper mode uses 2 segments.
+    /// the paper's, capped by `grid::default_cells_per_axis`) and `field` rasterised into it; paper mode uses 2 segments.
     pub fn for_field<M: Module<Pose = P> + PartialEq>(
         chain: &Chain<M>,
         field: &super::obstacles::ObstacleField,
         mode: CheckMode,
         cells: Option<usize>,
     ) -> Result<Self, SetupError> {
-        let n = cells.unwrap_or(4 * chain.module_count());
+        let n = cells.unwrap_or(super::grid::default_cells_per_axis(
+            P::DIM,
+            chain.module_count(),
+        ));
         let grid = Grid::new(P::DIM, n, chain.length_max_m)?;
         let obstacles = super::obstacles::rasterise(field, &grid)?;
         Ok(Self::new(chain, grid, obstacles, mode, 2)?)

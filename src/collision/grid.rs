@@ -28,6 +28,13 @@ pub fn max_cells_per_axis(dim: usize) -> usize {
     if dim == 3 { 256 } else { 1024 }
 }
 
+/// The default cells per axis for an arm of `modules` modules: the paper's 4 per module,
+/// capped at what the machine can hold ([`max_cells_per_axis`]; a 3D arm above 64
+/// modules gets 256).
+pub fn default_cells_per_axis(dim: usize, modules: usize) -> usize {
+    (4 * modules).clamp(1, max_cells_per_axis(dim))
+}
+
 /// Geometry of the gridded case space.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Grid {

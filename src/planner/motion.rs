@@ -29,6 +29,18 @@ pub enum PlanStatus {
     Infeasible,
 }
 
+impl std::fmt::Display for PlanStatus {
+    /// The name the JSON files use.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            PlanStatus::Exact => "exact",
+            PlanStatus::Approximate => "approximate",
+            PlanStatus::InvalidStart => "invalid_start",
+            PlanStatus::Infeasible => "infeasible",
+        })
+    }
+}
+
 /// One sub-problem's outcome.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct SubProblemReport {

@@ -114,11 +114,13 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
             "planner.cells_per_axis: expected at least 1 cell per axis, found 0",
         ));
     }
-    let cells = p.cells_per_axis.unwrap_or(4 * n);
     let dim = match &model.arm {
         Arm::Planar(_) => 2,
         Arm::Spatial(_) => 3,
     };
+    let cells = p
+        .cells_per_axis
+        .unwrap_or(crate::collision::grid::default_cells_per_axis(dim, n));
     let grid = Grid::new(dim, cells, model.arm.length_max_m())
         .map_err(|e| err(path, String::new(), format!("planner.cells_per_axis: {e}")))?;
     obstacles::validate(&scenario.obstacles, &grid)

@@ -298,7 +298,7 @@ fn check_expectations(l: &Loaded, r: &ScenarioResult) -> Vec<String> {
     let e = &l.scenario.expect;
     let mut v = Vec::new();
     for p in &r.plans {
-        let m = format!("{:?}", p.method).to_lowercase();
+        let m = p.method.to_string();
         if let Some(s) = &e.status
             && status_name(p.status) != s
         {
@@ -381,8 +381,8 @@ impl ScenarioResult {
     pub fn rows(&self) -> String {
         let twin = match (&self.twin.transition, &self.twin.audit) {
             (Some(c), _) => format!(
-                "max dev {:.3}",
-                c.iter().map(|c| c.max_dev).fold(0.0, f64::max)
+                "max dev {:.1} %",
+                100.0 * c.iter().map(|c| c.max_dev).fold(0.0, f64::max)
             ),
             (None, Some(a)) => format!(
                 "{} contact changes",
@@ -390,23 +390,52 @@ impl ScenarioResult {
             ),
             _ => "-".into(),
         };
-        let verdict = if self.violations.is_empty() {
-            "ok".to_owned()
-        } else {
-            format!("VIOLATED: {}", self.violations.join("; "))
+        // Each plan row shows the violations of its method; the others (the twin's) go
+        // on the last row.
+        let verdict = |violations: Vec<&String>| {
+            if violations.is_empty() {
+                "ok".to_owned()
+            } else {
+                let v: Vec<&str> = violations.iter().map(|s| s.as_str()).collect();
+                format!("VIOLATED: {}", v.join("; "))
+            }
         };
+        let methods: Vec<String> = self
+            .plans
+            .iter()
+            .map(|p| format!("{}: ", p.method))
+            .collect();
+        let of_method = |m: &str| {
+            self.violations
+                .iter()
+                .filter(|v| v.starts_with(m))
+                .collect()
+        };
+        let others: Vec<&String> = self
+            .violations
+            .iter()
+            .filter(|v| !methods.iter().any(|m| v.starts_with(m.as_str())))
+            .collect();
         if self.plans.is_empty() {
+            let verdict = verdict(others);
             return format!(
                 "| {} | - | - | - | - | - | - | {twin} | {verdict} |",
                 self.name
             );
         }
+        let last = self.plans.len() - 1;
         let rows: Vec<String> = self
             .plans
             .iter()
-            .map(|p| {
+            .enumerate()
+            .map(|(i, p)| {
+                let mut mine: Vec<&String> = of_method(&methods[i]);
+                if i == last {
+                    mine.extend(others.iter().copied());
+                }
+                let verdict = verdict(mine);
                 format!(
-                    "| {} | {:?} | {:?} | {} | {:.5} | {:.5} | {} | {twin} | {verdict} |",
+                    "| {} | {} | {} | {} | {:.5} | {:.5} | {} | {twin} | {verdict} |",
                     self.name,
                     p.method,
                     p.status,

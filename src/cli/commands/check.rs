@@ -20,7 +20,15 @@ pub fn collision(args: &CheckCollisionArgs) -> Result<(), Failure> {
     let opts = CrossCheckOptions {
         transitions: args.transitions,
         seed: args.seed,
-        cells_per_axis: args.cells.unwrap_or(4 * model.arm.module_count()),
+        cells_per_axis: args
+            .cells
+            .unwrap_or(crate::collision::grid::default_cells_per_axis(
+                match model.arm {
+                    Arm::Planar(_) => 2,
+                    Arm::Spatial(_) => 3,
+                },
+                model.arm.module_count(),
+            )),
         paper_steps: args.steps,
         penetration_samples: 64,
     };

@@ -102,6 +102,9 @@ pub(crate) fn parse_obstacles(text: &str) -> Result<crate::collision::ObstacleFi
     match text {
         "crosses" => Ok(crate::collision::ObstacleField::paper_crosses()),
         "none" => Ok(crate::collision::ObstacleField::None),
+        path if !Path::new(path).exists() => Err(Failure::bad(format!(
+            "--obstacles: expected crosses, none or a TOML box list file, found {path:?} (no such file)"
+        ))),
         path => crate::collision::obstacles::read_box_file(Path::new(path))
             .map_err(|e| Failure::bad(format!("--obstacles: {e}"))),
     }

@@ -41,7 +41,9 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             record.no_record = true;
             record.save = None;
         }
-        let rec = open_recorder(&record, &format!("recordings/{}.rrd", s.name))?;
+        // Beside the scenario's JSON and plots.
+        let default_recording = args.out.join(format!("{}.rrd", s.name));
+        let rec = open_recorder(&record, &default_recording.to_string_lossy())?;
         let result = sc::run(l, &rec, Some(&args.out))
             .map_err(|e| Failure::run(format!("{}: {e}", l.path.display())))?;
         let recording = finish_recorder(rec)?;
