@@ -154,13 +154,13 @@ fn twin_recording_has_100_hz_frames_and_the_final_lengths() {
         rrd.to_str().unwrap(),
     ]);
     let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let (entities, frames) = read_translations(&rrd, "sim_time");
+    let (entities, frames) = read_translations(&rrd, "twin_time");
     for e in [
         "/world/arm/frames/m3",
         "/world/arm/body",
         "/cylinders/m1/c2/length",
         "/cylinders/m1/c2/ideal",
-        "/cylinders/m1/c2/p_cap",
+        "/cylinders/m1/c2/p_cap_bar",
         "/cylinders/m3/c1/valve",
     ] {
         assert!(entities.iter().any(|x| x == e), "missing {e}");
@@ -182,7 +182,7 @@ fn twin_recording_has_100_hz_frames_and_the_final_lengths() {
             if chunk.entity_path().to_string() != "/cylinders/m1/c2/length" {
                 continue;
             }
-            let Some(times) = chunk.timelines().get(&"sim_time".into()) else {
+            let Some(times) = chunk.timelines().get(&"twin_time".into()) else {
                 continue;
             };
             for (t, batch) in times
@@ -204,6 +204,20 @@ fn twin_recording_has_100_hz_frames_and_the_final_lengths() {
         final_len.to_bits(),
         "{last_logged} vs {final_len}"
     );
+    // The recording opens on its own layout: a blueprint with the 3D view, one plot per
+    // cylinder (9) and the pressures.
+    let views: std::collections::BTreeSet<String> = stores
+        .iter()
+        .filter(|(id, _)| id.is_blueprint())
+        .flat_map(|(_, store)| {
+            store
+                .iter_physical_chunks()
+                .map(|c| c.entity_path().to_string())
+                .filter(|p| p.starts_with("/view/") && p.matches('/').count() == 2)
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert_eq!(views.len(), 11, "{views:?}");
 }
 
 #[test]

@@ -44,6 +44,91 @@ pub struct Recorder {
     stream: Option<rerun::RecordingStream>,
     /// `(temporary, final)` paths of a file recording.
     file: Option<(PathBuf, PathBuf)>,
+    /// The layouts of the runs logged so far (see [`Layout`]).
+    layouts: std::sync::Mutex<Vec<Layout>>,
+}
+
+/// The default viewer layout of one kind of run, sent with the recording as a rerun
+/// blueprint. A recording of several runs (the demo: a plan and a twin run) opens on one
+/// tab per run.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Layout {
+    /// A plan: the case space in 3D beside the commanded configurations, on the `step`
+    /// and `sim_time` timelines.
+    Plan { label: String },
+    /// A twin run under `prefix`: the prototype in 3D beside a grid of its cylinders,
+    /// each plot overlaying the twin's length and the constant-speed ideal, and the
+    /// chamber pressures in bar, on the `twin_time` timeline.
+    Twin {
+        prefix: String,
+        modules: usize,
+        legs: usize,
+    },
+}
+
+impl Layout {
+    fn container(&self) -> rerun::blueprint::ContainerLike {
+        use rerun::blueprint::{
+            Grid, Horizontal, Spatial3DView, TextDocumentView, TextLogView, TimeSeriesView,
+            Vertical,
+        };
+        match self {
+            Layout::Plan { label } => Horizontal::new([
+                Spatial3DView::new(format!("{label}: case space"))
+                    .with_origin("world")
+                    .into(),
+                Vertical::new([
+                    TextDocumentView::new("plan summary")
+                        .with_origin("plan/summary")
+                        .into(),
+                    TextLogView::new("commanded configurations")
+                        .with_origin("plan/config")
+                        .into(),
+                ])
+                .into(),
+            ])
+            .with_column_shares([3.0, 1.0])
+            .with_name(format!("plan {label}"))
+            .into(),
+            Layout::Twin {
+                prefix,
+                modules,
+                legs,
+            } => {
+                let plots = (1..=*modules).flat_map(|m| {
+                    (1..=*legs).map(move |c| {
+                        let base = format!("{prefix}cylinders/m{m}/c{c}");
+                        TimeSeriesView::new(format!("m{m} c{c}: length vs constant speed, m"))
+                            .with_origin(base.clone())
+                            .with_contents([format!("+ {base}/length"), format!("+ {base}/ideal")])
+                            .into()
+                    })
+                });
+                let pressures = TimeSeriesView::new("chamber pressures, bar")
+                    .with_origin(format!("{prefix}cylinders"))
+                    .with_contents([
+                        format!("+ {prefix}cylinders/**/p_cap_bar"),
+                        format!("+ {prefix}cylinders/**/p_rod_bar"),
+                    ]);
+                Horizontal::new([
+                    Spatial3DView::new("twin: prototype")
+                        .with_origin(format!("{prefix}world"))
+                        .into(),
+                    Vertical::new([
+                        Grid::new(plots.collect::<Vec<_>>())
+                            .with_grid_columns(*legs as u32)
+                            .into(),
+                        pressures.into(),
+                    ])
+                    .with_row_shares([3.0, 1.0])
+                    .into(),
+                ])
+                .with_column_shares([2.0, 3.0])
+                .with_name(format!("twin {prefix}"))
+                .into()
+            }
+        }
+    }
 }
 
 impl std::fmt::Debug for Recorder {
@@ -63,7 +148,33 @@ impl Recorder {
         Self {
             stream: None,
             file: None,
+            layouts: std::sync::Mutex::new(Vec::new()),
         }
+    }
+
+    /// Add a run's layout and send the recording's blueprint: that layout alone, or one
+    /// tab per run once there are several.
+    pub fn add_layout(&self, layout: Layout) -> Result<(), TelemetryError> {
+        let mut layouts = self
+            .layouts
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if layouts.contains(&layout) {
+            return Ok(());
+        }
+        layouts.push(layout);
+        let root = match layouts.as_slice() {
+            [one] => one.container(),
+            many => rerun::blueprint::Tabs::new(many.iter().map(Layout::container)).into(),
+        };
+        let timeline = match layouts.last() {
+            Some(Layout::Twin { .. }) => "twin_time",
+            _ => "step",
+        };
+        let blueprint = rerun::blueprint::Blueprint::new(root)
+            .with_auto_views(false)
+            .with_time_panel(rerun::blueprint::TimePanel::new().with_timeline(timeline));
+        self.with(|s| blueprint.send(s, rerun::blueprint::BlueprintActivation::default()))
     }
 
     pub fn is_enabled(&self) -> bool {
@@ -83,7 +194,7 @@ impl Recorder {
         if opts.spawn {
             return Ok(Self {
                 stream: Some(builder.spawn().map_err(rr)?),
-                file: None,
+                ..Self::disabled()
             });
         }
         if let Some(url) = &opts.connect {
@@ -94,7 +205,7 @@ impl Recorder {
             .map_err(rr)?;
             return Ok(Self {
                 stream: Some(stream),
-                file: None,
+                ..Self::disabled()
             });
         }
         let Some(path) = &opts.save else {
@@ -111,6 +222,7 @@ impl Recorder {
         Ok(Self {
             stream: Some(stream),
             file: Some((tmp, path.clone())),
+            ..Self::disabled()
         })
     }
 
@@ -281,6 +393,9 @@ pub fn log_plan<M: Module>(
     if !rec.is_enabled() {
         return Ok(());
     }
+    rec.add_layout(Layout::Plan {
+        label: label.to_owned(),
+    })?;
     let pf: Vec<[f32; 3]> = plan
         .precision_frames
         .iter()
@@ -396,7 +511,11 @@ pub struct TwinRecorder<'a> {
     times: Vec<f64>,
     frames: Vec<(Vec<[f32; 3]>, Vec<rerun::Quaternion>)>,
     scalars: Vec<(String, Vec<f64>)>,
+    layout_sent: bool,
 }
+
+/// The twin's clock, apart from the plan replay's `sim_time`.
+pub const TWIN_TIMELINE: &str = "twin_time";
 
 impl std::fmt::Debug for TwinRecorder<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -420,6 +539,7 @@ impl<'a> TwinRecorder<'a> {
             times: Vec::new(),
             frames: Vec::new(),
             scalars: Vec::new(),
+            layout_sent: false,
         }
     }
 
@@ -441,7 +561,8 @@ impl<'a> TwinRecorder<'a> {
         let frames = std::mem::take(&mut self.frames);
         let scalars = std::mem::take(&mut self.scalars);
         self.rec.with(|s| {
-            let index = || rerun::TimeColumn::new_duration_secs("sim_time", times.iter().copied());
+            let index =
+                || rerun::TimeColumn::new_duration_secs(TWIN_TIMELINE, times.iter().copied());
             for (k, (translations, quats)) in frames.into_iter().enumerate() {
                 let columns = rerun::Transform3D::update_fields()
                     .with_many_translation(translations)
@@ -481,6 +602,15 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
         if !self.rec.is_enabled() || !self.count.is_multiple_of(self.every) {
             return;
         }
+        if self.times.is_empty() && !self.layout_sent {
+            self.layout_sent = true;
+            let cylinders = &twin.model().cylinders;
+            let _ = self.rec.add_layout(Layout::Twin {
+                prefix: self.prefix.clone(),
+                modules: cylinders.iter().map(|c| c.module + 1).max().unwrap_or(0),
+                legs: cylinders.iter().map(|c| c.leg + 1).max().unwrap_or(0),
+            });
+        }
         let t = twin.time_s + self.time_offset_s;
         self.times.push(t);
         // A state whose bodies are gone has nothing to show; its run reports the error.
@@ -514,8 +644,8 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
             for (suffix, value) in [
                 ("length", len),
                 ("ideal", ideal),
-                ("p_cap", state.p_cap_pa),
-                ("p_rod", state.p_rod_pa),
+                ("p_cap_bar", state.p_cap_pa * 1e-5),
+                ("p_rod_bar", state.p_rod_pa * 1e-5),
                 ("valve", valve),
             ] {
                 self.push_scalar(slot, || format!("{}/{suffix}", base()), value);
@@ -539,14 +669,15 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
         }
         if self.times.len() % 5 == 1 {
             let legs = twin.leg_segments().unwrap_or_default();
+            let prefix = &self.prefix;
             let _ = self.rec.with(|s| {
-                s.set_duration_secs("sim_time", t);
+                s.set_duration_secs(TWIN_TIMELINE, t);
                 let strips: Vec<Vec<[f32; 3]>> = legs
                     .iter()
                     .map(|l| vec![v3(&l.base_m), v3(&l.top_m)])
                     .collect();
                 s.log(
-                    "world/arm/body",
+                    format!("{prefix}world/arm/body"),
                     &rerun::LineStrips3D::new(strips)
                         .with_colors([rerun::Color::from_rgb(60, 120, 200)]),
                 )
