@@ -104,12 +104,15 @@ impl Layout {
                             .into()
                     })
                 });
+                let chambers = (1..=*modules).flat_map(|m| {
+                    (1..=*legs).flat_map(move |c| {
+                        ["p_cap_bar", "p_rod_bar"]
+                            .map(|p| format!("+ {prefix}cylinders/m{m}/c{c}/{p}"))
+                    })
+                });
                 let pressures = TimeSeriesView::new("chamber pressures, bar")
                     .with_origin(format!("{prefix}cylinders"))
-                    .with_contents([
-                        format!("+ {prefix}cylinders/**/p_cap_bar"),
-                        format!("+ {prefix}cylinders/**/p_rod_bar"),
-                    ]);
+                    .with_contents(chambers.collect::<Vec<_>>());
                 Horizontal::new([
                     Spatial3DView::new("twin: prototype")
                         .with_origin(format!("{prefix}world"))
@@ -304,7 +307,18 @@ pub fn log_scene(
                 .iter()
                 .map(|o| v3(&o.pose.translation.vector))
                 .collect();
-            let halves: Vec<[f32; 3]> = shapes.iter().map(|o| v3(&o.half_extents_m)).collect();
+            // A planar arm's obstacles are prisms through its plane for the exact checker;
+            // drawn, they are thin plates in the plane (y = 0) the arm moves in.
+            let halves: Vec<[f32; 3]> = shapes
+                .iter()
+                .map(|o| {
+                    let mut h = v3(&o.half_extents_m);
+                    if grid.dim == 2 {
+                        h[1] = h[1].min(0.004);
+                    }
+                    h
+                })
+                .collect();
             let quats: Vec<rerun::Quaternion> = shapes.iter().map(|o| quat(&o.pose)).collect();
             s.log_static(
                 "world/obstacles",
@@ -512,6 +526,45 @@ pub struct TwinRecorder<'a> {
     frames: Vec<(Vec<[f32; 3]>, Vec<rerun::Quaternion>)>,
     scalars: Vec<(String, Vec<f64>)>,
     layout_sent: bool,
+    /// The legs' barrel and rod shapes, read once.
+    shapes: Vec<crate::twin::world::LegShape>,
+}
+
+/// The legs as the URDF draws them: each barrel from its base joint along the leg and
+/// each rod back from its top joint, as capsules (grey barrels, steel-blue rods).
+fn leg_capsules(
+    legs: &[crate::twin::world::LegSegment],
+    shapes: &[crate::twin::world::LegShape],
+) -> rerun::Capsules3D {
+    let (mut lengths, mut radii, mut at, mut rot, mut colors) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (leg, shape) in legs.iter().zip(shapes) {
+        let along = leg.top_m - leg.base_m;
+        let Some(dir) = along.try_normalize(1e-12) else {
+            continue;
+        };
+        let q = nalgebra::UnitQuaternion::rotation_between(&Vector3::z(), &dir)
+            .unwrap_or_else(nalgebra::UnitQuaternion::identity);
+        let q = rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]);
+        let parts = [
+            shape.barrel_m.map(|(r, l)| (leg.base_m, r, l, (150, 150, 160))),
+            shape
+                .rod_m
+                .map(|(r, l)| (leg.top_m - dir * l, r, l, (70, 130, 200))),
+        ];
+        for (start, r, l, (red, green, blue)) in parts.into_iter().flatten() {
+            // A capsule's length excludes its end caps.
+            lengths.push((l - 2.0 * r).max(0.0) as f32);
+            radii.push(r as f32);
+            at.push(v3(&(start + dir * r)));
+            rot.push(q);
+            colors.push(rerun::Color::from_rgb(red, green, blue));
+        }
+    }
+    rerun::Capsules3D::from_lengths_and_radii(lengths, radii)
+        .with_translations(at)
+        .with_quaternions(rot)
+        .with_colors(colors)
 }
 
 /// The twin's clock, apart from the plan replay's `sim_time`.
@@ -540,6 +593,7 @@ impl<'a> TwinRecorder<'a> {
             frames: Vec::new(),
             scalars: Vec::new(),
             layout_sent: false,
+            shapes: Vec::new(),
         }
     }
 
@@ -610,6 +664,28 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
                 modules: cylinders.iter().map(|c| c.module + 1).max().unwrap_or(0),
                 legs: cylinders.iter().map(|c| c.leg + 1).max().unwrap_or(0),
             });
+            // The plates ride on the module frames (children of their transforms).
+            let prefix = &self.prefix;
+            let _ = self.rec.with(|s| {
+                s.log_static(
+                    format!("{prefix}world"),
+                    &rerun::ViewCoordinates::RIGHT_HAND_Z_UP(),
+                )?;
+                for (k, plate) in twin.model().plate_shapes().iter().enumerate() {
+                    if let Some((radius, thickness)) = plate {
+                        s.log_static(
+                            format!("{prefix}world/arm/frames/m{}/plate", k + 1),
+                            &rerun::Cylinders3D::from_lengths_and_radii(
+                                [*thickness as f32],
+                                [*radius as f32],
+                            )
+                            .with_colors([rerun::Color::from_rgb(170, 170, 180)]),
+                        )?;
+                    }
+                }
+                Ok(())
+            });
+            self.shapes = twin.model().leg_shapes();
         }
         let t = twin.time_s + self.time_offset_s;
         self.times.push(t);
@@ -670,17 +746,10 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
         if self.times.len() % 5 == 1 {
             let legs = twin.leg_segments().unwrap_or_default();
             let prefix = &self.prefix;
+            let capsules = leg_capsules(&legs, &self.shapes);
             let _ = self.rec.with(|s| {
                 s.set_duration_secs(TWIN_TIMELINE, t);
-                let strips: Vec<Vec<[f32; 3]>> = legs
-                    .iter()
-                    .map(|l| vec![v3(&l.base_m), v3(&l.top_m)])
-                    .collect();
-                s.log(
-                    format!("{prefix}world/arm/body"),
-                    &rerun::LineStrips3D::new(strips)
-                        .with_colors([rerun::Color::from_rgb(60, 120, 200)]),
-                )
+                s.log(format!("{prefix}world/arm/body"), &capsules)
             });
         }
     }

@@ -482,6 +482,37 @@ impl TwinModel {
         Ok(m)
     }
 
+    /// Each cylinder's barrel and rod as the URDF's collision cylinders give them:
+    /// (radius, length) of each, m (None where the URDF has none).
+    pub fn leg_shapes(&self) -> Vec<LegShape> {
+        let shape = |link: usize| {
+            self.links[link]
+                .collision
+                .first()
+                .map(|&(_, radius, length)| (radius, length))
+        };
+        self.cylinders
+            .iter()
+            .map(|c| LegShape {
+                barrel_m: shape(c.barrel),
+                rod_m: shape(c.rod),
+            })
+            .collect()
+    }
+
+    /// Each module's top plate as its URDF collision cylinder: (radius, thickness), m.
+    pub fn plate_shapes(&self) -> Vec<Option<(f64, f64)>> {
+        self.tops
+            .iter()
+            .map(|&t| {
+                self.links[t]
+                    .collision
+                    .first()
+                    .map(|&(_, radius, length)| (radius, length))
+            })
+            .collect()
+    }
+
     /// World poses of every link with the arm assembled in `code`.
     fn link_poses(&self, code: &Code) -> Result<Vec<Isometry3<f64>>, TwinError> {
         let frames = self.chain.frames(code);
@@ -787,6 +818,13 @@ struct CylinderEnds {
     end: Vector,
     axis: Vector,
     rate: f32,
+}
+
+/// A leg's barrel and rod: (radius, length) of each, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegShape {
+    pub barrel_m: Option<(f64, f64)>,
+    pub rod_m: Option<(f64, f64)>,
 }
 
 /// One leg in the world frame.
