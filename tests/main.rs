@@ -10,6 +10,7 @@
 mod cli;
 mod collision;
 mod example;
+mod fuzz_corpus;
 mod kinematics;
 mod models;
 mod planner;

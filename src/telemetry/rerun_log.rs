@@ -547,7 +547,9 @@ fn leg_capsules(
             .unwrap_or_else(nalgebra::UnitQuaternion::identity);
         let q = rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]);
         let parts = [
-            shape.barrel_m.map(|(r, l)| (leg.base_m, r, l, (150, 150, 160))),
+            shape
+                .barrel_m
+                .map(|(r, l)| (leg.base_m, r, l, (150, 150, 160))),
             shape
                 .rod_m
                 .map(|(r, l)| (leg.top_m - dir * l, r, l, (70, 130, 200))),
