@@ -55,7 +55,7 @@ pub struct Recorder {
 pub enum Layout {
     /// A plan: the case space in 3D beside the commanded configurations, on the `step`
     /// and `sim_time` timelines.
-    Plan { label: String },
+    Plan { label: String, planar: bool },
     /// A twin run under `prefix`: the prototype in 3D beside a grid of its cylinders,
     /// each plot overlaying the twin's length and the constant-speed ideal, and the
     /// chamber pressures in bar, on the `twin_time` timeline.
@@ -69,14 +69,20 @@ pub enum Layout {
 impl Layout {
     fn container(&self) -> rerun::blueprint::ContainerLike {
         use rerun::blueprint::{
-            Grid, Horizontal, Spatial3DView, TextDocumentView, TextLogView, TimeSeriesView,
-            Vertical,
+            Grid, Horizontal, Spatial2DView, Spatial3DView, TextDocumentView, TextLogView,
+            TimeSeriesView, Vertical,
         };
         match self {
-            Layout::Plan { label } => Horizontal::new([
-                Spatial3DView::new(format!("{label}: case space"))
-                    .with_origin("world")
-                    .into(),
+            Layout::Plan { label, planar } => Horizontal::new([
+                if *planar {
+                    Spatial2DView::new(format!("{label}: the plane, top-down"))
+                        .with_origin(PLANE)
+                        .into()
+                } else {
+                    Spatial3DView::new(format!("{label}: case space"))
+                        .with_origin("world")
+                        .into()
+                },
                 Vertical::new([
                     TextDocumentView::new("plan summary")
                         .with_origin("plan/summary")
@@ -170,8 +176,9 @@ impl Recorder {
             [one] => one.container(),
             many => rerun::blueprint::Tabs::new(many.iter().map(Layout::container)).into(),
         };
-        let timeline = match layouts.last() {
-            Some(Layout::Twin { .. }) => "twin_time",
+        // The viewer opens on the first tab: its timeline.
+        let timeline = match layouts.first() {
+            Some(Layout::Twin { .. }) => TWIN_TIMELINE,
             _ => "step",
         };
         let blueprint = rerun::blueprint::Blueprint::new(root)
@@ -302,6 +309,28 @@ pub fn log_scene(
             &rerun::Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, 0.0]], [half])
                 .with_fill_mode(rerun::FillMode::MajorWireframe),
         )?;
+        if grid.dim == 2 {
+            s.log_static(
+                format!("{PLANE}/case_space"),
+                &rerun::Boxes2D::from_centers_and_half_sizes([[0.0, 0.0]], [[l, l]])
+                    .with_colors([rerun::Color::from_rgb(200, 200, 80)]),
+            )?;
+            let centres: Vec<[f32; 2]> = shapes
+                .iter()
+                .map(|o| xz(v3(&o.pose.translation.vector)))
+                .collect();
+            let halves: Vec<[f32; 2]> = shapes
+                .iter()
+                .map(|o| [o.half_extents_m.x as f32, o.half_extents_m.z as f32])
+                .collect();
+            if !centres.is_empty() {
+                s.log_static(
+                    format!("{PLANE}/obstacles"),
+                    &rerun::Boxes2D::from_centers_and_half_sizes(centres, halves)
+                        .with_colors([rerun::Color::from_rgb(200, 80, 60)]),
+                )?;
+            }
+        }
         if !shapes.is_empty() {
             let centres: Vec<[f32; 3]> = shapes
                 .iter()
@@ -378,11 +407,26 @@ pub fn log_arm_at_lengths<M: Module>(
                 &rerun::Transform3D::from_translation_rotation(v3(&f.translation.vector), quat(f)),
             )?;
         }
+        if M::Pose::DIM == 2 {
+            s.log(
+                format!("{PLANE}/arm"),
+                &rerun::LineStrips2D::new(strips.iter().map(|l| l.iter().map(|p| xz(*p))))
+                    .with_colors([rerun::Color::from_rgb(60, 120, 200)]),
+            )?;
+        }
         s.log(
             "world/arm/body",
             &rerun::LineStrips3D::new(strips).with_colors([rerun::Color::from_rgb(60, 120, 200)]),
         )
     })
+}
+
+/// Where a planar arm's plane (x right, z up) is drawn in 2D, top-down.
+pub const PLANE: &str = "plane";
+
+/// A point of the planar arm's plane in the 2D view (whose y axis points down).
+fn xz(p: [f32; 3]) -> [f32; 2] {
+    [p[0], -p[2]]
 }
 
 /// The arm in a configuration.
@@ -409,6 +453,7 @@ pub fn log_plan<M: Module>(
     }
     rec.add_layout(Layout::Plan {
         label: label.to_owned(),
+        planar: M::Pose::DIM == 2,
     })?;
     let pf: Vec<[f32; 3]> = plan
         .precision_frames
@@ -430,7 +475,7 @@ pub fn log_plan<M: Module>(
     }
     let e = &plan.errors;
     let summary = format!(
-        "{label}: status {:?}, {} commanded configurations, {} collision checks\nerror I {:.5} (position {:.5} m, angle {:.5} rad)\nerror II {:.5} (deviation {:.5})\nsequence: {}",
+        "{label}: status {}, {} commanded configurations, {} collision checks\nerror I {:.5} (position {:.5} m, angle {:.5} rad)\nerror II {:.5} (deviation {:.5})\nsequence: {}",
         plan.status,
         plan.sequence.len() - 1,
         plan.collision_checks,
@@ -460,6 +505,18 @@ pub fn log_plan<M: Module>(
             &rerun::LineStrips3D::new([traced.clone()])
                 .with_colors([rerun::Color::from_rgb(30, 30, 30)]),
         )?;
+        if M::Pose::DIM == 2 {
+            s.log_static(
+                format!("{PLANE}/trajectory"),
+                &rerun::LineStrips2D::new([trajectory.iter().map(|p| xz(*p)).collect::<Vec<_>>()])
+                    .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
+            )?;
+            s.log_static(
+                format!("{PLANE}/traced"),
+                &rerun::LineStrips2D::new([traced.iter().map(|p| xz(*p)).collect::<Vec<_>>()])
+                    .with_colors([rerun::Color::from_rgb(230, 230, 230)]),
+            )?;
+        }
         s.log_static("plan/summary", &rerun::TextDocument::new(summary.clone()))
     })?;
     let mut prev: Option<&Code> = None;
