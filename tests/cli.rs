@@ -613,6 +613,48 @@ fn sharded_runs_merge_into_the_unsharded_result_and_bad_sets_are_refused() {
     ]);
     assert_bad_input(&out, "other settings", &["settings differ"]);
     assert!(!dir.join("m.json").exists());
+    // Fig. 8 in 2 shards: the points equal the unsharded figure's but for their times.
+    for k in 0..2 {
+        dahm_ok(&[
+            "bench",
+            "fig8",
+            "--problems",
+            "4",
+            "--threads",
+            "1",
+            "--shard",
+            &format!("{k}/2"),
+            "--json",
+            &p(&format!("f{k}.json")),
+        ]);
+    }
+    dahm_ok(&[
+        "merge",
+        &p("f1.json"),
+        &p("f0.json"),
+        "--json",
+        &p("fig8_merged.json"),
+    ]);
+    dahm_ok(&[
+        "bench",
+        "fig8",
+        "--problems",
+        "4",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let points = |v: serde_json::Value| -> serde_json::Value {
+        let mut v = v;
+        for point in v.as_array_mut().unwrap() {
+            let m = point.as_object_mut().unwrap();
+            m.remove("mean_ms");
+            m.remove("median_ms");
+        }
+        v
+    };
+    // (The unsharded run writes <out>/fig8.json.)
+    assert_eq!(points(read("fig8_merged.json")), points(read("fig8.json")));
+    assert_eq!(read("fig8.json").as_array().unwrap().len(), 2 * 7);
     // The twin's static sweep in 3 shards.
     for k in 0..3 {
         dahm_ok(&[

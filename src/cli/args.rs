@@ -492,6 +492,13 @@ pub struct FigArgs {
     /// Output folder for the table (JSON) and the SVG plot.
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,
+    /// Plan only shard K of N of every point's problems and write a part for `dahm
+    /// merge` to --json (required with it; nothing goes to --out then).
+    #[arg(long, value_name = "K/N", requires = "json")]
+    pub shard: Option<crate::shard::Shard>,
+    /// Where a shard's part goes.
+    #[arg(long, requires = "shard")]
+    pub json: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -698,9 +705,10 @@ impl Cli {
             },
             Some(Command::Bench(b)) => match b {
                 BenchCommand::Table1(a) => file(&mut out, "--json", &a.json),
-                BenchCommand::Fig8(a) | BenchCommand::Fig9(a) => {
-                    extra.push(Folder("--out", a.out.as_path()))
-                }
+                BenchCommand::Fig8(a) | BenchCommand::Fig9(a) => match &a.json {
+                    Some(part) => extra.push(File("--json", part.as_path())),
+                    None => extra.push(Folder("--out", a.out.as_path())),
+                },
                 BenchCommand::IkGap(a) => file(&mut out, "--json", &a.json),
                 BenchCommand::Twin(a) => file(&mut out, "--json", &a.json),
             },

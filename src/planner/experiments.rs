@@ -472,7 +472,7 @@ impl Figure {
 }
 
 /// One point of Fig. 8 or 9.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FigPoint {
     pub case: String,
     pub x: usize,
@@ -483,13 +483,58 @@ pub struct FigPoint {
     pub success_rate: f64,
 }
 
-/// Fig. 8 or 9 on both case studies among crosses, RFC, `spec.problems` per point.
-pub fn figure(
+/// The problems planned for one point of Fig. 8 or 9 (a shard's part keeps these, so a
+/// merge can recompute the point).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FigSet {
+    pub case: String,
+    pub x: usize,
+    pub problems: Vec<ProblemRecord>,
+}
+
+impl FigSet {
+    /// The point these problems make.
+    pub fn point(&self) -> FigPoint {
+        let s = summarise(&self.problems);
+        FigPoint {
+            case: self.case.clone(),
+            x: self.x,
+            error1: s.error1,
+            error2: s.error2,
+            mean_ms: s.mean_seconds * 1e3,
+            median_ms: s.median_seconds * 1e3,
+            success_rate: s.success_rate,
+        }
+    }
+
+    /// The sets of every shard, joined per point in the figure's order, problems in index
+    /// order.
+    pub fn merge(parts: Vec<Vec<FigSet>>) -> Vec<FigSet> {
+        let mut merged: Vec<FigSet> = Vec::new();
+        for set in parts.into_iter().flatten() {
+            match merged
+                .iter_mut()
+                .find(|m| m.case == set.case && m.x == set.x)
+            {
+                Some(m) => m.problems.extend(set.problems),
+                None => merged.push(set),
+            }
+        }
+        for m in &mut merged {
+            m.problems.sort_by_key(|p| p.index);
+        }
+        merged
+    }
+}
+
+/// Fig. 8 or 9 on both case studies among crosses, RFC, `spec.problems` per point (those
+/// of `spec.shard`).
+pub fn figure_sets(
     fig: Figure,
     spec: &SetSpec,
     progress: &dyn Progress,
-) -> Result<Vec<FigPoint>, ExperimentError> {
-    let mut points = Vec::new();
+) -> Result<Vec<FigSet>, ExperimentError> {
+    let mut sets = Vec::new();
     for case in [Case::PlanarCrosses, Case::SpatialCrosses] {
         for x in fig.xs() {
             let mut set = *spec;
@@ -498,19 +543,26 @@ pub fn figure(
                 Figure::Ramp => set.opts.ramp = x,
                 Figure::PrecisionFrames => set.opts.precision_frames = x,
             }
-            let s = summarise(&run_case(case, Method::Rfc, &set, progress)?);
-            points.push(FigPoint {
+            sets.push(FigSet {
                 case: case.name().to_owned(),
                 x,
-                error1: s.error1,
-                error2: s.error2,
-                mean_ms: s.mean_seconds * 1e3,
-                median_ms: s.median_seconds * 1e3,
-                success_rate: s.success_rate,
+                problems: run_case(case, Method::Rfc, &set, progress)?,
             });
         }
     }
-    Ok(points)
+    Ok(sets)
+}
+
+/// Fig. 8 or 9 on both case studies among crosses, RFC, `spec.problems` per point.
+pub fn figure(
+    fig: Figure,
+    spec: &SetSpec,
+    progress: &dyn Progress,
+) -> Result<Vec<FigPoint>, ExperimentError> {
+    Ok(figure_sets(fig, spec, progress)?
+        .iter()
+        .map(FigSet::point)
+        .collect())
 }
 
 /// The figure's table as printed by `dahm bench fig8|fig9`.

@@ -72,13 +72,20 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
 /// Fig. 8 (precision frames) or Fig. 9 (ramp) on both case studies among crosses.
 pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
     let problems = args.problems.unwrap_or(fig.default_problems());
-    let spec = set_spec(&args.planner, problems, args.seed, false, None)?;
+    let spec = set_spec(&args.planner, problems, args.seed, false, args.shard)?;
     let pool = pool(args.threads)?;
-    let points = {
+    let sets = {
         let bar = Bar::new(2 * fig.xs().len() * problems, fig.stem());
-        pool.install(|| ex::figure(fig, &spec, &bar))
+        pool.install(|| ex::figure_sets(fig, &spec, &bar))
             .map_err(Failure::run)?
     };
+    if let (Some(shard), Some(path)) = (args.shard, &args.json) {
+        let part = crate::shard::Part::new(fig.stem(), spec.settings_text(), shard, &sets);
+        write_json(path, &part)?;
+        println!("shard {shard} of {}; part: {}", fig.stem(), path.display());
+        return Ok(());
+    }
+    let points: Vec<ex::FigPoint> = sets.iter().map(ex::FigSet::point).collect();
     println!("{}", ex::figure_markdown(fig, problems, &points));
     let json = args.out.join(format!("{}.json", fig.stem()));
     write_json(&json, &points)?;

@@ -6,7 +6,7 @@ use serde_json::Value;
 use super::write_json;
 use crate::cli::Failure;
 use crate::cli::args::MergeArgs;
-use crate::planner::experiments::Table1;
+use crate::planner::experiments::{FigSet, Table1};
 use crate::shard::{MergeError, Part, PartHeader, check_parts};
 use crate::twin::experiments::StaticSweep;
 
@@ -57,9 +57,19 @@ pub fn run(args: &MergeArgs) -> Result<(), Failure> {
                 .collect::<Result<Vec<_>, _>>()?;
             write_json(&args.json, &StaticSweep::merge(sweeps))?;
         }
+        "fig8" | "fig9" => {
+            let sets = results(parts)
+                .map(|(file, v)| {
+                    serde_json::from_value::<Vec<FigSet>>(v)
+                        .map_err(|e| Failure::bad(format!("{file}: not a figure part ({e})")))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let points: Vec<_> = FigSet::merge(sets).iter().map(FigSet::point).collect();
+            write_json(&args.json, &points)?;
+        }
         other => {
             return Err(Failure::bad(format!(
-                "{}: unknown study {other:?} (expected table1 or twin-static)",
+                "{}: unknown study {other:?} (expected table1, fig8, fig9 or twin-static)",
                 headers[0].0
             )));
         }
