@@ -45,16 +45,7 @@ fn every_input_that_ever_failed_gets_a_clean_error_in_bounded_time() {
         dahm::twin::pneumatic::PneumaticsFile::read(p).is_ok()
     });
     total += feed("calibration", |p| {
-        let model_path = crate::repo("models/prototype.urdf");
-        let model = dahm::model::load(&model_path).unwrap();
-        dahm::twin::inputs::TwinInputs::load(
-            model,
-            &model_path,
-            None,
-            Some(p),
-            dahm::twin::inputs::MissingCalibration::Fail,
-        )
-        .is_ok()
+        dahm::twin::inputs::read_calibration(p, 9).is_ok()
     });
     total += feed("code", |p| {
         let text = String::from_utf8_lossy(&std::fs::read(p).unwrap()).into_owned();

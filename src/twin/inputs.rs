@@ -68,6 +68,32 @@ pub struct TwinInputs {
     pub settings: TwinSettings,
 }
 
+/// Read a calibration file for an arm of `cylinders` cylinders and check it: one positive,
+/// finite pair of conductances per cylinder and a stroke time in (0, 30] s.
+pub fn read_calibration(path: &Path, cylinders: usize) -> Result<CalibrationFile, InputsError> {
+    let c = CalibrationFile::read(path)?;
+    if c.flow.len() != cylinders
+        || c.flow.iter().any(|f| {
+            !(f.cap_out_m3_per_s_pa.is_finite()
+                && f.cap_out_m3_per_s_pa > 0.0
+                && f.rod_out_m3_per_s_pa.is_finite()
+                && f.rod_out_m3_per_s_pa > 0.0)
+        })
+    {
+        return Err(InputsError::Flows {
+            path: path.to_owned(),
+            expected: cylinders,
+        });
+    }
+    if !(c.stroke_time_s.is_finite() && c.stroke_time_s > 0.0 && c.stroke_time_s <= 30.0) {
+        return Err(InputsError::StrokeTime {
+            path: path.to_owned(),
+            found: c.stroke_time_s,
+        });
+    }
+    Ok(c)
+}
+
 /// `models/x.urdf` -> `models/x.<suffix>`.
 pub fn beside(model_path: &Path, suffix: &str) -> PathBuf {
     model_path.with_extension("").with_extension(suffix)
@@ -119,26 +145,7 @@ impl TwinInputs {
         let calibration_path =
             calibration.map_or_else(|| beside(model_path, "calibration.toml"), Path::to_path_buf);
         let (flows, stroke_time_s, iterations) = if calibration_path.exists() {
-            let c = CalibrationFile::read(&calibration_path)?;
-            if c.flow.len() != cylinders
-                || c.flow.iter().any(|f| {
-                    !(f.cap_out_m3_per_s_pa.is_finite()
-                        && f.cap_out_m3_per_s_pa > 0.0
-                        && f.rod_out_m3_per_s_pa.is_finite()
-                        && f.rod_out_m3_per_s_pa > 0.0)
-                })
-            {
-                return Err(InputsError::Flows {
-                    path: calibration_path,
-                    expected: cylinders,
-                });
-            }
-            if !(c.stroke_time_s.is_finite() && c.stroke_time_s > 0.0 && c.stroke_time_s <= 30.0) {
-                return Err(InputsError::StrokeTime {
-                    path: calibration_path,
-                    found: c.stroke_time_s,
-                });
-            }
+            let c = read_calibration(&calibration_path, cylinders)?;
             (c.flow, c.stroke_time_s, Some(c.iterations))
         } else if missing == MissingCalibration::UseDefaults {
             (vec![pneumatics.default_flow; cylinders], 1.0, None)
