@@ -790,6 +790,27 @@ fn obstacle_errors_say_what_was_expected_and_where() {
         &["box[0].half_extents_m", "(0, 1000] m"],
     );
     let _ = std::fs::remove_file(&bad);
+    // Outside the case space: the bounds as a person writes them.
+    std::fs::write(
+        &bad,
+        "[[box]]\ncentre_m = [5.0, 0.0, 1.0]\nhalf_extents_m = [0.1, 0.1, 0.1]\n",
+    )
+    .unwrap();
+    let out = dahm(&[
+        "plan",
+        "--model",
+        "models/vgt20.urdf",
+        "--target",
+        "44444444444444444444",
+        "--obstacles",
+        bad.to_str().unwrap(),
+    ]);
+    assert_bad_input(
+        &out,
+        "a box outside",
+        &["outside the case space [-1.500, 1.500] m"],
+    );
+    let _ = std::fs::remove_file(&bad);
     // A model nested past any URDF is refused before the XML parsers recurse into it.
     let deep = std::env::temp_dir().join(format!("dahm-deep-{}.urdf", std::process::id()));
     std::fs::write(

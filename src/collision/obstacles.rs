@@ -95,7 +95,9 @@ pub enum ObstacleError {
     BadExtents { index: usize, found: [f64; 3] },
     #[error("box {index}: centre_m and rpy_rad must be finite")]
     NotFinite { index: usize },
-    #[error("box {index} lies outside the case space [-{half_side_m}, {half_side_m}] m per axis")]
+    #[error(
+        "box {index} lies outside the case space [-{half_side_m:.3}, {half_side_m:.3}] m per axis"
+    )]
     Outside { index: usize, half_side_m: f64 },
     #[error("crosses: spacing_cells must be at least 3 (crosses would overlap), found {0}")]
     Spacing(usize),

@@ -71,7 +71,11 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
         return Err(err(
             path,
             String::new(),
-            format!("model: file {} does not exist", model_path.display()),
+            format!(
+                "model: {:?} resolved against the scenario file's folder is {}, which does not exist",
+                scenario.model,
+                model_path.display()
+            ),
         ));
     }
     let model = crate::model::load(&model_path)
