@@ -26,6 +26,11 @@ impl Shard {
         i % self.count == self.index
     }
 
+    /// The items of `0..count` this shard runs.
+    pub fn indices(self, count: usize) -> impl Iterator<Item = usize> {
+        (self.index..count).step_by(self.count)
+    }
+
     pub fn is_whole(self) -> bool {
         self.count == 1
     }

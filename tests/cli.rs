@@ -731,17 +731,20 @@ fn run_rows_speak_the_file_names_and_blame_the_right_method() {
 
 #[test]
 fn obstacle_errors_say_what_was_expected_and_where() {
-    let out = dahm(&[
-        "plan",
-        "--model",
-        "models/vgt20.urdf",
-        "--target",
-        "44444444444444444444",
-        "--obstacles",
-        "crossess",
-    ]);
+    // `dahm plan` on the 2D case study with `--obstacles OBSTACLES`.
+    let plan = |obstacles: &str| {
+        dahm(&[
+            "plan",
+            "--model",
+            "models/vgt20.urdf",
+            "--target",
+            "44444444444444444444",
+            "--obstacles",
+            obstacles,
+        ])
+    };
     assert_bad_input(
-        &out,
+        &plan("crossess"),
         "a misspelt field",
         &[
             "--obstacles",
@@ -750,37 +753,20 @@ fn obstacle_errors_say_what_was_expected_and_where() {
         ],
     );
     let bad = std::env::temp_dir().join(format!("dahm-box-{}.toml", std::process::id()));
-    std::fs::write(
-        &bad,
-        "[[box]]\ncentre_m = [0.5, 0.0, 1.0]\nhalf_extents_m = \"x\"\n",
-    )
-    .unwrap();
-    let out = dahm(&[
-        "plan",
-        "--model",
-        "models/vgt20.urdf",
-        "--target",
-        "44444444444444444444",
-        "--obstacles",
-        bad.to_str().unwrap(),
-    ]);
-    assert_bad_input(
-        &out,
-        "a bad box",
-        &[bad.to_str().unwrap(), "line 3, column 18"],
-    );
-    std::fs::write(
-        &bad,
-        "[[box]]\ncentre_m = [0.5, 0.0, 1.0]\nhalf_extents_m = [1e19, 0.1, 0.1]\n",
-    )
-    .unwrap();
+    let box_file = |text: &str| {
+        std::fs::write(&bad, text).unwrap();
+        bad.to_str().unwrap().to_owned()
+    };
+    let path = box_file("[[box]]\ncentre_m = [0.5, 0.0, 1.0]\nhalf_extents_m = \"x\"\n");
+    assert_bad_input(&plan(&path), "a bad box", &[&path, "line 3, column 18"]);
+    let path = box_file("[[box]]\ncentre_m = [0.5, 0.0, 1.0]\nhalf_extents_m = [1e19, 0.1, 0.1]\n");
     let out = dahm(&[
         "check",
         "collision",
         "--model",
         "models/rps20.urdf",
         "--obstacles",
-        bad.to_str().unwrap(),
+        &path,
         "--transitions",
         "10",
     ]);
@@ -789,24 +775,10 @@ fn obstacle_errors_say_what_was_expected_and_where() {
         "a huge box",
         &["box[0].half_extents_m", "(0, 1000] m"],
     );
-    let _ = std::fs::remove_file(&bad);
     // Outside the case space: the bounds as a person writes them.
-    std::fs::write(
-        &bad,
-        "[[box]]\ncentre_m = [5.0, 0.0, 1.0]\nhalf_extents_m = [0.1, 0.1, 0.1]\n",
-    )
-    .unwrap();
-    let out = dahm(&[
-        "plan",
-        "--model",
-        "models/vgt20.urdf",
-        "--target",
-        "44444444444444444444",
-        "--obstacles",
-        bad.to_str().unwrap(),
-    ]);
+    let path = box_file("[[box]]\ncentre_m = [5.0, 0.0, 1.0]\nhalf_extents_m = [0.1, 0.1, 0.1]\n");
     assert_bad_input(
-        &out,
+        &plan(&path),
         "a box outside",
         &["outside the case space [-1.500, 1.500] m"],
     );

@@ -168,7 +168,7 @@ pub fn run_problem_set<M: Module>(
         chain.suffix_tables(opts.tbt.w_rot_m_per_rad);
     }
     let checker = checkers.planner;
-    let indices: Vec<usize> = (0..count).filter(|&i| shard.includes(i)).collect();
+    let indices: Vec<usize> = shard.indices(count).collect();
     indices
         .into_par_iter()
         .map(|i| {

@@ -485,31 +485,28 @@ impl TwinModel {
     /// Each cylinder's barrel and rod as the URDF's collision cylinders give them:
     /// (radius, length) of each, m (None where the URDF has none).
     pub fn leg_shapes(&self) -> Vec<LegShape> {
-        let shape = |link: usize| {
-            self.links[link]
-                .collision
-                .first()
-                .map(|&(_, radius, length)| (radius, length))
-        };
         self.cylinders
             .iter()
             .map(|c| LegShape {
-                barrel_m: shape(c.barrel),
-                rod_m: shape(c.rod),
+                barrel_m: self.collision_cylinder(c.barrel),
+                rod_m: self.collision_cylinder(c.rod),
             })
             .collect()
+    }
+
+    /// A link's first URDF collision cylinder: (radius, length), m.
+    fn collision_cylinder(&self, link: usize) -> Option<(f64, f64)> {
+        self.links[link]
+            .collision
+            .first()
+            .map(|&(_, radius, length)| (radius, length))
     }
 
     /// Each module's top plate as its URDF collision cylinder: (radius, thickness), m.
     pub fn plate_shapes(&self) -> Vec<Option<(f64, f64)>> {
         self.tops
             .iter()
-            .map(|&t| {
-                self.links[t]
-                    .collision
-                    .first()
-                    .map(|&(_, radius, length)| (radius, length))
-            })
+            .map(|&t| self.collision_cylinder(t))
             .collect()
     }
 
@@ -654,6 +651,30 @@ fn align_x(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
         .unwrap_or_else(|| UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::PI))
 }
 
+/// An empty world stepping with `settings` under `gravity`.
+fn physics_world(settings: &TwinSettings, gravity: Vector) -> PhysicsWorld {
+    let mut world = PhysicsWorld {
+        gravity,
+        ..PhysicsWorld::default()
+    };
+    let ip = &mut world.integration_parameters;
+    ip.dt = settings.dt_s as f32;
+    ip.num_solver_iterations = settings.solver_iterations;
+    ip.num_internal_pgs_iterations = settings.pgs_iterations;
+    ip.num_internal_stabilization_iterations = settings.stabilization_iterations;
+    ip.warmstart_joints = settings.warmstart_joints;
+    world
+}
+
+/// Take a step of zero length, which applies the bodies' mass properties (rapier defers
+/// them to the first step), so the first forces act about the true centres of mass.
+fn apply_mass_properties(world: &mut PhysicsWorld) {
+    let dt = world.integration_parameters.dt;
+    world.integration_parameters.dt = 0.0;
+    world.step();
+    world.integration_parameters.dt = dt;
+}
+
 /// Damping of the friction motor: large enough that the motor is a hard velocity
 /// constraint (rapier's constraint softness 1 / (dt D) is below 1e-2 at the finest
 /// substep the settings allow) whose only limit is its force bound.
@@ -729,16 +750,7 @@ impl CylinderRig {
         x_m: f64,
         settings: &TwinSettings,
     ) -> Self {
-        let mut world = PhysicsWorld {
-            gravity: Vector::ZERO,
-            ..PhysicsWorld::default()
-        };
-        let ip = &mut world.integration_parameters;
-        ip.dt = settings.dt_s as f32;
-        ip.num_solver_iterations = settings.solver_iterations;
-        ip.num_internal_pgs_iterations = settings.pgs_iterations;
-        ip.num_internal_stabilization_iterations = settings.stabilization_iterations;
-        ip.warmstart_joints = settings.warmstart_joints;
+        let mut world = physics_world(settings, Vector::ZERO);
         let barrel = world.bodies.insert(RigidBodyBuilder::fixed().build());
         let rod = world.bodies.insert(
             RigidBodyBuilder::dynamic()
@@ -756,6 +768,7 @@ impl CylinderRig {
         let joint = world
             .impulse_joints
             .insert(barrel, rod, friction_motor(g).build(), true);
+        apply_mass_properties(&mut world);
         Self {
             world,
             barrel,
@@ -820,6 +833,13 @@ struct CylinderEnds {
     rate: f32,
 }
 
+impl CylinderEnds {
+    /// Node-to-node length along the axis, m.
+    fn length_m(&self) -> f64 {
+        (self.end - self.base).dot(self.axis) as f64
+    }
+}
+
 /// A leg's barrel and rod: (radius, length) of each, m.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LegShape {
@@ -849,16 +869,10 @@ impl Twin {
     pub fn new(model: Arc<TwinModel>, code: &Code) -> Result<Self, TwinError> {
         let poses = model.link_poses(code)?;
         let settings = model.settings;
-        let mut world = PhysicsWorld {
-            gravity: Vector::new(0.0, 0.0, -settings.gravity_m_per_s2 as f32),
-            ..PhysicsWorld::default()
-        };
-        let ip = &mut world.integration_parameters;
-        ip.dt = settings.dt_s as f32;
-        ip.num_solver_iterations = settings.solver_iterations;
-        ip.num_internal_pgs_iterations = settings.pgs_iterations;
-        ip.num_internal_stabilization_iterations = settings.stabilization_iterations;
-        ip.warmstart_joints = settings.warmstart_joints;
+        let mut world = physics_world(
+            &settings,
+            Vector::new(0.0, 0.0, -settings.gravity_m_per_s2 as f32),
+        );
         let bodies: Vec<RigidBodyHandle> = model
             .links
             .iter()
@@ -876,7 +890,7 @@ impl Twin {
                 world.bodies.insert(b.build())
             })
             .collect();
-        let mut axial = HashMap::new();
+        let mut axial = vec![None; model.cylinders.len()];
         for j in &model.joints {
             let locked = match j.kind {
                 urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
@@ -904,7 +918,7 @@ impl Twin {
                 .impulse_joints
                 .insert(bodies[j.parent], bodies[j.child], g.build(), true);
             if let Some(i) = cylinder {
-                axial.insert(i, h);
+                axial[i] = Some(h);
             }
         }
         for (a, pa, b, pb) in &model.closures {
@@ -918,17 +932,12 @@ impl Twin {
         }
         let axial_joints = (0..model.cylinders.len())
             .map(|i| {
-                axial.get(&i).copied().ok_or_else(|| {
+                axial[i].ok_or_else(|| {
                     TwinError::Joint(model.cylinders[i].joint.clone(), "missing".into())
                 })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        // A step of zero length applies the bodies' mass properties (rapier defers them
-        // to the first step), so the first forces act about the true centres of mass.
-        let dt = world.integration_parameters.dt;
-        world.integration_parameters.dt = 0.0;
-        world.step();
-        world.integration_parameters.dt = dt;
+        apply_mass_properties(&mut world);
         let cylinders = model
             .cylinders
             .iter()
@@ -991,7 +1000,7 @@ impl Twin {
     pub fn cylinder_length(&self, i: usize) -> Result<CylinderReading, TwinError> {
         let e = self.ends(i)?;
         Ok(CylinderReading {
-            length_m: (e.end - e.base).dot(e.axis) as f64,
+            length_m: e.length_m(),
             rate_m_per_s: e.rate as f64,
         })
     }
@@ -1031,7 +1040,7 @@ impl Twin {
             let e = self.ends(i)?;
             let rate = e.rate as f64;
             let c = &mut self.cylinders[i];
-            let x = (e.end - e.base).dot(e.axis) as f64 - spec.retracted_m;
+            let x = e.length_m() - spec.retracted_m;
             for s in 1..=sub {
                 let t = self.time_s + dt * s as f64 / sub as f64;
                 c.step(&p, &spec.flow, x, rate, dt / sub as f64, t);

@@ -56,7 +56,7 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
         write_json(path, &part)?;
         println!(
             "shard {shard}: {} problems per case; part: {}",
-            (0..args.problems).filter(|&i| shard.includes(i)).count(),
+            shard.indices(args.problems).count(),
             path.display()
         );
         return Ok(());

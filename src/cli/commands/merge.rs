@@ -35,35 +35,18 @@ pub fn run(args: &MergeArgs) -> Result<(), Failure> {
         .collect();
     check_parts(&headers).map_err(Failure::bad)?;
     let kind = headers[0].1.kind.clone();
-    let results =
-        |parts: Vec<(String, PartHeader, Value)>| parts.into_iter().map(|(file, _, v)| (file, v));
     match kind.as_str() {
         "table1" => {
-            let tables = results(parts)
-                .map(|(file, v)| {
-                    serde_json::from_value::<Table1>(v)
-                        .map_err(|e| Failure::bad(format!("{file}: not a Table I part ({e})")))
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let tables = results::<Table1>(parts, "a Table I part")?;
             let merged = Table1::merge(tables).ok_or_else(|| Failure::bad(MergeError::Empty))?;
             write_json(&args.json, &merged)?;
         }
         "twin-static" => {
-            let sweeps = results(parts)
-                .map(|(file, v)| {
-                    serde_json::from_value::<StaticSweep>(v)
-                        .map_err(|e| Failure::bad(format!("{file}: not a twin static part ({e})")))
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let sweeps = results::<StaticSweep>(parts, "a twin static part")?;
             write_json(&args.json, &StaticSweep::merge(sweeps))?;
         }
         "fig8" | "fig9" => {
-            let sets = results(parts)
-                .map(|(file, v)| {
-                    serde_json::from_value::<Vec<FigSet>>(v)
-                        .map_err(|e| Failure::bad(format!("{file}: not a figure part ({e})")))
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let sets = results::<Vec<FigSet>>(parts, "a figure part")?;
             let points: Vec<_> = FigSet::merge(sets).iter().map(FigSet::point).collect();
             write_json(&args.json, &points)?;
         }
@@ -81,4 +64,18 @@ pub fn run(args: &MergeArgs) -> Result<(), Failure> {
         args.json.display()
     );
     Ok(())
+}
+
+/// Every part's result as a `T`, or bad input naming the part that is not `what`.
+fn results<T: serde::de::DeserializeOwned>(
+    parts: Vec<(String, PartHeader, Value)>,
+    what: &str,
+) -> Result<Vec<T>, Failure> {
+    parts
+        .into_iter()
+        .map(|(file, _, v)| {
+            serde_json::from_value::<T>(v)
+                .map_err(|e| Failure::bad(format!("{file}: not {what} ({e})")))
+        })
+        .collect()
 }

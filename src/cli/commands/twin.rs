@@ -88,10 +88,12 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     let model = inputs.model().map_err(Failure::run)?;
     let stride = if args.all { 1 } else { 16 };
     let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
-    let total = (0..8usize
-        .pow(model.chain.module_count() as u32)
-        .div_ceil(stride))
-        .filter(|&i| shard.includes(i))
+    let total = shard
+        .indices(
+            8usize
+                .pow(model.chain.module_count() as u32)
+                .div_ceil(stride),
+        )
         .count();
     let t0 = std::time::Instant::now();
     let sweep = {
