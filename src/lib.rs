@@ -9,6 +9,7 @@
 
 pub mod cli;
 pub mod collision;
+pub mod diagnostics;
 pub mod kinematics;
 pub mod model;
 pub mod planner;

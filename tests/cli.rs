@@ -677,6 +677,86 @@ fn sharded_runs_merge_into_the_unsharded_result_and_bad_sets_are_refused() {
     dahm_ok(&["twin", "static", "--json", &p("static_whole.json")]);
     assert_eq!(read("static.json"), read("static_whole.json"));
     assert_eq!(read("static.json")["codes"], 32);
+    // The ik-gap in 3 shards: byte-identical to the unsharded JSON.
+    for k in 0..3 {
+        dahm_ok(&[
+            "bench",
+            "ik-gap",
+            "--targets",
+            "10",
+            "--shard",
+            &format!("{k}/3"),
+            "--json",
+            &p(&format!("g{k}.json")),
+        ]);
+    }
+    dahm_ok(&[
+        "merge",
+        &p("g2.json"),
+        &p("g0.json"),
+        &p("g1.json"),
+        "--json",
+        &p("gap.json"),
+    ]);
+    dahm_ok(&[
+        "bench",
+        "ik-gap",
+        "--targets",
+        "10",
+        "--json",
+        &p("gap_whole.json"),
+    ]);
+    assert_eq!(
+        std::fs::read(dir.join("gap.json")).unwrap(),
+        std::fs::read(dir.join("gap_whole.json")).unwrap()
+    );
+    assert_eq!(read("gap.json").as_array().unwrap().len(), 6);
+    assert_eq!(read("gap.json")[0]["targets"], 10);
+    // The twin's solver benchmark and fidelity comparison in 2 shards: equal but for
+    // the timings.
+    let bench = [
+        "bench",
+        "twin",
+        "--fidelity",
+        "fast",
+        "--compare",
+        "1",
+        "--repeats",
+        "1",
+    ];
+    let bench = [&bench[..], &["--static-stride", "128"]].concat();
+    for k in 0..2 {
+        let shard = format!("{k}/2");
+        let part = p(&format!("b{k}.json"));
+        dahm_ok(&[&bench[..], &["--shard", &shard, "--json", &part]].concat());
+    }
+    dahm_ok(&[
+        "merge",
+        &p("b1.json"),
+        &p("b0.json"),
+        "--json",
+        &p("bench.json"),
+    ]);
+    dahm_ok(&[&bench[..], &["--json", &p("bench_whole.json")]].concat());
+    let untimed = |name: &str| {
+        let mut v = read(name);
+        for row in v["settings"].as_array_mut().unwrap() {
+            let m = row.as_object_mut().unwrap();
+            for k in ["cpu_ms", "real_time_factor", "us_per_step"] {
+                assert!(m.remove(k).is_some(), "{name}: {k}");
+            }
+        }
+        v
+    };
+    assert_eq!(untimed("bench.json"), untimed("bench_whole.json"));
+    assert_eq!(read("bench.json")["settings"].as_array().unwrap().len(), 2);
+    assert_eq!(
+        read("bench.json")["comparison"]["transitions"]
+            .as_array()
+            .unwrap()
+            .len(),
+        4
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

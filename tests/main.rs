@@ -14,6 +14,7 @@ mod fuzz_corpus;
 mod kinematics;
 mod models;
 mod planner;
+mod robustness;
 mod scenarios;
 mod telemetry;
 mod twin;

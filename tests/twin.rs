@@ -487,12 +487,30 @@ fn the_fidelity_comparison_finds_no_difference_between_equal_settings() {
     use dahm::twin::experiments::compare_fidelity;
     use dahm::twin::world::Fidelity;
     let r = Fidelity::Reference.settings();
-    let c = compare_fidelity(inputs(), r, r, 2, 1).unwrap();
+    let c = compare_fidelity(
+        inputs(),
+        r,
+        r,
+        2,
+        1,
+        dahm::shard::Shard::WHOLE,
+        &dahm::planner::experiments::Silent,
+    )
+    .unwrap();
     assert_eq!(c.transitions.len(), 5);
     assert_eq!(c.worst_max_dev_diff, 0.0);
     assert_eq!(c.worst_start_delay_diff_s, 0.0);
     // And finds the fast settings' difference on 888 -> 111, the friction-bound start.
-    let f = compare_fidelity(inputs(), Fidelity::Fast.settings(), r, 0, 1).unwrap();
+    let f = compare_fidelity(
+        inputs(),
+        Fidelity::Fast.settings(),
+        r,
+        0,
+        1,
+        dahm::shard::Shard::WHOLE,
+        &dahm::planner::experiments::Silent,
+    )
+    .unwrap();
     assert!(
         f.transitions[1].start_delay_diff_s > 0.005,
         "{}",

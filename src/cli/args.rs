@@ -105,7 +105,8 @@ pub fn seconds_in(
         Ok(value)
     } else {
         Err(crate::cli::Failure::bad(format!(
-            "{flag}: expected {above}..{at_most} s, found {value}"
+            "{flag}: expected above {above} and at most {at_most} s, found {}",
+            crate::diagnostics::Number(value)
         )))
     }
 }
@@ -202,14 +203,14 @@ pub struct TwinTraceArgs {
     /// Configuration whose end-frame origin ends the line.
     #[arg(long, default_value = "686")]
     pub to: String,
-    /// Numbers of precision frames to solve for, comma-separated.
+    /// Numbers of precision frames to solve for, comma-separated (each 2..=1000).
     #[arg(long, value_delimiter = ',', default_value = "2,3,5")]
     pub precision_frames: Vec<usize>,
-    /// Ramp (1 lets a 3-module arm reach 3 changeable modules; the paper's loop with 2
-    /// would stop at 2).
+    /// Ramp, 1..=1000 (1 lets a 3-module arm reach 3 changeable modules; the paper's
+    /// loop with 2 would stop at 2).
     #[arg(long, default_value_t = 1)]
     pub ramp: usize,
-    /// Allowable error, m (position only: the line is of origins).
+    /// Allowable error, 0..=1000 m (position only: the line is of origins).
     #[arg(long, default_value_t = 0.002)]
     pub epsilon: f64,
     /// Seed of the planner.
@@ -229,10 +230,10 @@ pub struct TwinTraceArgs {
 pub struct TwinCalibrateArgs {
     #[command(flatten)]
     pub files: TwinModelArgs,
-    /// The common stroke time, s.
+    /// The common stroke time, s (above 0.05, at most 30).
     #[arg(long, default_value_t = 1.0)]
     pub stroke_time_s: f64,
-    /// Calibration iterations.
+    /// Calibration iterations, 1..=100.
     #[arg(long, default_value_t = 5)]
     pub iterations: usize,
     /// Where to save the settings (default: the calibration path).
@@ -253,7 +254,8 @@ pub struct TwinTransitionArgs {
     /// Commanded configuration.
     #[arg(long)]
     pub to: String,
-    /// Simulated time, s (default: 2.5 x the calibrated stroke time).
+    /// Simulated time, s: above 0.01, at most 600 (default: 2.5 x the calibrated stroke
+    /// time).
     #[arg(long)]
     pub duration_s: Option<f64>,
     /// Print JSON: cylinders[{module, cylinder, max_dev, rms_dev, start_delay_s, arrival_s}].
@@ -276,10 +278,10 @@ pub struct TwinStaticArgs {
     /// Every one of the 8^n codes (default: every 16th).
     #[arg(long)]
     pub all: bool,
-    /// Settling time per code, s.
+    /// Settling time per code, s (above 0, at most 60).
     #[arg(long, default_value_t = 0.5)]
     pub settle_s: f64,
-    /// Worker threads, one twin state per code (default: all cores).
+    /// Worker threads, one twin state per code, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Write the result (per code: frame error, angle, closure drift) as JSON.
@@ -327,35 +329,35 @@ impl RecordArgs {
 /// Planner settings shared by `plan` and the benchmarks.
 #[derive(Debug, Clone, Args)]
 pub struct PlannerArgs {
-    /// Number of precision frames, both ends included (>= 2).
+    /// Number of precision frames, both ends included, 2..=1000.
     #[arg(long, default_value_t = 2)]
     pub precision_frames: usize,
-    /// Increment of the changeable-module count per sub-sub-problem (>= 1).
+    /// Increment of the changeable-module count per sub-sub-problem, 1..=1000.
     #[arg(long, default_value_t = 2)]
     pub ramp: usize,
-    /// Allowable error epsilon in the frame metric (m + w_rot rad).
+    /// Allowable error epsilon in the frame metric (m + w_rot rad), 0..=1000.
     #[arg(long, default_value_t = 0.005)]
     pub epsilon: f64,
-    /// Weight of the angle in the frame distance, m/rad.
+    /// Weight of the angle in the frame distance, 0..=1000 m/rad.
     #[arg(long, default_value_t = 0.05)]
     pub w_rot: f64,
-    /// Collision weight W of the costs E = D + W C and F = D + W C.
+    /// Collision weight W of the costs E = D + W C and F = D + W C, 0..=1000.
     #[arg(long, default_value_t = 10.0)]
     pub collision_weight: f64,
-    /// Two-by-two iterations per changeable module.
+    /// Two-by-two iterations per changeable module, 1..=1000.
     #[arg(long, default_value_t = 2)]
     pub tbt_iterations: usize,
     /// Inverse kinematics: tables (suffix tables, the default) | tbt (the paper's
     /// two-by-two).
     #[arg(long, default_value = "tables")]
     pub ik: crate::planner::Ik,
-    /// Passes of the ramp per sub-problem (1 = the paper; more restart the ramp from the
+    /// Passes of the ramp per sub-problem, 1..=100 (1 = the paper; more restart the ramp from the
     /// improved configuration while a pass gets closer). Default: 1 with --ik tbt, 3 with
     /// --ik tables.
     #[arg(long)]
     pub passes: Option<usize>,
     /// Extra RFC attempts (two-by-two from a random configuration) when an attempt finds
-    /// no closer collision-free change; 0 = the paper's single attempt.
+    /// no closer collision-free change, 0..=100; 0 = the paper's single attempt.
     #[arg(long, default_value_t = 2)]
     pub rfc_restarts: usize,
     /// Collision checker used by the planner: paper | certified.
@@ -445,26 +447,31 @@ pub struct BenchTwinArgs {
     /// named ones either skips the comparison) [default: 20]
     #[arg(long, default_value_t = 20)]
     pub compare: usize,
-    /// Timed runs per setting (the fastest counts).
+    /// Timed runs per setting, 1..=100 (the fastest counts).
     #[arg(long, default_value_t = 3)]
     pub repeats: usize,
-    /// Static fidelity over every k-th of the 8^n codes.
+    /// Static fidelity over every k-th of the 8^n codes, 1..=16777216.
     #[arg(long, default_value_t = 16)]
     pub static_stride: usize,
     /// Write the results as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Measure only shard K of N of the settings and of the compared transitions (every
+    /// N-th from the K-th) and write a part for `dahm merge` to --json (required with
+    /// it; each part's timings are of the machine that ran it).
+    #[arg(long, value_name = "K/N", requires = "json")]
+    pub shard: Option<crate::shard::Shard>,
 }
 
 #[derive(Debug, Args)]
 pub struct Table1Args {
-    /// Random real problems per case.
+    /// Random real problems per case, 1..=1000000.
     #[arg(long, default_value_t = 100)]
     pub problems: usize,
     /// Seed of the problem sets (shared by RFC and GA).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Worker threads (default: all cores).
+    /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Write the full results (per problem: start, target, commanded codes) as JSON.
@@ -483,7 +490,7 @@ pub struct Table1Args {
 
 #[derive(Debug, Args)]
 pub struct FigArgs {
-    /// Random real problems per point (default: 10 for fig8, 100 for fig9).
+    /// Random real problems per point, 1..=1000000 (default: 10 for fig8, 100 for fig9).
     #[arg(long)]
     pub problems: Option<usize>,
     /// Seed of the problem set.
@@ -499,7 +506,7 @@ pub struct FigArgs {
     /// Where a shard's part goes.
     #[arg(long, requires = "shard")]
     pub json: Option<PathBuf>,
-    /// Worker threads (default: all cores).
+    /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
     #[command(flatten)]
@@ -511,7 +518,7 @@ pub struct IkGapArgs {
     /// Inverse kinematics measured: tables | tbt.
     #[arg(long, default_value = "tables")]
     pub ik: crate::planner::Ik,
-    /// Random targets per arm.
+    /// Random targets per arm, 1..=100000.
     #[arg(long, default_value_t = 200)]
     pub targets: usize,
     /// Seed of the targets.
@@ -520,6 +527,10 @@ pub struct IkGapArgs {
     /// Write the results as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Solve only shard K of N of every arm's targets (every N-th from the K-th) and write
+    /// a part for `dahm merge` to --json (required with it).
+    #[arg(long, value_name = "K/N", requires = "json")]
+    pub shard: Option<crate::shard::Shard>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -538,7 +549,8 @@ pub struct CheckCollisionArgs {
     /// (`[[box]]` tables with centre_m, half_extents_m and optional rpy_rad).
     #[arg(long, default_value = "crosses")]
     pub obstacles: String,
-    /// Number of random changes (half fully random, half changing 1-3 modules).
+    /// Number of random changes, 1..=1000000 (half fully random, half changing 1-3
+    /// modules).
     #[arg(long, default_value_t = 10_000)]
     pub transitions: usize,
     /// Seed of the change generator.
@@ -547,7 +559,7 @@ pub struct CheckCollisionArgs {
     /// Grid cells per axis (default: 4 x modules, at most 256 in 3D and 1024 in 2D).
     #[arg(long)]
     pub cells: Option<usize>,
-    /// Straight segments per change in paper mode (the paper: 2).
+    /// Straight segments per change in paper mode, 1..=64 (the paper: 2).
     #[arg(long, default_value_t = 2)]
     pub steps: usize,
     /// Print the report as JSON.
@@ -610,40 +622,40 @@ pub enum ModuleKindArg {
 pub struct GenerateArgs {
     /// Module kind.
     pub kind: ModuleKindArg,
-    /// Number of stacked modules.
+    /// Number of stacked modules, 1..=1000.
     #[arg(long, default_value_t = 20)]
     pub modules: usize,
     /// Robot name (default: vgt<N> or rps<N>).
     #[arg(long)]
     pub name: Option<String>,
-    /// Retracted actuator length, m (node to node).
+    /// Retracted actuator length, 0.0001..=100 m (node to node).
     #[arg(long, default_value_t = 0.05)]
     pub retracted_m: f64,
-    /// Extended actuator length, m (node to node).
+    /// Extended actuator length, 0.0001..=100 m (node to node).
     #[arg(long, default_value_t = 0.075)]
     pub extended_m: f64,
-    /// VGT: length of the fixed links AB and CD, m.
+    /// VGT: length of the fixed links AB and CD, 0.0001..=100 m.
     #[arg(long, default_value_t = 0.05)]
     pub width_m: f64,
-    /// 3-RPS: circumradius a of the base joint triangle, m.
+    /// 3-RPS: circumradius a of the base joint triangle, 0.0001..=100 m.
     #[arg(long, default_value_t = 0.05)]
     pub base_radius_m: f64,
-    /// 3-RPS: circumradius b of the moving joint triangle, m.
+    /// 3-RPS: circumradius b of the moving joint triangle, 0.0001..=100 m.
     #[arg(long, default_value_t = 0.05)]
     pub top_radius_m: f64,
-    /// Actuator (capsule) radius, m.
+    /// Actuator (capsule) radius, 0.0001..=100 m.
     #[arg(long, default_value_t = 0.0025)]
     pub actuator_radius_m: f64,
-    /// Thickness of the top link / plate, m.
+    /// Thickness of the top link / plate, 0.0001..=100 m.
     #[arg(long, default_value_t = 0.005)]
     pub plate_thickness_m: f64,
-    /// 3-RPS: plate radius beyond the joint circle, m.
+    /// 3-RPS: plate radius beyond the joint circle, 0..=100 m.
     #[arg(long, default_value_t = 0.0)]
     pub plate_margin_m: f64,
-    /// 3-RPS: pneumatic cylinder bore, m (declares `<dahm:cylinder>` on every leg).
+    /// 3-RPS: pneumatic cylinder bore, 0.0001..=100 m (declares `<dahm:cylinder>` on every leg).
     #[arg(long)]
     pub bore_m: Option<f64>,
-    /// Pneumatic cylinder piston-rod diameter, m (with --bore-m).
+    /// Pneumatic cylinder piston-rod diameter, 0.0001..=100 m (with --bore-m).
     #[arg(long, default_value_t = 0.008)]
     pub rod_m: f64,
     /// Output file (default: stdout).

@@ -8,7 +8,7 @@ mod commands;
 use std::ffi::OsString;
 use std::process::ExitCode;
 
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches};
 
 pub use args::Cli;
 
@@ -30,12 +30,19 @@ impl Failure {
 
 /// Parse arguments and run; the only place that decides exit codes.
 pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
-    let cli = match Cli::try_parse_from(args) {
+    let parsed = negative_numbers_as_values(Cli::command())
+        .try_get_matches_from(args)
+        .and_then(|m| Cli::from_arg_matches(&m));
+    let cli = match parsed {
         Ok(cli) => cli,
-        Err(e) => {
-            // clap prints help/version to stdout (exit 0) and usage errors to stderr (exit 2).
+        // Help and version go to stdout (exit 0).
+        Err(e) if !e.use_stderr() => {
             let _ = e.print();
-            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            eprintln!("{}", clap_one_line(&e.render().to_string()));
+            return ExitCode::from(2);
         }
     };
     crate::telemetry::files::remove_temporaries_on_interrupt();
@@ -54,6 +61,30 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+/// Every option's value may be negative (`--settle-s -1` is then refused by the
+/// option's own bounds, naming it, instead of being read as an unknown flag).
+fn negative_numbers_as_values(cmd: clap::Command) -> clap::Command {
+    cmd.mut_args(|a| {
+        if a.get_action().takes_values() {
+            a.allow_negative_numbers(true)
+        } else {
+            a
+        }
+    })
+    .mut_subcommands(negative_numbers_as_values)
+}
+
+/// A clap usage error on one line: its message up to the usage block, the lines joined
+/// (`error: the following required arguments were not provided: --from <FROM>`).
+fn clap_one_line(rendered: &str) -> String {
+    let message: Vec<&str> = rendered
+        .lines()
+        .map(str::trim)
+        .take_while(|l| !l.is_empty() && !l.starts_with("Usage:"))
+        .collect();
+    format!("{} (see --help)", message.join(" "))
 }
 
 /// Every output named on the command line can be written, before the work starts; the

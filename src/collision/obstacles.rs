@@ -364,13 +364,10 @@ pub fn read_box_file(path: &Path) -> Result<ObstacleField, ObstacleError> {
     }
     let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
     let file: BoxFile = toml::from_str(&text).map_err(|e: toml::de::Error| {
-        let at = e.span().map_or(String::new(), |span| {
-            let before = &text[..span.start.min(text.len())];
-            let line = before.matches('\n').count() + 1;
-            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-            format!("line {line}, column {column}: ")
-        });
-        err(format!("{at}not a box list: {}", e.message()))
+        err(format!(
+            "not a box list: {}",
+            crate::diagnostics::toml_error(&text, &e)
+        ))
     })?;
     if file.boxes.is_empty() {
         return Err(err(
@@ -408,7 +405,8 @@ pub fn read_box_file(path: &Path) -> Result<ObstacleField, ObstacleError> {
         for (name, v, range, expected) in fields {
             if let Some(x) = v.iter().find(|x| !range.contains(*x)) {
                 return Err(err(format!(
-                    "box[{i}].{name}: expected {expected}, found {x}"
+                    "box[{i}].{name}: expected {expected}, found {}",
+                    crate::diagnostics::Number(*x)
                 )));
             }
         }

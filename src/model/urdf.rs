@@ -209,6 +209,18 @@ pub fn parse(text: &str, path: &Path) -> Result<Model, ModelErrorKind> {
         robot.joints.iter().map(|j| (j.name.as_str(), j)).collect();
     let links: HashMap<&str, &urdf_rs::Link> =
         robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+    // A joint between links the file does not define is not a URDF tree (check_urdf
+    // refuses it too); name the first one.
+    for j in &robot.joints {
+        for (end, link) in [("parent", &j.parent.link), ("child", &j.child.link)] {
+            if !links.contains_key(link.as_str()) {
+                return Err(ModelErrorKind::Joint {
+                    joint: j.name.clone(),
+                    problem: format!("{end} link {link:?} is not a <link> of the file"),
+                });
+            }
+        }
+    }
     let ctx = Ctx {
         joints: &joints,
         links: &links,

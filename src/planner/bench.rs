@@ -230,7 +230,7 @@ pub fn sequence_is_free(checker: &dyn ValidityChecker, sequence: &[Code]) -> boo
 /// Optimality gap of two-by-two on one arm: mean and 95th percentile of
 /// `d_tbt - d_opt` over `targets` random frames (the end-frame of a random configuration
 /// moved by up to 1 cm and 0.1 rad, so the optimum is rarely exact).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct IkGap {
     pub modules: usize,
     pub kind: String,
@@ -242,16 +242,80 @@ pub struct IkGap {
     pub optimal_fraction: f64,
 }
 
-pub fn ik_gap<M: Module>(
+/// One target of the optimality-gap study: the two-by-two distance and the exhaustive
+/// optimum.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct IkGapSample {
+    /// The target's index in the seeded set.
+    pub index: usize,
+    pub tbt: f64,
+    pub optimum: f64,
+}
+
+/// The samples of one arm (a shard's part keeps these, so a merge can recompute the
+/// summary exactly).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct IkGapSamples {
+    pub kind: String,
+    pub modules: usize,
+    pub samples: Vec<IkGapSample>,
+}
+
+impl IkGapSamples {
+    /// The summary of these samples, in index order.
+    pub fn summary(&self) -> IkGap {
+        let mut rows = self.samples.clone();
+        rows.sort_by_key(|r| r.index);
+        let mut gaps: Vec<f64> = rows.iter().map(|r| (r.tbt - r.optimum).max(0.0)).collect();
+        gaps.sort_by(f64::total_cmp);
+        let m = rows.len().max(1) as f64;
+        IkGap {
+            modules: self.modules,
+            kind: self.kind.clone(),
+            targets: rows.len(),
+            mean_gap: gaps.iter().sum::<f64>() / m,
+            p95_gap: gaps
+                .get(((gaps.len() as f64 * 0.95).ceil() as usize).saturating_sub(1))
+                .copied()
+                .unwrap_or(0.0),
+            mean_optimum: rows.iter().map(|r| r.optimum).sum::<f64>() / m,
+            mean_tbt: rows.iter().map(|r| r.tbt).sum::<f64>() / m,
+            optimal_fraction: gaps.iter().filter(|g| **g <= 1e-12).count() as f64 / m,
+        }
+    }
+
+    /// The samples of every shard joined per arm, in the order the arms first appear.
+    pub fn merge(parts: Vec<Vec<IkGapSamples>>) -> Vec<IkGapSamples> {
+        let mut merged: Vec<IkGapSamples> = Vec::new();
+        for arm in parts.into_iter().flatten() {
+            match merged
+                .iter_mut()
+                .find(|m| m.kind == arm.kind && m.modules == arm.modules)
+            {
+                Some(m) => m.samples.extend(arm.samples),
+                None => merged.push(arm),
+            }
+        }
+        for m in &mut merged {
+            m.samples.sort_by_key(|r| r.index);
+        }
+        merged
+    }
+}
+
+/// The gap samples of the targets of `shard` among `targets` seeded ones.
+pub fn ik_gap_samples<M: Module>(
     chain: &Chain<M>,
     targets: usize,
     seed: u64,
+    shard: crate::shard::Shard,
     tbt: &TbtOptions,
     perturb: impl Fn(&M::Pose, &mut ChaCha8Rng) -> M::Pose + Sync,
-) -> IkGap {
+) -> IkGapSamples {
     let n = chain.module_count();
     let w = tbt.w_rot_m_per_rad;
-    let rows: Vec<(f64, f64)> = (0..targets)
+    let indices: Vec<usize> = shard.indices(targets).collect();
+    let samples = indices
         .into_par_iter()
         .map(|i| {
             let mut rng = ChaCha8Rng::seed_from_u64(problem_seed(seed, i));
@@ -262,26 +326,37 @@ pub fn ik_gap<M: Module>(
             let target = perturb(&chain.tip(&goal), &mut rng);
             let all: Vec<usize> = (0..n).collect();
             let start = Code::uniform(n, 7);
-            let tbt_d = solve(chain, &start, &target, &all, tbt, &mut rng).distance;
-            (tbt_d, exhaustive_best(chain, &target, w))
+            IkGapSample {
+                index: i,
+                tbt: solve(chain, &start, &target, &all, tbt, &mut rng).distance,
+                optimum: exhaustive_best(chain, &target, w),
+            }
         })
         .collect();
-    let mut gaps: Vec<f64> = rows.iter().map(|(t, o)| (t - o).max(0.0)).collect();
-    gaps.sort_by(f64::total_cmp);
-    let m = rows.len().max(1) as f64;
-    IkGap {
-        modules: n,
+    IkGapSamples {
         kind: M::KIND.to_owned(),
-        targets: rows.len(),
-        mean_gap: gaps.iter().sum::<f64>() / m,
-        p95_gap: gaps
-            .get(((gaps.len() as f64 * 0.95).ceil() as usize).saturating_sub(1))
-            .copied()
-            .unwrap_or(0.0),
-        mean_optimum: rows.iter().map(|r| r.1).sum::<f64>() / m,
-        mean_tbt: rows.iter().map(|r| r.0).sum::<f64>() / m,
-        optimal_fraction: gaps.iter().filter(|g| **g <= 1e-12).count() as f64 / m,
+        modules: n,
+        samples,
     }
+}
+
+/// The gap of two-by-two on `targets` seeded targets.
+pub fn ik_gap<M: Module>(
+    chain: &Chain<M>,
+    targets: usize,
+    seed: u64,
+    tbt: &TbtOptions,
+    perturb: impl Fn(&M::Pose, &mut ChaCha8Rng) -> M::Pose + Sync,
+) -> IkGap {
+    ik_gap_samples(
+        chain,
+        targets,
+        seed,
+        crate::shard::Shard::WHOLE,
+        tbt,
+        perturb,
+    )
+    .summary()
 }
 
 /// The true nearest configuration's distance, by exhaustive search over 8^n codes with

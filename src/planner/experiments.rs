@@ -14,7 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use super::Method;
 use super::bench::{
-    IkGap, MethodSummary, ProblemRecord, SetCheckers, ik_gap, run_problem_set, summarise,
+    IkGap, IkGapSamples, MethodSummary, ProblemRecord, SetCheckers, ik_gap_samples,
+    run_problem_set, summarise,
 };
 use super::options::PlannerOptions;
 use super::tbt::TbtOptions;
@@ -604,6 +605,27 @@ pub fn ik_gap_study(
     ik: super::Ik,
     progress: &dyn Progress,
 ) -> Result<Vec<IkGap>, ExperimentError> {
+    Ok(
+        ik_gap_study_samples(targets, seed, ik, Shard::WHOLE, progress)?
+            .iter()
+            .map(IkGapSamples::summary)
+            .collect(),
+    )
+}
+
+/// What `dahm bench ik-gap` was run with, as a part records it.
+pub fn ik_gap_settings_text(targets: usize, seed: u64, ik: super::Ik) -> String {
+    format!("ik-gap targets {targets} seed {seed} ik {ik}")
+}
+
+/// The samples of the ik-gap study for the targets of `shard` (every arm).
+pub fn ik_gap_study_samples(
+    targets: usize,
+    seed: u64,
+    ik: super::Ik,
+    shard: Shard,
+    progress: &dyn Progress,
+) -> Result<Vec<IkGapSamples>, ExperimentError> {
     let tbt = TbtOptions {
         ik,
         ..TbtOptions::default()
@@ -611,34 +633,48 @@ pub fn ik_gap_study(
     let mut rows = Vec::new();
     for n in [4usize, 5, 6] {
         let vgt = Chain::new(format!("vgt{n}"), vec![VgtModule::case_study(); n])?;
-        rows.push(ik_gap(&vgt, targets, seed, &tbt, |f, rng| {
-            crate::kinematics::pose::planar(
-                f.translation.vector.x + rng.random_range(-0.01..0.01),
-                f.translation.vector.y + rng.random_range(-0.01..0.01),
-                f.rotation.angle() + rng.random_range(-0.1..0.1),
-            )
-        }));
+        rows.push(ik_gap_samples(
+            &vgt,
+            targets,
+            seed,
+            shard,
+            &tbt,
+            |f, rng| {
+                crate::kinematics::pose::planar(
+                    f.translation.vector.x + rng.random_range(-0.01..0.01),
+                    f.translation.vector.y + rng.random_range(-0.01..0.01),
+                    f.rotation.angle() + rng.random_range(-0.1..0.1),
+                )
+            },
+        ));
         progress.tick();
         let rps = Chain::new(format!("rps{n}"), vec![RpsModule::case_study(); n])?;
-        rows.push(ik_gap(&rps, targets, seed, &tbt, |f, rng| {
-            let dp = nalgebra::Vector3::new(
-                rng.random_range(-0.01..0.01),
-                rng.random_range(-0.01..0.01),
-                rng.random_range(-0.01..0.01),
-            );
-            let axis = nalgebra::Vector3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            );
-            let rot = nalgebra::UnitQuaternion::from_scaled_axis(
-                axis.normalize() * rng.random_range(0.0..0.1),
-            );
-            nalgebra::Isometry3::from_parts(
-                nalgebra::Translation3::from(f.translation.vector + dp),
-                rot * f.rotation,
-            )
-        }));
+        rows.push(ik_gap_samples(
+            &rps,
+            targets,
+            seed,
+            shard,
+            &tbt,
+            |f, rng| {
+                let dp = nalgebra::Vector3::new(
+                    rng.random_range(-0.01..0.01),
+                    rng.random_range(-0.01..0.01),
+                    rng.random_range(-0.01..0.01),
+                );
+                let axis = nalgebra::Vector3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                );
+                let rot = nalgebra::UnitQuaternion::from_scaled_axis(
+                    axis.normalize() * rng.random_range(0.0..0.1),
+                );
+                nalgebra::Isometry3::from_parts(
+                    nalgebra::Translation3::from(f.translation.vector + dp),
+                    rot * f.rotation,
+                )
+            },
+        ));
         progress.tick();
     }
     Ok(rows)

@@ -114,7 +114,7 @@ impl PlannerField {
 #[error("{}", self.with_name(self.field.key()))]
 pub struct OptionsError {
     pub field: PlannerField,
-    /// What was expected, e.g. `at least 2` or `a finite number >= 0`.
+    /// What was expected, e.g. `at least 2` or `a number in 0..=1000`.
     pub expected: String,
     pub found: String,
 }
@@ -142,14 +142,19 @@ fn count_in(field: PlannerField, v: usize, lo: usize, hi: usize) -> Result<(), O
     })
 }
 
+/// Largest allowable error, rotation weight and collision weight: far beyond any arm's
+/// case space (metres) and any useful weighting, short of values that make every plan
+/// trivially done.
+pub const MAX_WEIGHT: f64 = 1e3;
+
 fn finite_nonneg(field: PlannerField, v: f64) -> Result<(), OptionsError> {
-    if v.is_finite() && v >= 0.0 {
+    if v.is_finite() && (0.0..=MAX_WEIGHT).contains(&v) {
         Ok(())
     } else {
         Err(OptionsError {
             field,
-            expected: "a finite number >= 0".into(),
-            found: v.to_string(),
+            expected: "a number in 0..=1000".into(),
+            found: crate::diagnostics::Number(v).to_string(),
         })
     }
 }
@@ -220,7 +225,7 @@ mod tests {
         nan.tbt.w_rot_m_per_rad = f64::NAN;
         assert_eq!(
             nan.validate().unwrap_err().to_string(),
-            "planner.w_rot_m_per_rad: expected a finite number >= 0, found NaN"
+            "planner.w_rot_m_per_rad: expected a number in 0..=1000, found NaN"
         );
         let passes = PlannerOptions {
             passes: 0,

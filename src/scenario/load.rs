@@ -40,26 +40,20 @@ fn err(path: &Path, at: String, message: impl Into<String>) -> ScenarioError {
     }
 }
 
-fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
-    let line = before.matches('\n').count() + 1;
-    let col = before
-        .rfind('\n')
-        .map_or(before.len(), |i| before.len() - i - 1)
-        + 1;
-    (line, col)
-}
-
 /// Parse and validate a scenario file.
 pub fn load(path: &Path) -> Result<Loaded, ScenarioError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| err(path, String::new(), format!("cannot read: {e}")))?;
     let scenario: Scenario = toml::from_str(&text).map_err(|e| {
         let at = e.span().map(|s| {
-            let (l, c) = line_col(&text, s.start);
+            let (l, c) = crate::diagnostics::line_column(&text, s.start);
             format!(":{l}:{c}")
         });
-        err(path, at.unwrap_or_default(), e.message().replace('\n', " "))
+        err(
+            path,
+            at.unwrap_or_default(),
+            crate::diagnostics::one_line(e.message()),
+        )
     })?;
     validate(path, scenario)
 }
@@ -145,7 +139,10 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
             return Err(err(
                 path,
                 String::new(),
-                format!("twin.transition.duration_s: expected 0.01..600 s, found {d}"),
+                format!(
+                    "twin.transition.duration_s: expected 0.01..=600 s, found {}",
+                    crate::diagnostics::Number(d)
+                ),
             ));
         }
     }
@@ -176,7 +173,10 @@ fn validate(path: &Path, scenario: Scenario) -> Result<Loaded, ScenarioError> {
         return Err(err(
             path,
             String::new(),
-            format!("expect: bounds must be finite, found {m}"),
+            format!(
+                "expect: bounds must be finite, found {}",
+                crate::diagnostics::Number(m)
+            ),
         ));
     }
     if let Some(s) = &scenario.expect.status

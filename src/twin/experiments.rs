@@ -134,8 +134,10 @@ pub fn static_sweep(
 }
 
 /// One solver setting's measured cost and accuracy.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SolverRow {
+    /// The setting's position in the measured list.
+    pub index: usize,
     pub solver_iterations: usize,
     pub pgs_iterations: usize,
     pub warmstart_joints: bool,
@@ -180,23 +182,57 @@ pub fn solver_grid(base: TwinSettings) -> Vec<TwinSettings> {
     .collect()
 }
 
+/// What `dahm bench twin` writes: the measured settings and the comparison of the flags'
+/// settings with the reference (none when they are the reference). A shard's part holds
+/// its settings rows and transitions; `merge` joins the parts into the unsharded result
+/// (timings are each shard's machine's).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchTwin {
+    pub settings: Vec<SolverRow>,
+    pub comparison: Option<FidelityComparison>,
+}
+
+impl BenchTwin {
+    /// The parts of every shard joined in index order.
+    pub fn merge(parts: Vec<BenchTwin>) -> Self {
+        let mut settings = Vec::new();
+        let mut transitions = Vec::new();
+        let mut compared = false;
+        for p in parts {
+            settings.extend(p.settings);
+            if let Some(c) = p.comparison {
+                compared = true;
+                transitions.extend(c.transitions);
+            }
+        }
+        settings.sort_by_key(|r| r.index);
+        BenchTwin {
+            settings,
+            comparison: compared.then(|| FidelityComparison::from_transitions(transitions)),
+        }
+    }
+}
+
 /// Simulated seconds of 33...3 -> 66...6 each timed run covers.
 pub const BENCH_DURATION_S: f64 = 2.5;
 
 /// Real-time factor (fastest of `repeats` runs of [`BENCH_DURATION_S`] of 333 -> 666)
-/// and static fidelity over every `static_stride`-th code, for each of `settings`.
+/// and static fidelity over every `static_stride`-th code, for each of `settings` that
+/// `shard` includes (timings are of the machine that runs the shard).
 pub fn solver_sweep(
     inputs: &TwinInputs,
     settings: &[TwinSettings],
     repeats: usize,
     static_stride: usize,
+    shard: crate::shard::Shard,
     progress: &dyn crate::planner::experiments::Progress,
 ) -> Result<Vec<SolverRow>, TwinError> {
     let mut inputs = inputs.clone();
     let n = inputs.model.arm.module_count();
     let (from, to) = (Code::uniform(n, 2), Code::uniform(n, 5));
     let mut rows = Vec::new();
-    for &s in settings {
+    for index in shard.indices(settings.len()) {
+        let s = settings[index];
         inputs.settings = s;
         let model = inputs.model()?;
         let mut cpu = f64::INFINITY;
@@ -229,6 +265,7 @@ pub fn solver_sweep(
             &crate::planner::experiments::Silent,
         )?;
         rows.push(SolverRow {
+            index,
             solver_iterations: s.solver_iterations,
             pgs_iterations: s.pgs_iterations,
             warmstart_joints: s.warmstart_joints,
@@ -414,8 +451,10 @@ pub fn trace_markdown(from: &Code, to: &Code, spec: &TraceSpec, rows: &[TraceRow
 }
 
 /// One transition run at two fidelities.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TransitionDelta {
+    /// The transition's position in the compared list (the three named ones first).
+    pub index: usize,
     pub from: String,
     pub to: String,
     /// Largest |candidate - reference| over the cylinders: max deviation from the
@@ -427,7 +466,7 @@ pub struct TransitionDelta {
 
 /// A candidate fidelity against the reference on the paper's three transitions and
 /// `random` random ones.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FidelityComparison {
     pub transitions: Vec<TransitionDelta>,
     pub worst_max_dev_diff: f64,
@@ -437,13 +476,16 @@ pub struct FidelityComparison {
 /// Run 111 -> 888, 888 -> 111, 333 -> 666 (as uniform codes of the arm's length) and
 /// `random` transitions between codes drawn with `seed`, each for 2.5 calibrated stroke
 /// times at `candidate` and at `reference`, one twin per run on the current rayon pool
-/// (the result does not depend on the thread count).
+/// (the result does not depend on the thread count); only the transitions `shard`
+/// includes.
 pub fn compare_fidelity(
     inputs: &TwinInputs,
     candidate: TwinSettings,
     reference: TwinSettings,
     random: usize,
     seed: u64,
+    shard: crate::shard::Shard,
+    progress: &dyn crate::planner::experiments::Progress,
 ) -> Result<FidelityComparison, TwinError> {
     use rand::{Rng, SeedableRng};
     let n = inputs.model.arm.module_count();
@@ -469,9 +511,14 @@ pub fn compare_fidelity(
         [c, i.model()?]
     };
     let duration = 2.5 * inputs.stroke_time_s;
-    let runs: Vec<[TransitionRun; 2]> = pairs
+    let pairs: Vec<(usize, (Code, Code))> = pairs
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| shard.includes(*i))
+        .collect();
+    let runs: Vec<(usize, [TransitionRun; 2])> = pairs
         .par_iter()
-        .map(|(from, to)| {
+        .map(|(index, (from, to))| {
             let run = |m: &Arc<TwinModel>| {
                 let mut twin = Twin::new(Arc::clone(m), from)?;
                 run_transition(
@@ -483,13 +530,16 @@ pub fn compare_fidelity(
                     &mut NoSink,
                 )
             };
-            Ok([run(&models[0])?, run(&models[1])?])
+            let both = [run(&models[0])?, run(&models[1])?];
+            progress.tick();
+            Ok((*index, both))
         })
         .collect::<Result<_, TwinError>>()?;
     let transitions: Vec<TransitionDelta> = runs
         .iter()
-        .map(|[c, r]| {
+        .map(|(index, [c, r])| {
             let mut d = TransitionDelta {
+                index: *index,
                 from: c.from.clone(),
                 to: c.to.clone(),
                 max_dev_diff: 0.0,
@@ -507,20 +557,26 @@ pub fn compare_fidelity(
             d
         })
         .collect();
-    Ok(FidelityComparison {
-        worst_max_dev_diff: transitions
-            .iter()
-            .map(|t| t.max_dev_diff)
-            .fold(0.0, f64::max),
-        worst_start_delay_diff_s: transitions
-            .iter()
-            .map(|t| t.start_delay_diff_s)
-            .fold(0.0, f64::max),
-        transitions,
-    })
+    Ok(FidelityComparison::from_transitions(transitions))
 }
 
 impl FidelityComparison {
+    /// The comparison these transitions make (in index order), with the worst of each.
+    pub fn from_transitions(mut transitions: Vec<TransitionDelta>) -> Self {
+        transitions.sort_by_key(|t| t.index);
+        FidelityComparison {
+            worst_max_dev_diff: transitions
+                .iter()
+                .map(|t| t.max_dev_diff)
+                .fold(0.0, f64::max),
+            worst_start_delay_diff_s: transitions
+                .iter()
+                .map(|t| t.start_delay_diff_s)
+                .fold(0.0, f64::max),
+            transitions,
+        }
+    }
+
     /// One row per transition, then the worst.
     pub fn markdown(&self) -> String {
         let mut rows: Vec<Vec<String>> = self

@@ -32,9 +32,9 @@ pub enum InputsError {
         urdf: [f64; 3],
         file: [f64; 3],
     },
-    #[error("{}: flow: expected {expected} [[flow]] entries with positive conductances", path.display())]
+    #[error("{}: flow: expected {expected} [[flow]] entries with conductances in 1e-15..=1e-3 m^3/(s Pa)", path.display())]
     Flows { path: PathBuf, expected: usize },
-    #[error("{}: stroke_time_s: expected 0..30 s, found {found}", path.display())]
+    #[error("{}: stroke_time_s: expected above 0 and at most 30 s, found {}", path.display(), crate::diagnostics::Number(*found))]
     StrokeTime { path: PathBuf, found: f64 },
     #[error("{}: cannot read: no such file (run `dahm twin calibrate` first)", path.display())]
     NoCalibration { path: PathBuf },
@@ -74,10 +74,10 @@ pub fn read_calibration(path: &Path, cylinders: usize) -> Result<CalibrationFile
     let c = CalibrationFile::read(path)?;
     if c.flow.len() != cylinders
         || c.flow.iter().any(|f| {
-            !(f.cap_out_m3_per_s_pa.is_finite()
-                && f.cap_out_m3_per_s_pa > 0.0
-                && f.rod_out_m3_per_s_pa.is_finite()
-                && f.rod_out_m3_per_s_pa > 0.0)
+            let (lo, hi) = crate::twin::pneumatic::FLOW_CONDUCTANCE_RANGE;
+            ![f.cap_out_m3_per_s_pa, f.rod_out_m3_per_s_pa]
+                .iter()
+                .all(|g| (lo..=hi).contains(g))
         })
     {
         return Err(InputsError::Flows {

@@ -363,16 +363,17 @@ pub struct ParamsFileError {
 pub enum ParamsErrorKind {
     #[error("cannot read: {0}")]
     Io(#[from] std::io::Error),
-    #[error("{}", .0.to_string().replace('\n', " "))]
-    Toml(#[from] toml::de::Error),
-    #[error("{key} must be {expected}, found {found}")]
+    /// A TOML error located by line and column (the source line is not echoed).
+    #[error("{0}")]
+    Toml(String),
+    #[error("{key}: expected {expected}, found {}", crate::diagnostics::Number(*.found))]
     Field {
         key: String,
-        expected: &'static str,
+        expected: String,
         found: f64,
     },
-    #[error("rod_m must be below bore_m and critical_pressure_ratio in [0, 1)")]
-    Geometry,
+    #[error("cylinder.rod_m: expected below cylinder.bore_m ({}), found {}", crate::diagnostics::Number(*.bore_m), crate::diagnostics::Number(*.rod_m))]
+    Geometry { bore_m: f64, rod_m: f64 },
 }
 
 fn read_toml<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, ParamsFileError> {
@@ -380,85 +381,148 @@ fn read_toml<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T
         path: path.to_owned(),
         kind,
     };
+    let size = std::fs::metadata(path).map_err(|e| fail(e.into()))?.len();
+    if size > 1 << 20 {
+        return Err(fail(ParamsErrorKind::Toml(format!(
+            "{size} bytes: a parameter file holds at most 1 MiB"
+        ))));
+    }
     let text = std::fs::read_to_string(path).map_err(|e| fail(e.into()))?;
-    toml::from_str(&text).map_err(|e| fail(e.into()))
+    toml::from_str(&text).map_err(|e| {
+        fail(ParamsErrorKind::Toml(crate::diagnostics::toml_error(
+            &text, &e,
+        )))
+    })
 }
+
+/// The range each pneumatic parameter may take: wide enough for any pneumatic cylinder
+/// from a 2 mm micro cylinder to a 1 m bore press, narrow enough that a typo (a value in
+/// the wrong unit, 1e308, a subnormal) is refused instead of running to `arrival: null`.
+/// (key, value, lowest, highest); every range is inclusive.
+fn ranges(f: &PneumaticsFile) -> [(&'static str, f64, f64, f64); 22] {
+    let c = &f.cylinder;
+    let g = &f.default_flow;
+    [
+        ("cylinder.bore_m", c.bore_m, 1e-3, 1.0),
+        ("cylinder.rod_m", c.rod_m, 1e-4, 1.0),
+        ("cylinder.stroke_m", c.stroke_m, 1e-3, 10.0),
+        ("cylinder.supply_gauge_pa", c.supply_gauge_pa, 1e3, 1e8),
+        ("cylinder.atmosphere_pa", c.atmosphere_pa, 1e3, 1e6),
+        ("cylinder.temperature_k", c.temperature_k, 100.0, 1000.0),
+        ("cylinder.polytropic_index", c.polytropic_index, 1.0, 1.67),
+        (
+            "cylinder.dead_volume_cap_m3",
+            c.dead_volume_cap_m3,
+            1e-9,
+            1.0,
+        ),
+        (
+            "cylinder.dead_volume_rod_m3",
+            c.dead_volume_rod_m3,
+            1e-9,
+            1.0,
+        ),
+        (
+            "cylinder.valve_conductance_m3_per_s_pa",
+            c.valve_conductance_m3_per_s_pa,
+            1e-15,
+            1e-3,
+        ),
+        (
+            // The ISO 6358 model holds for b < 1.
+            "cylinder.critical_pressure_ratio",
+            c.critical_pressure_ratio,
+            0.0,
+            0.99,
+        ),
+        ("cylinder.valve_delay_s", c.valve_delay_s, 0.0, 1.0),
+        (
+            "cylinder.coulomb_friction_n",
+            c.coulomb_friction_n,
+            0.0,
+            1e5,
+        ),
+        ("cylinder.static_friction_n", c.static_friction_n, 0.0, 1e5),
+        (
+            "cylinder.coulomb_friction_n_per_pa",
+            c.coulomb_friction_n_per_pa,
+            0.0,
+            1e-2,
+        ),
+        (
+            "cylinder.static_friction_n_per_pa",
+            c.static_friction_n_per_pa,
+            0.0,
+            1e-2,
+        ),
+        (
+            "cylinder.viscous_friction_n_s_per_m",
+            c.viscous_friction_n_s_per_m,
+            0.0,
+            1e6,
+        ),
+        (
+            "cylinder.stiction_speed_m_per_s",
+            c.stiction_speed_m_per_s,
+            0.0,
+            1.0,
+        ),
+        (
+            "cylinder.cushion_length_m",
+            c.cushion_length_m,
+            0.0,
+            0.5 * c.stroke_m,
+        ),
+        (
+            "cylinder.cushion_conductance_m3_per_s_pa",
+            c.cushion_conductance_m3_per_s_pa,
+            if c.cushion_length_m > 0.0 { 1e-15 } else { 0.0 },
+            1e-3,
+        ),
+        (
+            "default_flow.cap_out_m3_per_s_pa",
+            g.cap_out_m3_per_s_pa,
+            FLOW_CONDUCTANCE_RANGE.0,
+            FLOW_CONDUCTANCE_RANGE.1,
+        ),
+        (
+            "default_flow.rod_out_m3_per_s_pa",
+            g.rod_out_m3_per_s_pa,
+            FLOW_CONDUCTANCE_RANGE.0,
+            FLOW_CONDUCTANCE_RANGE.1,
+        ),
+    ]
+}
+
+/// The range of a meter-out conductance, m^3/(s Pa) (as the pneumatics file's).
+pub const FLOW_CONDUCTANCE_RANGE: (f64, f64) = (1e-15, 1e-3);
 
 impl PneumaticsFile {
     pub fn read(path: &std::path::Path) -> Result<Self, ParamsFileError> {
         let f: Self = read_toml(path)?;
-        let c = &f.cylinder;
-        let field = |key: String, expected, found| ParamsFileError {
+        let fail = |kind| ParamsFileError {
             path: path.to_owned(),
-            kind: ParamsErrorKind::Field {
-                key,
-                expected,
-                found,
-            },
+            kind,
         };
-        let positive = [
-            ("bore_m", c.bore_m),
-            ("rod_m", c.rod_m),
-            ("stroke_m", c.stroke_m),
-            ("supply_gauge_pa", c.supply_gauge_pa),
-            ("atmosphere_pa", c.atmosphere_pa),
-            ("temperature_k", c.temperature_k),
-            ("polytropic_index", c.polytropic_index),
-            ("dead_volume_cap_m3", c.dead_volume_cap_m3),
-            ("dead_volume_rod_m3", c.dead_volume_rod_m3),
-            (
-                "valve_conductance_m3_per_s_pa",
-                c.valve_conductance_m3_per_s_pa,
-            ),
-            (
-                "default_flow.cap_out_m3_per_s_pa",
-                f.default_flow.cap_out_m3_per_s_pa,
-            ),
-            (
-                "default_flow.rod_out_m3_per_s_pa",
-                f.default_flow.rod_out_m3_per_s_pa,
-            ),
-        ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(field(key.to_owned(), "a positive number", v));
+        for (key, v, lo, hi) in ranges(&f) {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(fail(ParamsErrorKind::Field {
+                    key: key.to_owned(),
+                    expected: format!(
+                        "{}..={}",
+                        crate::diagnostics::Number(lo),
+                        crate::diagnostics::Number(hi)
+                    ),
+                    found: v,
+                }));
             }
         }
-        for (key, v) in [
-            ("coulomb_friction_n", c.coulomb_friction_n),
-            ("static_friction_n", c.static_friction_n),
-            ("coulomb_friction_n_per_pa", c.coulomb_friction_n_per_pa),
-            ("static_friction_n_per_pa", c.static_friction_n_per_pa),
-            ("viscous_friction_n_s_per_m", c.viscous_friction_n_s_per_m),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(field(format!("cylinder.{key}"), "a non-negative number", v));
-            }
-        }
-        if !(c.cushion_length_m.is_finite()
-            && (0.0..=0.5 * c.stroke_m).contains(&c.cushion_length_m))
-        {
-            return Err(field(
-                "cylinder.cushion_length_m".into(),
-                "in [0, stroke_m / 2]",
-                c.cushion_length_m,
-            ));
-        }
-        if c.cushion_length_m > 0.0
-            && !(c.cushion_conductance_m3_per_s_pa.is_finite()
-                && c.cushion_conductance_m3_per_s_pa > 0.0)
-        {
-            return Err(field(
-                "cylinder.cushion_conductance_m3_per_s_pa".into(),
-                "a positive number when cushion_length_m > 0",
-                c.cushion_conductance_m3_per_s_pa,
-            ));
-        }
-        if !(c.rod_m < c.bore_m && (0.0..1.0).contains(&c.critical_pressure_ratio)) {
-            return Err(ParamsFileError {
-                path: path.to_owned(),
-                kind: ParamsErrorKind::Geometry,
-            });
+        let c = &f.cylinder;
+        if c.rod_m >= c.bore_m {
+            return Err(fail(ParamsErrorKind::Geometry {
+                bore_m: c.bore_m,
+                rod_m: c.rod_m,
+            }));
         }
         Ok(f)
     }

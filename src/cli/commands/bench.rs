@@ -102,10 +102,24 @@ pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
 
 pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
     count_in("--targets", args.targets, 1, 100_000)?;
-    let rows = {
+    let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
+    let samples = {
         let bar = Bar::new(6, "ik-gap");
-        ex::ik_gap_study(args.targets, args.seed, args.ik, &bar).map_err(Failure::run)?
+        ex::ik_gap_study_samples(args.targets, args.seed, args.ik, shard, &bar)
+            .map_err(Failure::run)?
     };
+    if let (Some(shard), Some(path)) = (args.shard, &args.json) {
+        let settings = ex::ik_gap_settings_text(args.targets, args.seed, args.ik);
+        let part = crate::shard::Part::new("ik-gap", settings, shard, &samples);
+        write_json(path, &part)?;
+        println!(
+            "shard {shard}: {} targets per arm; part: {}",
+            shard.indices(args.targets).count(),
+            path.display()
+        );
+        return Ok(());
+    }
+    let rows: Vec<_> = samples.iter().map(|s| s.summary()).collect();
     println!("{}", ex::ik_gap_markdown(args.targets, args.seed, &rows));
     if let Some(path) = &args.json {
         write_json(path, &rows)?;
@@ -131,21 +145,67 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     if !settings.contains(&reference) {
         settings.push(reference);
     }
+    let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
     let rows = {
-        let bar = Bar::new(settings.len(), "bench twin");
-        twin_ex::solver_sweep(&inputs, &settings, args.repeats, args.static_stride, &bar)
-            .map_err(Failure::run)?
+        let bar = Bar::new(shard.indices(settings.len()).count(), "bench twin");
+        twin_ex::solver_sweep(
+            &inputs,
+            &settings,
+            args.repeats,
+            args.static_stride,
+            shard,
+            &bar,
+        )
+        .map_err(Failure::run)?
     };
+    let comparison = if base != reference {
+        let pairs = 3 + args.compare;
+        let bar = Bar::new(shard.indices(pairs).count(), "compare");
+        Some(
+            twin_ex::compare_fidelity(&inputs, base, reference, args.compare, 1, shard, &bar)
+                .map_err(Failure::run)?,
+        )
+    } else {
+        None
+    };
+    let result = twin_ex::BenchTwin {
+        settings: rows,
+        comparison,
+    };
+    if let (Some(shard), Some(path)) = (args.shard, &args.json) {
+        let settings_text = format!(
+            "bench-twin {settings:?} repeats {} static stride {} compare {}",
+            args.repeats, args.static_stride, args.compare
+        );
+        let part = crate::shard::Part::new("bench-twin", settings_text, shard, &result);
+        write_json(path, &part)?;
+        println!(
+            "shard {shard}: {} settings, {} transitions; part: {}",
+            result.settings.len(),
+            result
+                .comparison
+                .as_ref()
+                .map_or(0, |c| c.transitions.len()),
+            path.display()
+        );
+        return Ok(());
+    }
     let modules = inputs.model.arm.module_count();
     println!(
         "{}",
-        twin_ex::solver_markdown(&rows, modules, base.dt_s, args.repeats, args.static_stride)
+        twin_ex::solver_markdown(
+            &result.settings,
+            modules,
+            base.dt_s,
+            args.repeats,
+            args.static_stride
+        )
     );
     let speed = |s: &crate::twin::world::TwinSettings| {
         settings
             .iter()
             .position(|x| x == s)
-            .and_then(|i| rows.get(i))
+            .and_then(|i| result.settings.get(i))
             .map(|r| r.real_time_factor)
     };
     if let (Some(fast), Some(slow)) = (speed(&base), speed(&reference))
@@ -156,23 +216,15 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
             fast / slow
         );
     }
-    let comparison = if base != reference {
-        let c = twin_ex::compare_fidelity(&inputs, base, reference, args.compare, 1)
-            .map_err(Failure::run)?;
+    if let Some(c) = &result.comparison {
         println!(
             "\nthe flags' settings against the reference, {} transitions of 2.5 stroke times:\n{}",
             c.transitions.len(),
             c.markdown()
         );
-        Some(c)
-    } else {
-        None
-    };
+    }
     if let Some(path) = &args.json {
-        write_json(
-            path,
-            &serde_json::json!({ "settings": rows, "comparison": comparison }),
-        )?;
+        write_json(path, &result)?;
         eprintln!("results: {}", path.display());
     }
     Ok(())

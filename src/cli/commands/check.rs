@@ -38,7 +38,8 @@ pub fn collision(args: &CheckCollisionArgs) -> Result<(), Failure> {
     };
     let report = result.map_err(|e| match e {
         CrossCheckError::Kinematics(k) => Failure::run(k),
-        other => Failure::bad(format!("{}: {other}", args.model.display())),
+        CrossCheckError::Grid(g) => Failure::bad(format!("--cells: {g}")),
+        CrossCheckError::Obstacles(o) => super::obstacles_failure(&args.obstacles, o),
     })?;
     if args.json {
         print_json(&report)?;

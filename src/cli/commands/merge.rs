@@ -6,9 +6,10 @@ use serde_json::Value;
 use super::write_json;
 use crate::cli::Failure;
 use crate::cli::args::MergeArgs;
+use crate::planner::bench::IkGapSamples;
 use crate::planner::experiments::{FigSet, Table1};
 use crate::shard::{MergeError, Part, PartHeader, check_parts};
-use crate::twin::experiments::StaticSweep;
+use crate::twin::experiments::{BenchTwin, StaticSweep};
 
 pub fn run(args: &MergeArgs) -> Result<(), Failure> {
     let bad = |file: &std::path::Path, message: String| {
@@ -45,6 +46,18 @@ pub fn run(args: &MergeArgs) -> Result<(), Failure> {
             let sweeps = results::<StaticSweep>(parts, "a twin static part")?;
             write_json(&args.json, &StaticSweep::merge(sweeps))?;
         }
+        "bench-twin" => {
+            let benches = results::<BenchTwin>(parts, "a bench twin part")?;
+            write_json(&args.json, &BenchTwin::merge(benches))?;
+        }
+        "ik-gap" => {
+            let sets = results::<Vec<IkGapSamples>>(parts, "an ik-gap part")?;
+            let rows: Vec<_> = IkGapSamples::merge(sets)
+                .iter()
+                .map(IkGapSamples::summary)
+                .collect();
+            write_json(&args.json, &rows)?;
+        }
         "fig8" | "fig9" => {
             let sets = results::<Vec<FigSet>>(parts, "a figure part")?;
             let points: Vec<_> = FigSet::merge(sets).iter().map(FigSet::point).collect();
@@ -52,7 +65,7 @@ pub fn run(args: &MergeArgs) -> Result<(), Failure> {
         }
         other => {
             return Err(Failure::bad(format!(
-                "{}: unknown study {other:?} (expected table1, fig8, fig9 or twin-static)",
+                "{}: unknown study {other:?} (expected table1, fig8, fig9, ik-gap, bench-twin or twin-static)",
                 headers[0].0
             )));
         }

@@ -124,18 +124,31 @@ pub(crate) fn finish_recorder(rec: crate::telemetry::Recorder) -> Result<Option<
 }
 
 /// A grid checker on the chain's case space with `cells` per axis (default: 4 x modules);
-/// a bad cell count or obstacle field is bad input naming its flag.
+/// a bad cell count or obstacle field is bad input naming its flag (and the box file,
+/// `obstacles` being what `--obstacles` said).
 pub(crate) fn grid_checker<M: Module + PartialEq>(
     chain: &Chain<M>,
-    field: &ObstacleField,
+    (obstacles, field): (&str, &ObstacleField),
     mode: CheckMode,
     cells: Option<usize>,
 ) -> Result<GridChecker<M::Pose>, Failure> {
     GridChecker::for_field(chain, field, mode, cells).map_err(|e| match e {
         SetupError::Grid(e) => Failure::bad(format!("--cells: {e}")),
-        SetupError::Obstacles(e) => Failure::bad(format!("--obstacles: {e}")),
+        SetupError::Obstacles(e) => obstacles_failure(obstacles, e),
         SetupError::Kinematics(e) => Failure::run(e),
     })
+}
+
+/// An obstacle field that does not fit the arm, as bad input naming `--obstacles` and,
+/// for a box list, its file.
+pub(crate) fn obstacles_failure(
+    obstacles: &str,
+    e: crate::collision::obstacles::ObstacleError,
+) -> Failure {
+    match obstacles {
+        "crosses" | "none" => Failure::bad(format!("--obstacles: {e}")),
+        file => Failure::bad(format!("--obstacles: {file}: {e}")),
+    }
 }
 
 /// A worker pool of `threads` (default: all cores; at most 256).

@@ -8,12 +8,15 @@ use crate::cli::args::{GenerateArgs, ModuleKindArg};
 use crate::kinematics::{RpsModule, VgtModule};
 use crate::model::{CylinderSpec, ModelSpec, urdf_text};
 
+/// A length of a generated model: 0.1 mm to 100 m (a module of a binary manipulator,
+/// not a typo in another unit).
 fn positive(flag: &str, v: f64) -> Result<f64, Failure> {
-    if v.is_finite() && v > 0.0 {
+    if v.is_finite() && (1e-4..=100.0).contains(&v) {
         Ok(v)
     } else {
         Err(Failure::bad(format!(
-            "{flag}: expected a positive length in metres, found {v}"
+            "{flag}: expected a length in 0.0001..=100 m, found {}",
+            crate::diagnostics::Number(v)
         )))
     }
 }
@@ -66,10 +69,11 @@ pub fn spec_from_args(a: &GenerateArgs) -> Result<ModelSpec, Failure> {
                 }
                 None => None,
             };
-            if !(a.plate_margin_m.is_finite() && a.plate_margin_m >= 0.0) {
-                return Err(Failure::bad(
-                    "--plate-margin-m: expected a length >= 0 in metres",
-                ));
+            if !(0.0..=100.0).contains(&a.plate_margin_m) {
+                return Err(Failure::bad(format!(
+                    "--plate-margin-m: expected a length in 0..=100 m, found {}",
+                    crate::diagnostics::Number(a.plate_margin_m)
+                )));
             }
             ModelSpec::Rps {
                 name: a

@@ -35,7 +35,7 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     let goal = parse_code(&model.arm, "--target", &args.target)?;
     let name = model.arm.name();
     with_chain!(&model.arm, c => {
-        let checker = grid_checker(c, &field, args.planner.collision, args.planner.cells)?;
+        let checker = grid_checker(c, (&args.obstacles, &field), args.planner.collision, args.planner.cells)?;
         let problem = Problem { start: start.clone(), target: c.tip(&goal) };
         if opts.tbt.ik == crate::planner::Ik::Tables {
             // Built once per arm (cached on the chain); not part of the planning time.

@@ -197,7 +197,12 @@ pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
     let crate::model::Arm::Spatial(chain) = arm else {
         return Err(Failure::bad("the twin needs a 3-RPS arm"));
     };
-    let checker = grid_checker(chain, &field, CheckMode::Paper, args.cells)?;
+    let checker = grid_checker(
+        chain,
+        (&args.obstacles, &field),
+        CheckMode::Paper,
+        args.cells,
+    )?;
     let grid_free: Vec<bool> = sequence
         .windows(2)
         .map(|w| !checker.check(&w[0], &w[1]).is_collision())
