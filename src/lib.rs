@@ -13,6 +13,7 @@ pub mod diagnostics;
 pub mod kinematics;
 pub mod model;
 pub mod planner;
+pub mod progress;
 pub mod scenario;
 pub mod shard;
 pub mod table;

@@ -330,7 +330,15 @@ fn audit_reports_contacts_with_an_obstacle_on_the_path() {
     };
     let mut with = twin("383");
     with.add_obstacles(&[obstacle]);
-    let steps = dahm::twin::replay::audit(&mut with, &seq, &[true], 3.0, &mut NoSink).unwrap();
+    let steps = dahm::twin::replay::audit(
+        &mut with,
+        &seq,
+        &[true],
+        3.0,
+        &mut NoSink,
+        &dahm::progress::Silent,
+    )
+    .unwrap();
     assert_eq!(steps.len(), 1);
     assert!(
         steps[0].contact_steps > 0 && steps[0].max_penetration_m > 0.0,
@@ -344,7 +352,15 @@ fn audit_reports_contacts_with_an_obstacle_on_the_path() {
     // Without obstacles nothing touches.
     let mut free = twin("383");
     free.add_obstacles(&[]);
-    let steps = dahm::twin::replay::audit(&mut free, &seq, &[true], 3.0, &mut NoSink).unwrap();
+    let steps = dahm::twin::replay::audit(
+        &mut free,
+        &seq,
+        &[true],
+        3.0,
+        &mut NoSink,
+        &dahm::progress::Silent,
+    )
+    .unwrap();
     assert_eq!(steps[0].contact_steps, 0);
 }
 
@@ -357,6 +373,7 @@ fn the_committed_calibration_is_what_calibrate_computes() {
         &start,
         i.stroke_time_s,
         i.calibration_iterations.unwrap(),
+        &dahm::progress::Silent,
     )
     .unwrap();
     assert_eq!(

@@ -163,11 +163,12 @@ struct Judged {
     penetration_m: f64,
 }
 
-/// Run the cross-check on one chain.
+/// Run the cross-check on one chain (one tick of `progress` per judged change).
 pub fn cross_check<M: Module + PartialEq>(
     chain: &Chain<M>,
     field: &ObstacleField,
     opts: &CrossCheckOptions,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<CrossCheckReport, CrossCheckError> {
     let grid = Grid::new(
         <M::Pose as crate::kinematics::Pose>::DIM,
@@ -206,6 +207,7 @@ pub fn cross_check<M: Module + PartialEq>(
             } else {
                 0.0
             };
+            progress.tick();
             Ok(Judged {
                 paper: p,
                 certified: c,

@@ -109,18 +109,7 @@ impl Case {
     }
 }
 
-/// Reports a long experiment's progress (a terminal bar in the CLI).
-pub trait Progress: Sync {
-    /// A new stage starts, with this label.
-    fn stage(&self, _label: &str) {}
-    /// One unit of work finished.
-    fn tick(&self) {}
-}
-
-/// Reports nothing.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Silent;
-impl Progress for Silent {}
+pub use crate::progress::{Progress, Silent};
 
 /// How problem sets are planned: the planner options, the grid the planner checks
 /// with, the problem seed and whether every change is audited by the exact checker.

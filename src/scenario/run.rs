@@ -269,6 +269,7 @@ pub fn run(
                         &grid_free,
                         5.0 * inputs.stroke_time_s,
                         &mut sink,
+                        &crate::progress::Silent,
                     )?);
                 }
             }

@@ -365,6 +365,7 @@ pub fn trace(
     precision_frames: &[usize],
     spec: &TraceSpec,
     sink: &mut dyn TwinSink,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<TraceRow>, ExperimentError> {
     let crate::model::Arm::Spatial(chain) = &inputs.model.arm else {
         return Err(ExperimentError::NotSpatial);
@@ -414,6 +415,7 @@ pub fn trace(
             twin_duration_s: exec.duration_s,
             max_closure_drift_m: exec.max_closure_drift_m,
         });
+        progress.tick();
     }
     Ok(rows)
 }

@@ -230,6 +230,7 @@ pub fn calibrate(
     start: &[FlowSettings],
     stroke_time_s: f64,
     iterations: usize,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<Calibration, TwinError> {
     let modules = model.chain.module_count();
     let retracted = Code::uniform(modules, 0);
@@ -251,6 +252,7 @@ pub fn calibrate(
     };
     for _ in 0..iterations.max(1) {
         let (e, r) = runs(&flows)?;
+        progress.tick();
         let scale =
             |arrival: Option<f64>| arrival.map_or(2.0, |a| (a / stroke_time_s).clamp(0.25, 4.0));
         for ((f, ce), cr) in flows.iter_mut().zip(&e.cylinders).zip(&r.cylinders) {
@@ -260,6 +262,7 @@ pub fn calibrate(
     }
     // Report runs with the final settings.
     let (e, r) = runs(&flows)?;
+    progress.tick();
     Ok(Calibration {
         stroke_time_s,
         flows,
@@ -359,6 +362,7 @@ pub fn audit(
     grid_free: &[bool],
     timeout_s: f64,
     sink: &mut dyn TwinSink,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<AuditStep>, TwinError> {
     let dt = twin.settings().dt_s;
     let hold = (STOPPED_HOLD_S / dt).round() as usize;
@@ -390,6 +394,7 @@ pub fn audit(
             max_penetration_m: depth,
             missed_by_grid: free && contact_steps > 0,
         });
+        progress.tick();
     }
     Ok(out)
 }

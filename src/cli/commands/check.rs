@@ -32,9 +32,12 @@ pub fn collision(args: &CheckCollisionArgs) -> Result<(), Failure> {
         paper_steps: args.steps,
         penetration_samples: 64,
     };
-    let result = match &model.arm {
-        Arm::Planar(c) => cross_check(c, &field, &opts),
-        Arm::Spatial(c) => cross_check(c, &field, &opts),
+    let result = {
+        let bar = super::Bar::new(opts.transitions, "check collision");
+        match &model.arm {
+            Arm::Planar(c) => cross_check(c, &field, &opts, &bar),
+            Arm::Spatial(c) => cross_check(c, &field, &opts, &bar),
+        }
     };
     let report = result.map_err(|e| match e {
         CrossCheckError::Kinematics(k) => Failure::run(k),

@@ -37,8 +37,11 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     with_chain!(&model.arm, c => {
         let checker = grid_checker(c, (&args.obstacles, &field), args.planner.collision, args.planner.cells)?;
         let problem = Problem { start: start.clone(), target: c.tip(&goal) };
-        if opts.tbt.ik == crate::planner::Ik::Tables {
-            // Built once per arm (cached on the chain); not part of the planning time.
+        if opts.tbt.ik == crate::planner::Ik::Tables
+            && crate::collision::ValidityChecker::is_valid(&checker, &problem.start)
+        {
+            // Built once per arm (cached on the chain); not part of the planning time (and
+            // not built for a start the plan refuses at once).
             let tables = c.suffix_tables(opts.tbt.w_rot_m_per_rad);
             eprintln!("IK tables: {} frames built in {:.3} s", tables.frames(), tables.build_seconds);
         }

@@ -21,8 +21,11 @@ pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
     let inputs = twin_inputs_with(&args.files, MissingCalibration::UseDefaults)?;
     let model = inputs.model().map_err(Failure::run)?;
     let start = vec![inputs.pneumatics.default_flow; model.cylinders.len()];
-    let cal = replay::calibrate(&model, &start, args.stroke_time_s, args.iterations)
-        .map_err(Failure::run)?;
+    let cal = {
+        let bar = Bar::new(args.iterations + 1, "calibrate");
+        replay::calibrate(&model, &start, args.stroke_time_s, args.iterations, &bar)
+            .map_err(Failure::run)?
+    };
     let out = args.output.as_ref().unwrap_or(&inputs.calibration_path);
     let text = cal.file_text(&args.files.model).map_err(Failure::run)?;
     write_atomic(out, text.as_bytes())?;
@@ -158,6 +161,7 @@ pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
     )?;
     let rows = {
         let mut sink = TwinRecorder::new(&rec, inputs.settings.dt_s);
+        let bar = Bar::new(args.precision_frames.len(), "twin trace");
         ex::trace(
             &inputs,
             &from,
@@ -165,6 +169,7 @@ pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
             &args.precision_frames,
             &spec,
             &mut sink,
+            &bar,
         )
         .map_err(|e| match e {
             ex::ExperimentError::Options(o) => Failure::bad(o.with_name(o.field.flag())),
@@ -216,7 +221,8 @@ pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
     let steps = {
         let mut sink = TwinRecorder::new(&rec, twin.settings().dt_s);
         let timeout_s = 5.0 * inputs.stroke_time_s;
-        replay::audit(&mut twin, &sequence, &grid_free, timeout_s, &mut sink)
+        let bar = Bar::new(sequence.len().saturating_sub(1), "twin audit");
+        replay::audit(&mut twin, &sequence, &grid_free, timeout_s, &mut sink, &bar)
             .map_err(Failure::run)?
     };
     if args.json {
