@@ -805,7 +805,7 @@ fn run_rows_speak_the_file_names_and_blame_the_right_method() {
         "--out",
         out_dir.to_str().unwrap(),
     ]);
-    assert!(String::from_utf8_lossy(&out.stdout).contains("max dev 5.0 %"));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("max dev 4.9 %"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -877,4 +877,30 @@ fn obstacle_errors_say_what_was_expected_and_where() {
     let out = dahm(&["model", "check", deep.to_str().unwrap()]);
     assert_bad_input(&out, "deep XML", &["nested 65 elements deep"]);
     let _ = std::fs::remove_file(&deep);
+}
+
+#[test]
+fn the_transition_table_gives_deviations_in_percent_as_every_other_report() {
+    let out = dahm_ok(&[
+        "twin",
+        "transition",
+        "--from",
+        "333",
+        "--to",
+        "666",
+        "--no-record",
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("| max dev (of stroke) |"), "{text}");
+    // Module 1, cylinder 2: the paper's worst, a third of the stroke.
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("| 1 | 2 |"))
+        .unwrap_or_else(|| panic!("{text}"));
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    let pct: f64 = cells[4].trim_end_matches(" %").parse().unwrap();
+    assert!(
+        cells[4].ends_with(" %") && (25.0..45.0).contains(&pct),
+        "{row}"
+    );
 }

@@ -534,3 +534,121 @@ fn the_fidelity_comparison_finds_no_difference_between_equal_settings() {
         f.markdown()
     );
 }
+
+#[test]
+fn the_batched_chamber_step_gives_the_bits_of_the_single_steps() {
+    use dahm::twin::pneumatic::CylinderState;
+    use rand::{Rng, SeedableRng};
+    let p = params();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for case in 0..2000 {
+        let flow = FlowSettings {
+            cap_out_m3_per_s_pa: rng.random_range(1e-10..3e-9),
+            rod_out_m3_per_s_pa: rng.random_range(1e-10..3e-9),
+        };
+        let valve = if rng.random_bool(0.5) {
+            ValveState::Extend
+        } else {
+            ValveState::Retract
+        };
+        let mut a = CylinderState::at_rest(&p, valve);
+        a.p_cap_pa = rng.random_range(0.5e5..7.5e5);
+        a.p_rod_pa = rng.random_range(0.5e5..7.5e5);
+        // Some cases switch the valve within the step.
+        let t0 = rng.random_range(0.0..1.0);
+        if case % 3 == 0 {
+            a.pending = Some((
+                if valve == ValveState::Extend {
+                    ValveState::Retract
+                } else {
+                    ValveState::Extend
+                },
+                t0 + rng.random_range(0.0..0.001),
+            ));
+        }
+        let mut b = a;
+        // Inside, at and beyond both stroke ends and both cushion zones.
+        let x = rng.random_range(-0.005..p.stroke_m + 0.005);
+        let v = rng.random_range(-0.3..0.3);
+        let (dt, n) = (1e-3, 20);
+        for s in 1..=n {
+            a.step(
+                &p,
+                &flow,
+                x,
+                v,
+                dt / n as f64,
+                t0 + dt * s as f64 / n as f64,
+            );
+        }
+        b.step_substeps(&p, &flow, x, v, dt, n, t0);
+        assert_eq!(
+            (
+                a.p_cap_pa.to_bits(),
+                a.p_rod_pa.to_bits(),
+                a.valve,
+                a.pending
+            ),
+            (
+                b.p_cap_pa.to_bits(),
+                b.p_rod_pa.to_bits(),
+                b.valve,
+                b.pending
+            ),
+            "case {case}: x {x} v {v}"
+        );
+    }
+}
+
+/// A rod resting on its retracted end cap with the rod chamber at supply (the pressure
+/// pressing it onto the cap) and a load pulling it out along +x.
+fn end_cap_rig(load_factor: f64, steps: usize) -> (Vec<(f64, f64)>, f64) {
+    use dahm::twin::pneumatic::CylinderState;
+    use dahm::twin::world::{CylinderRig, Fidelity};
+    let p = params();
+    let chambers = CylinderState::at_rest(&p, ValveState::Retract);
+    let press_n = -chambers.pressure_force_n(&p);
+    let (_, static_n) = p.seal_friction_n(chambers.p_cap_pa, chambers.p_rod_pa);
+    let mut rig = CylinderRig::new(p, chambers, 0.071, 0.0, &Fidelity::Reference.settings());
+    let hold_n = press_n + static_n;
+    rig.load_n = load_factor * hold_n;
+    let series = (0..steps)
+        .map(|_| {
+            rig.step();
+            rig.state()
+        })
+        .collect();
+    (series, hold_n)
+}
+
+#[test]
+fn a_piston_on_its_end_cap_stays_there_until_the_load_beats_pressure_and_friction() {
+    // 6 bar on the annulus less the atmosphere on the cap and rod, 158 N onto the cap,
+    // plus the seal's breakaway at those pressures, 10.4 N.
+    let (_, hold_n) = end_cap_rig(0.0, 1);
+    assert!((168.0..169.5).contains(&hold_n), "{hold_n} N");
+    // Pressed, unloaded, and pulled at 0.9 x the hold: the rod stays on the cap, within
+    // a micrometre (applying the pressure as a force made it dig F h^2 / m = 35 µm into
+    // the cap every solver substep).
+    for factor in [0.0, 0.9] {
+        let (series, _) = end_cap_rig(factor, 500);
+        let worst = series.iter().map(|(x, _)| x.abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-6, "load {factor} x hold: {worst} m from the cap");
+    }
+    // Pulled at 1.1 x the hold it leaves the cap within 20 ms.
+    let (series, _) = end_cap_rig(1.1, 20);
+    let (x, v) = series[series.len() - 1];
+    assert!(x > 1e-5 && v > 0.0, "at 1.1 x hold: x {x} m, v {v} m/s");
+}
+
+#[test]
+fn pistons_pressed_on_their_caps_leave_the_settled_arm_where_kinematics_puts_it() {
+    // 551, the worst of every 16th code before: at rest every piston is pressed on one of
+    // its caps by its chamber pressures. With the pressure applied as a force for the stroke limit to cancel, the solver's
+    // single Gauss-Seidel pass per substep left the cap reaction's residual in the
+    // neighbouring joints: 0.41 mm here (0.21 mm on average over every 16th code). With
+    // the caps carrying the force: 0.10 mm.
+    let mut t = twin("551");
+    let f = settle(&mut t, &"551".parse().unwrap(), 0.5).unwrap();
+    assert!(f.frame_error_m < 0.15e-3, "{f:?}");
+}

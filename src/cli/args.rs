@@ -117,8 +117,8 @@ pub fn seconds_in(
 pub struct TwinSolverArgs {
     /// reference (8 x 1 solver iterations, one relax pass, no warm start: the settings
     /// of every earlier result) or fast (5 x 2 warm-started iterations, no relax pass:
-    /// 1.2x the speed, but up to 41 points of stroke off the reference on random
-    /// transitions); see docs/twin-fidelity.md [default: reference]
+    /// 1.4-1.85x the speed, but up to 10 points of stroke and 43 ms off the reference on
+    /// random transitions); see docs/twin-fidelity.md [default: reference]
     #[arg(long)]
     pub fidelity: Option<crate::twin::world::Fidelity>,
     /// Solver iterations (rapier substeps) per 1 ms step, 1..64 [default: the fidelity's]
@@ -447,6 +447,11 @@ pub struct BenchTwinArgs {
     /// named ones either skips the comparison) [default: 20]
     #[arg(long, default_value_t = 20)]
     pub compare: usize,
+    /// Also compare the flags' settings and the reference each with a run of this many
+    /// solver iterations (otherwise the reference's settings), 8..=64, on the same
+    /// transitions: how far each is from the solution both approximate.
+    #[arg(long, value_name = "ITERATIONS")]
+    pub converged: Option<usize>,
     /// Timed runs per setting, 1..=100 (the fastest counts).
     #[arg(long, default_value_t = 3)]
     pub repeats: usize,

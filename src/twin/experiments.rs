@@ -190,6 +190,19 @@ pub fn solver_grid(base: TwinSettings) -> Vec<TwinSettings> {
 pub struct BenchTwin {
     pub settings: Vec<SolverRow>,
     pub comparison: Option<FidelityComparison>,
+    /// Both the flags' settings and the reference against a run with many more solver
+    /// iterations (`--converged N`): how far each is from the solution both approximate.
+    #[serde(default)]
+    pub converged: Option<ConvergedCheck>,
+}
+
+/// The flags' settings and the reference, each against a converged run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConvergedCheck {
+    /// Solver iterations of the converged run (otherwise the reference's settings).
+    pub solver_iterations: usize,
+    pub flags: FidelityComparison,
+    pub reference: FidelityComparison,
 }
 
 impl BenchTwin {
@@ -198,17 +211,28 @@ impl BenchTwin {
         let mut settings = Vec::new();
         let mut transitions = Vec::new();
         let mut compared = false;
+        let mut converged: Option<(usize, Vec<TransitionDelta>, Vec<TransitionDelta>)> = None;
         for p in parts {
             settings.extend(p.settings);
             if let Some(c) = p.comparison {
                 compared = true;
                 transitions.extend(c.transitions);
             }
+            if let Some(c) = p.converged {
+                let entry = converged.get_or_insert_with(|| (c.solver_iterations, vec![], vec![]));
+                entry.1.extend(c.flags.transitions);
+                entry.2.extend(c.reference.transitions);
+            }
         }
         settings.sort_by_key(|r| r.index);
         BenchTwin {
             settings,
             comparison: compared.then(|| FidelityComparison::from_transitions(transitions)),
+            converged: converged.map(|(solver_iterations, flags, reference)| ConvergedCheck {
+                solver_iterations,
+                flags: FidelityComparison::from_transitions(flags),
+                reference: FidelityComparison::from_transitions(reference),
+            }),
         }
     }
 }
@@ -473,6 +497,10 @@ pub struct FidelityComparison {
     pub transitions: Vec<TransitionDelta>,
     pub worst_max_dev_diff: f64,
     pub worst_start_delay_diff_s: f64,
+    /// Medians over the transitions (a transition that starts near a stuck balance can
+    /// bifurcate; the median says how close the rest are).
+    pub median_max_dev_diff: f64,
+    pub median_start_delay_diff_s: f64,
 }
 
 /// Run 111 -> 888, 888 -> 111, 333 -> 666 (as uniform codes of the arm's length) and
@@ -566,7 +594,18 @@ impl FidelityComparison {
     /// The comparison these transitions make (in index order), with the worst of each.
     pub fn from_transitions(mut transitions: Vec<TransitionDelta>) -> Self {
         transitions.sort_by_key(|t| t.index);
+        let median = |pick: fn(&TransitionDelta) -> f64| {
+            let mut v: Vec<f64> = transitions.iter().map(pick).collect();
+            v.sort_by(f64::total_cmp);
+            match v.len() {
+                0 => 0.0,
+                n if n % 2 == 1 => v[n / 2],
+                n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+            }
+        };
         FidelityComparison {
+            median_max_dev_diff: median(|t| t.max_dev_diff),
+            median_start_delay_diff_s: median(|t| t.start_delay_diff_s),
             worst_max_dev_diff: transitions
                 .iter()
                 .map(|t| t.max_dev_diff)
@@ -596,6 +635,11 @@ impl FidelityComparison {
             "worst".into(),
             format!("{:.2}", self.worst_max_dev_diff * 100.0),
             format!("{:.1}", self.worst_start_delay_diff_s * 1e3),
+        ]);
+        rows.push(vec![
+            "median".into(),
+            format!("{:.2}", self.median_max_dev_diff * 100.0),
+            format!("{:.1}", self.median_start_delay_diff_s * 1e3),
         ]);
         markdown_table(
             &[

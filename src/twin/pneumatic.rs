@@ -279,6 +279,119 @@ impl CylinderState {
     }
 }
 
+/// What one step of the chamber model keeps fixed over its sub-steps: the piston's
+/// position sets the volumes and the orifices (cushion zones), the parameters the rest.
+#[derive(Debug, Clone, Copy)]
+struct ChamberStep {
+    v_cap_m3: f64,
+    v_rod_m3: f64,
+    cap_area_m2: f64,
+    annulus_area_m2: f64,
+    supply_pa: f64,
+    /// sqrt(T_ANR / T) of ISO 6358.
+    temperature_factor: f64,
+    /// Exhaust conductances (the 5/2 valve in series with the meter-out orifice and, in
+    /// a cushion zone, the needle).
+    cap_exhaust: f64,
+    rod_exhaust: f64,
+}
+
+/// [`iso6358_mass_flow_kg_per_s`] with `sqrt(T_ANR / T)` given (the same arithmetic in
+/// the same order, so the same bits).
+#[inline]
+fn iso6358_flow(c: f64, b: f64, p_up: f64, p_down: f64, temperature_factor: f64) -> f64 {
+    if p_up <= p_down || c <= 0.0 {
+        return 0.0;
+    }
+    let r = p_down / p_up;
+    let phi = if r <= b {
+        1.0
+    } else {
+        (1.0 - ((r - b) / (1.0 - b)).powi(2)).max(0.0).sqrt()
+    };
+    c * p_up * RHO_ANR * temperature_factor * phi
+}
+
+impl CylinderState {
+    /// `substeps` equal steps of [`CylinderState::step`] over `dt_s` ending at
+    /// `end_s`, with the piston held at `x_m` moving at `v_m_per_s`: the same bits as
+    /// calling `step` that often, with what the sub-steps share computed once (the
+    /// twin's hot loop: 20 sub-steps of 9 cylinders every millisecond).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_substeps(
+        &mut self,
+        p: &CylinderParams,
+        flow: &FlowSettings,
+        x_m: f64,
+        v_m_per_s: f64,
+        dt_s: f64,
+        substeps: usize,
+        start_s: f64,
+    ) {
+        let x = x_m.clamp(0.0, p.stroke_m);
+        let cushioned = |in_zone: bool, c_out: f64| {
+            if in_zone && p.cushion_length_m > 0.0 {
+                series_conductance(c_out, p.cushion_conductance_m3_per_s_pa)
+            } else {
+                c_out
+            }
+        };
+        let cv = p.valve_conductance_m3_per_s_pa;
+        let k = ChamberStep {
+            v_cap_m3: p.dead_volume_cap_m3 + p.cap_area_m2() * x,
+            v_rod_m3: p.dead_volume_rod_m3 + p.annulus_area_m2() * (p.stroke_m - x),
+            cap_area_m2: p.cap_area_m2(),
+            annulus_area_m2: p.annulus_area_m2(),
+            supply_pa: p.supply_pa(),
+            temperature_factor: (T_ANR / p.temperature_k).sqrt(),
+            cap_exhaust: series_conductance(
+                cv,
+                cushioned(x < p.cushion_length_m, flow.cap_out_m3_per_s_pa),
+            ),
+            rod_exhaust: series_conductance(
+                cv,
+                cushioned(
+                    x > p.stroke_m - p.cushion_length_m,
+                    flow.rod_out_m3_per_s_pa,
+                ),
+            ),
+        };
+        let (pa, b, t, n) = (
+            p.atmosphere_pa,
+            p.critical_pressure_ratio,
+            p.temperature_k,
+            p.polytropic_index,
+        );
+        let h = dt_s / substeps as f64;
+        let flow_of = |pressure: f64, supplied: bool, exhaust: f64| -> f64 {
+            if supplied {
+                iso6358_flow(cv, b, k.supply_pa, pressure, k.temperature_factor)
+                    - iso6358_flow(cv, b, pressure, k.supply_pa, k.temperature_factor)
+            } else {
+                -iso6358_flow(exhaust, b, pressure, pa, k.temperature_factor)
+            }
+        };
+        for s in 1..=substeps {
+            let now_s = start_s + dt_s * s as f64 / substeps as f64;
+            if let Some((valve, at)) = self.pending
+                && now_s >= at
+            {
+                self.valve = valve;
+                self.pending = None;
+            }
+            let extend = self.valve == ValveState::Extend;
+            let m_cap = flow_of(self.p_cap_pa, extend, k.cap_exhaust);
+            let m_rod = flow_of(self.p_rod_pa, !extend, k.rod_exhaust);
+            let dp_cap =
+                n * (R_AIR * t * m_cap - self.p_cap_pa * k.cap_area_m2 * v_m_per_s) / k.v_cap_m3;
+            let dp_rod = n * (R_AIR * t * m_rod + self.p_rod_pa * k.annulus_area_m2 * v_m_per_s)
+                / k.v_rod_m3;
+            self.p_cap_pa = (self.p_cap_pa + dp_cap * h).max(0.05 * pa);
+            self.p_rod_pa = (self.p_rod_pa + dp_rod * h).max(0.05 * pa);
+        }
+    }
+}
+
 /// A single cylinder pushing a point mass against a constant load: the analytic test bed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PointMassRig {

@@ -574,6 +574,9 @@ pub struct Twin {
     /// The joint along each cylinder's axis, whose velocity motor is the seal's dry
     /// friction.
     axial_joints: Vec<ImpulseJointHandle>,
+    /// The force bound each axial motor holds now, N (rapier re-stages every joint of the
+    /// world when one is touched, so a bound is only written when it changes).
+    motor_bounds_n: Vec<f32>,
     /// Chamber and valve state of each model cylinder.
     pub cylinders: Vec<CylinderState>,
     pub time_s: f64,
@@ -613,6 +616,7 @@ impl Clone for Twin {
             },
             bodies: self.bodies.clone(),
             axial_joints: self.axial_joints.clone(),
+            motor_bounds_n: self.motor_bounds_n.clone(),
             cylinders: self.cylinders.clone(),
             time_s: self.time_s,
         }
@@ -690,18 +694,43 @@ fn friction_motor(g: GenericJointBuilder) -> GenericJointBuilder {
         .motor_max_force(JointAxis::LinX, 0.0)
 }
 
+/// How close to a stroke end (m) a piston counts as resting on its end cap.
+pub const AT_STOP_M: f64 = 1e-5;
+
+/// The axial force and the motor's force bound of a cylinder at `x_m` from its retracted
+/// end: `force_n` (pressure and viscous, + extends) applied as a force, the dry friction
+/// as the bound, except for a piston resting on an end cap that the force presses it
+/// against. There the cap carries the force: in the real cylinder it never reaches the
+/// arm, and the piston leaves the cap only under a load above the force plus the
+/// friction. That is a velocity motor whose bound is their sum, which is what the
+/// solver gets. (Applying the force and letting the stroke limit cancel it gives the
+/// same physics, but the solver must then find a reaction of F h every substep, and with
+/// one Gauss-Seidel pass per substep its residual passes into the joints the rod and
+/// barrel share with the plates: that set most of the settled arm's error, 0.21 mm on
+/// average over every 16th code against 0.09 mm now.)
+pub fn axial_load(x_m: f64, stroke_m: f64, force_n: f64, dry_limit_n: f64) -> (f64, f64) {
+    let pressed =
+        (x_m <= AT_STOP_M && force_n < 0.0) || (x_m >= stroke_m - AT_STOP_M && force_n > 0.0);
+    if pressed {
+        (0.0, dry_limit_n + force_n.abs())
+    } else {
+        (force_n, dry_limit_n)
+    }
+}
+
 /// Load one cylinder for the coming step: `axial_force_n` (pressure and viscous) as an
 /// equal and opposite pair on the barrel at its joint origin and on the rod end, and
 /// the dry friction as the force bound of the axial joint's motor.
+/// `axial_joint` is None when the motor already holds this bound.
 fn drive_cylinder(
     world: &mut PhysicsWorld,
-    axial_joint: ImpulseJointHandle,
+    axial_joint: Option<ImpulseJointHandle>,
     [barrel, end]: [RigidBodyHandle; 2],
     ends: &CylinderEnds,
     axial_force_n: f64,
     dry_limit_n: f64,
 ) {
-    if let Some(j) = world.impulse_joints.get_mut(axial_joint, false) {
+    if let Some(j) = axial_joint.and_then(|h| world.impulse_joints.get_mut(h, false)) {
         j.data
             .set_motor_max_force(JointAxis::LinX, dry_limit_n as f32);
     }
@@ -803,13 +832,19 @@ impl CylinderRig {
             axis: Vector::X,
             rate: v as f32,
         };
-        drive_cylinder(
-            &mut self.world,
-            self.joint,
-            [self.barrel, self.rod],
-            &ends,
+        let (force_n, bound_n) = axial_load(
+            x,
+            self.params.stroke_m,
             self.chambers.pressure_force_n(&self.params) + friction.viscous_n + self.load_n,
             friction.dry_limit_n,
+        );
+        drive_cylinder(
+            &mut self.world,
+            Some(self.joint),
+            [self.barrel, self.rod],
+            &ends,
+            force_n,
+            bound_n,
         );
         self.world.step();
     }
@@ -954,6 +989,7 @@ impl Twin {
             model,
             world,
             bodies,
+            motor_bounds_n: vec![0.0; axial_joints.len()],
             axial_joints,
             cylinders,
             time_s: 0.0,
@@ -1041,18 +1077,24 @@ impl Twin {
             let rate = e.rate as f64;
             let c = &mut self.cylinders[i];
             let x = e.length_m() - spec.retracted_m;
-            for s in 1..=sub {
-                let t = self.time_s + dt * s as f64 / sub as f64;
-                c.step(&p, &spec.flow, x, rate, dt / sub as f64, t);
-            }
+            c.step_substeps(&p, &spec.flow, x, rate, dt, sub, self.time_s);
             let friction = c.seal_friction(&p, rate);
-            drive_cylinder(
-                &mut self.world,
-                self.axial_joints[i],
-                [self.bodies[spec.barrel], self.bodies[spec.rod]],
-                &e,
+            let (axial_force_n, bound_n) = axial_load(
+                x,
+                p.stroke_m,
                 c.pressure_force_n(&p) + friction.viscous_n,
                 friction.dry_limit_n,
+            );
+            let bound = bound_n as f32;
+            let joint = (bound != self.motor_bounds_n[i]).then_some(self.axial_joints[i]);
+            self.motor_bounds_n[i] = bound;
+            drive_cylinder(
+                &mut self.world,
+                joint,
+                [self.bodies[spec.barrel], self.bodies[spec.rod]],
+                &e,
+                axial_force_n,
+                bound_n,
             );
         }
         self.world.step();

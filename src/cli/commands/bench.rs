@@ -134,6 +134,9 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     count_in("--repeats", args.repeats, 1, 100)?;
     count_in("--static-stride", args.static_stride, 1, 1 << 24)?;
     count_in("--compare", args.compare, 0, 1000)?;
+    if let Some(n) = args.converged {
+        count_in("--converged", n, 8, 64)?;
+    }
     let inputs = twin_inputs(&args.files)?;
     let base = inputs.settings;
     let reference = Fidelity::Reference.settings();
@@ -168,14 +171,35 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     } else {
         None
     };
+    let converged = match args.converged {
+        Some(iterations) => {
+            let fine = crate::twin::world::TwinSettings {
+                solver_iterations: iterations,
+                ..reference
+            };
+            let pairs = 3 + args.compare;
+            let bar = Bar::new(2 * shard.indices(pairs).count(), "converged");
+            let against = |s| {
+                twin_ex::compare_fidelity(&inputs, s, fine, args.compare, 1, shard, &bar)
+                    .map_err(Failure::run)
+            };
+            Some(twin_ex::ConvergedCheck {
+                solver_iterations: iterations,
+                flags: against(base)?,
+                reference: against(reference)?,
+            })
+        }
+        None => None,
+    };
     let result = twin_ex::BenchTwin {
         settings: rows,
         comparison,
+        converged,
     };
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
         let settings_text = format!(
-            "bench-twin {settings:?} repeats {} static stride {} compare {}",
-            args.repeats, args.static_stride, args.compare
+            "bench-twin {settings:?} repeats {} static stride {} compare {} converged {:?}",
+            args.repeats, args.static_stride, args.compare, args.converged
         );
         let part = crate::shard::Part::new("bench-twin", settings_text, shard, &result);
         write_json(path, &part)?;
@@ -221,6 +245,23 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
             "\nthe flags' settings against the reference, {} transitions of 2.5 stroke times:\n{}",
             c.transitions.len(),
             c.markdown()
+        );
+    }
+    if let Some(c) = &result.converged {
+        let line = |name: &str, f: &twin_ex::FidelityComparison| {
+            format!(
+                "| {name} | {:.2} | {:.1} | {:.2} | {:.1} |",
+                f.worst_max_dev_diff * 100.0,
+                f.worst_start_delay_diff_s * 1e3,
+                f.median_max_dev_diff * 100.0,
+                f.median_start_delay_diff_s * 1e3
+            )
+        };
+        println!(
+            "\nagainst {} solver iterations (the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) |\n|---|---|---|---|---|\n{}\n{}",
+            c.solver_iterations,
+            line("the flags'", &c.flags),
+            line("reference", &c.reference)
         );
     }
     if let Some(path) = &args.json {
