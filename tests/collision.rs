@@ -7,6 +7,7 @@ use dahm::collision::{
 };
 use dahm::kinematics::{Chain, Code, Module, Pose, RpsModule, VgtModule};
 use nalgebra::Vector3;
+#[cfg(feature = "dev-tools")]
 use proptest::prelude::*;
 
 fn vgt(n: usize) -> Chain<VgtModule> {
@@ -210,6 +211,7 @@ fn free_checkers() -> &'static FreeCheckers {
     })
 }
 
+#[cfg(feature = "dev-tools")]
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
 

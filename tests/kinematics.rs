@@ -2,12 +2,14 @@
 
 use dahm::kinematics::{Chain, ChainCache, Code, Module, Pose, RpsModule, VgtModule};
 use nalgebra::Vector3;
+#[cfg(feature = "dev-tools")]
 use proptest::prelude::*;
 
 fn lengths(ends: [[f64; 2]; 3], u: [f64; 3]) -> [f64; 3] {
     [0, 1, 2].map(|i| ends[i][0] + u[i] * (ends[i][1] - ends[i][0]))
 }
 
+#[cfg(feature = "dev-tools")]
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(2000))]
 

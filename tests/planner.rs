@@ -9,6 +9,7 @@ use dahm::planner::{
     Ga, GaOptions, Method, PlanContext, PlanStatus, PlannerOptions, Problem, Rfc, SubSubSolver,
     TbtOptions, evaluate, plan, plan_with_solver, random_real_problem, two_by_two,
 };
+#[cfg(feature = "dev-tools")]
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -45,6 +46,7 @@ fn chains() -> &'static (Chain<VgtModule>, Chain<RpsModule>) {
     })
 }
 
+#[cfg(feature = "dev-tools")]
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
 
