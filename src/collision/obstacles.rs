@@ -22,14 +22,53 @@ pub const DEFAULT_CROSS_OFFSET_CELLS: [usize; 2] = [10, 12];
 )]
 #[serde(deny_unknown_fields)]
 pub struct ObstacleBox {
+    /// Centre in the base frame, each coordinate within ±1000 m.
     pub centre_m: [f64; 3],
+    /// Half extents, each in (0, 1000] m.
     pub half_extents_m: [f64; 3],
-    /// Rotation as roll, pitch, yaw (default: none).
+    /// Rotation as roll, pitch, yaw, each within ±1000 rad (default: none).
     #[serde(default)]
     pub rpy_rad: [f64; 3],
 }
 
 impl ObstacleBox {
+    /// Every value within its documented range (centres ±1000 m, half extents in
+    /// (0, 1000] m, angles ±1000 rad); a box past them is refused before any geometry
+    /// (a 1e19 m half extent made parry's EPA panic).
+    pub fn check_ranges(&self, index: usize) -> Result<(), ObstacleError> {
+        let fields = [
+            (
+                "centre_m",
+                self.centre_m,
+                -MAX_BOX_M..=MAX_BOX_M,
+                "within ±1000 m",
+            ),
+            (
+                "half_extents_m",
+                self.half_extents_m,
+                1e-9..=MAX_BOX_M,
+                "in (0, 1000] m",
+            ),
+            (
+                "rpy_rad",
+                self.rpy_rad,
+                -1e3..=1e3,
+                "finite angles within ±1000 rad",
+            ),
+        ];
+        for (field, v, range, expected) in fields {
+            if let Some(x) = v.iter().find(|x| !range.contains(*x)) {
+                return Err(ObstacleError::Range {
+                    index,
+                    field,
+                    expected,
+                    found: *x,
+                });
+            }
+        }
+        Ok(())
+    }
+
     pub fn pose(&self) -> Isometry3<f64> {
         let [x, y, z] = self.centre_m;
         let [r, p, yaw] = self.rpy_rad;
@@ -91,10 +130,6 @@ pub struct ObstacleShape {
 /// Why an obstacle field is unusable with a grid.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ObstacleError {
-    #[error("box {index}: half_extents_m must be positive and finite, found {found:?}")]
-    BadExtents { index: usize, found: [f64; 3] },
-    #[error("box {index}: centre_m and rpy_rad must be finite")]
-    NotFinite { index: usize },
     #[error(
         "box {index} lies outside the case space [-{half_side_m:.3}, {half_side_m:.3}] m per axis"
     )]
@@ -105,6 +140,15 @@ pub enum ObstacleError {
     Offset { offset: [usize; 2], cells: usize },
     #[error("{path}: {message}")]
     File { path: String, message: String },
+    #[error("box[{index}].{field}: expected {expected}, found {}", crate::diagnostics::Number(*.found))]
+    Range {
+        index: usize,
+        field: &'static str,
+        expected: &'static str,
+        found: f64,
+    },
+    #[error("{0} boxes: at most {MAX_BOXES}")]
+    TooMany(usize),
 }
 
 /// The cross centres `[x cell, z cell]` inside the grid.
@@ -144,19 +188,11 @@ pub fn validate(field: &ObstacleField, grid: &Grid) -> Result<(), ObstacleError>
             Ok(())
         }
         ObstacleField::Boxes { boxes } => {
+            if boxes.len() > MAX_BOXES {
+                return Err(ObstacleError::TooMany(boxes.len()));
+            }
             for (index, b) in boxes.iter().enumerate() {
-                if b.half_extents_m
-                    .iter()
-                    .any(|h| !(h.is_finite() && *h > 0.0))
-                {
-                    return Err(ObstacleError::BadExtents {
-                        index,
-                        found: b.half_extents_m,
-                    });
-                }
-                if b.centre_m.iter().chain(&b.rpy_rad).any(|v| !v.is_finite()) {
-                    return Err(ObstacleError::NotFinite { index });
-                }
+                b.check_ranges(index)?;
                 let (lo, hi) = box_aabb(&b.pose(), &Vector3::from(b.half_extents_m));
                 let l = grid.half_side_m;
                 let axes = if grid.dim == 2 {
@@ -382,34 +418,7 @@ pub fn read_box_file(path: &Path) -> Result<ObstacleField, ObstacleError> {
         )));
     }
     for (i, b) in file.boxes.iter().enumerate() {
-        let fields = [
-            (
-                "centre_m",
-                b.centre_m,
-                -MAX_BOX_M..=MAX_BOX_M,
-                "within ±1000 m",
-            ),
-            (
-                "half_extents_m",
-                b.half_extents_m,
-                1e-9..=MAX_BOX_M,
-                "in (0, 1000] m",
-            ),
-            (
-                "rpy_rad",
-                b.rpy_rad,
-                -1e3..=1e3,
-                "finite angles within ±1000 rad",
-            ),
-        ];
-        for (name, v, range, expected) in fields {
-            if let Some(x) = v.iter().find(|x| !range.contains(*x)) {
-                return Err(err(format!(
-                    "box[{i}].{name}: expected {expected}, found {}",
-                    crate::diagnostics::Number(*x)
-                )));
-            }
-        }
+        b.check_ranges(i).map_err(|e| err(e.to_string()))?;
     }
     Ok(ObstacleField::Boxes { boxes: file.boxes })
 }

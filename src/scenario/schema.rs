@@ -96,17 +96,17 @@ impl PlannerSection {
 pub struct PlannerSection {
     /// rfc | ga | both (default: rfc).
     pub method: PlannerChoice,
-    /// Precision frames including both ends (default: 2).
+    /// Precision frames including both ends, 2..=1000 (default: 2).
     pub precision_frames: usize,
-    /// Changeable-module increment (default: 2).
+    /// Changeable-module increment, 1..=1000 (default: 2).
     pub ramp: usize,
-    /// Allowable error epsilon in the frame metric (default: 0.005).
+    /// Allowable error epsilon in the frame metric, 0..=1000 (default: 0.005).
     pub allowable_error: f64,
-    /// Angle weight of the frame distance, m/rad (default: 0.05).
+    /// Angle weight of the frame distance, 0..=1000 m/rad (default: 0.05).
     pub w_rot_m_per_rad: f64,
-    /// W of E = D + W C and F = D + W C (default: 10).
+    /// W of E = D + W C and F = D + W C, 0..=1000 (default: 10).
     pub collision_weight: f64,
-    /// Two-by-two iterations per changeable module (default: 2).
+    /// Two-by-two iterations per changeable module, 1..=1000 (default: 2).
     pub tbt_iterations_per_module: usize,
     /// Inverse kinematics: tables | two_by_two (the paper's) (default: tables). The ramp
     /// runs 3 passes with tables and 1 (the paper) with two_by_two.
@@ -115,9 +115,10 @@ pub struct PlannerSection {
     pub seed: u64,
     /// paper | certified (default: paper).
     pub collision_mode: CheckMode,
-    /// Grid cells per axis (default: 4 x modules).
+    /// Grid cells per axis, at most 256 in 3D and 1024 in 2D (default: 4 x modules,
+    /// capped there).
     pub cells_per_axis: Option<usize>,
-    /// Extra RFC attempts (default: 2; 0 = the paper).
+    /// Extra RFC attempts, 0..=100 (default: 2; 0 = the paper).
     pub rfc_restarts: usize,
     /// Audit the plan's changes with the exact checker (default: true).
     pub exact_audit: bool,
@@ -149,7 +150,7 @@ impl Default for PlannerSection {
 pub struct TwinTransition {
     pub from: String,
     pub to: String,
-    /// Simulated time, s (default: 2.5 x the calibrated stroke time).
+    /// Simulated time, 0.01..=600 s (default: 2.5 x the calibrated stroke time).
     #[serde(default)]
     pub duration_s: Option<f64>,
 }
