@@ -328,17 +328,20 @@ fn audit_reports_contacts_with_an_obstacle_on_the_path() {
         pose: nalgebra::Isometry3::translation(mid.x, mid.y, mid.z),
         half_extents_m: nalgebra::Vector3::repeat(0.02),
     };
-    let mut with = twin("383");
-    with.add_obstacles(&[obstacle]);
-    let steps = dahm::twin::replay::audit(
-        &mut with,
-        &seq,
-        &[true],
-        3.0,
-        &mut NoSink,
-        &dahm::progress::Silent,
-    )
-    .unwrap();
+    let audit = |obstacles: &[dahm::collision::ObstacleShape]| {
+        let mut t = twin("383");
+        t.add_obstacles(obstacles);
+        dahm::twin::replay::audit(
+            &mut t,
+            &seq,
+            &[true],
+            3.0,
+            &mut NoSink,
+            &dahm::progress::Silent,
+        )
+        .unwrap()
+    };
+    let steps = audit(&[obstacle]);
     assert_eq!(steps.len(), 1);
     assert!(
         steps[0].contact_steps > 0 && steps[0].max_penetration_m > 0.0,
@@ -350,18 +353,7 @@ fn audit_reports_contacts_with_an_obstacle_on_the_path() {
         "the grid verdict passed in was 'free'"
     );
     // Without obstacles nothing touches.
-    let mut free = twin("383");
-    free.add_obstacles(&[]);
-    let steps = dahm::twin::replay::audit(
-        &mut free,
-        &seq,
-        &[true],
-        3.0,
-        &mut NoSink,
-        &dahm::progress::Silent,
-    )
-    .unwrap();
-    assert_eq!(steps[0].contact_steps, 0);
+    assert_eq!(audit(&[])[0].contact_steps, 0);
 }
 
 #[test]

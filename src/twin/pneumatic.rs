@@ -116,16 +116,7 @@ pub fn series_conductance(c1: f64, c2: f64) -> f64 {
 
 /// ISO 6358 mass flow from `p_up` to `p_down` (absolute Pa) through conductance `c`.
 pub fn iso6358_mass_flow_kg_per_s(c: f64, b: f64, p_up: f64, p_down: f64, t_up_k: f64) -> f64 {
-    if p_up <= p_down || c <= 0.0 {
-        return 0.0;
-    }
-    let r = p_down / p_up;
-    let phi = if r <= b {
-        1.0
-    } else {
-        (1.0 - ((r - b) / (1.0 - b)).powi(2)).max(0.0).sqrt()
-    };
-    c * p_up * RHO_ANR * (T_ANR / t_up_k).sqrt() * phi
+    iso6358_flow(c, b, p_up, p_down, (T_ANR / t_up_k).sqrt())
 }
 
 /// Which way the valve drives the piston.
@@ -296,8 +287,8 @@ struct ChamberStep {
     rod_exhaust: f64,
 }
 
-/// [`iso6358_mass_flow_kg_per_s`] with `sqrt(T_ANR / T)` given (the same arithmetic in
-/// the same order, so the same bits).
+/// [`iso6358_mass_flow_kg_per_s`] with `sqrt(T_ANR / T)` given, for loops that keep the
+/// temperature.
 #[inline]
 fn iso6358_flow(c: f64, b: f64, p_up: f64, p_down: f64, temperature_factor: f64) -> f64 {
     if p_up <= p_down || c <= 0.0 {
