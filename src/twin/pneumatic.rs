@@ -304,8 +304,8 @@ fn iso6358_flow(c: f64, b: f64, p_up: f64, p_down: f64, temperature_factor: f64)
 }
 
 impl CylinderState {
-    /// `substeps` equal steps of [`CylinderState::step`] over `dt_s` ending at
-    /// `end_s`, with the piston held at `x_m` moving at `v_m_per_s`: the same bits as
+    /// `substeps` equal steps of [`CylinderState::step`] over `dt_s` starting at
+    /// `start_s`, with the piston held at `x_m` moving at `v_m_per_s`: the same bits as
     /// calling `step` that often, with what the sub-steps share computed once (the
     /// twin's hot loop: 20 sub-steps of 9 cylinders every millisecond).
     #[allow(clippy::too_many_arguments)]
