@@ -114,11 +114,6 @@ pub fn series_conductance(c1: f64, c2: f64) -> f64 {
     1.0 / (1.0 / (c1 * c1) + 1.0 / (c2 * c2)).sqrt()
 }
 
-/// ISO 6358 mass flow from `p_up` to `p_down` (absolute Pa) through conductance `c`.
-pub fn iso6358_mass_flow_kg_per_s(c: f64, b: f64, p_up: f64, p_down: f64, t_up_k: f64) -> f64 {
-    iso6358_flow(c, b, p_up, p_down, (T_ANR / t_up_k).sqrt())
-}
-
 /// Which way the valve drives the piston.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum ValveState {
@@ -218,55 +213,7 @@ impl CylinderState {
         dt_s: f64,
         now_s: f64,
     ) {
-        if let Some((valve, at)) = self.pending
-            && now_s >= at
-        {
-            self.valve = valve;
-            self.pending = None;
-        }
-        let x = x_m.clamp(0.0, p.stroke_m);
-        let v_cap = p.dead_volume_cap_m3 + p.cap_area_m2() * x;
-        let v_rod = p.dead_volume_rod_m3 + p.annulus_area_m2() * (p.stroke_m - x);
-        let t = p.temperature_k;
-        let (ps, pa, b, cv) = (
-            p.supply_pa(),
-            p.atmosphere_pa,
-            p.critical_pressure_ratio,
-            p.valve_conductance_m3_per_s_pa,
-        );
-        // Inflow is free through the one-way valves; outflow passes the adjustable orifice
-        // in series with the 5/2 valve.
-        let flow_of = |pressure: f64, supplied: bool, c_out: f64| -> f64 {
-            if supplied {
-                iso6358_mass_flow_kg_per_s(cv, b, ps, pressure, t)
-                    - iso6358_mass_flow_kg_per_s(cv, b, pressure, ps, t)
-            } else {
-                -iso6358_mass_flow_kg_per_s(series_conductance(cv, c_out), b, pressure, pa, t)
-            }
-        };
-        // In a cushion zone the exhaust also passes the cushion needle.
-        let cushioned = |in_zone: bool, c_out: f64| {
-            if in_zone && p.cushion_length_m > 0.0 {
-                series_conductance(c_out, p.cushion_conductance_m3_per_s_pa)
-            } else {
-                c_out
-            }
-        };
-        let cap_out = cushioned(x < p.cushion_length_m, flow.cap_out_m3_per_s_pa);
-        let rod_out = cushioned(
-            x > p.stroke_m - p.cushion_length_m,
-            flow.rod_out_m3_per_s_pa,
-        );
-        let extend = self.valve == ValveState::Extend;
-        let m_cap = flow_of(self.p_cap_pa, extend, cap_out);
-        let m_rod = flow_of(self.p_rod_pa, !extend, rod_out);
-        let n = p.polytropic_index;
-        // dp/dt = n (R T mdot - p dV/dt) / V
-        let dp_cap = n * (R_AIR * t * m_cap - self.p_cap_pa * p.cap_area_m2() * v_m_per_s) / v_cap;
-        let dp_rod =
-            n * (R_AIR * t * m_rod + self.p_rod_pa * p.annulus_area_m2() * v_m_per_s) / v_rod;
-        self.p_cap_pa = (self.p_cap_pa + dp_cap * dt_s).max(0.05 * pa);
-        self.p_rod_pa = (self.p_rod_pa + dp_rod * dt_s).max(0.05 * pa);
+        self.substep(p, &ChamberStep::new(p, flow, x_m), v_m_per_s, dt_s, now_s);
     }
 }
 
@@ -287,10 +234,11 @@ struct ChamberStep {
     rod_exhaust: f64,
 }
 
-/// [`iso6358_mass_flow_kg_per_s`] with `sqrt(T_ANR / T)` given, for loops that keep the
-/// temperature.
+/// ISO 6358 mass flow, kg/s, from `p_up` to `p_down` (absolute Pa) through conductance
+/// `c` with critical pressure ratio `b`; `temperature_factor` is sqrt(T_ANR / T_up),
+/// computed once by callers that keep the temperature.
 #[inline]
-fn iso6358_flow(c: f64, b: f64, p_up: f64, p_down: f64, temperature_factor: f64) -> f64 {
+pub fn iso6358_flow(c: f64, b: f64, p_up: f64, p_down: f64, temperature_factor: f64) -> f64 {
     if p_up <= p_down || c <= 0.0 {
         return 0.0;
     }
@@ -303,22 +251,11 @@ fn iso6358_flow(c: f64, b: f64, p_up: f64, p_down: f64, temperature_factor: f64)
     c * p_up * RHO_ANR * temperature_factor * phi
 }
 
-impl CylinderState {
-    /// `substeps` equal steps of [`CylinderState::step`] over `dt_s` starting at
-    /// `start_s`, with the piston held at `x_m` moving at `v_m_per_s`: the same bits as
-    /// calling `step` that often, with what the sub-steps share computed once (the
-    /// twin's hot loop: 20 sub-steps of 9 cylinders every millisecond).
-    #[allow(clippy::too_many_arguments)]
-    pub fn step_substeps(
-        &mut self,
-        p: &CylinderParams,
-        flow: &FlowSettings,
-        x_m: f64,
-        v_m_per_s: f64,
-        dt_s: f64,
-        substeps: usize,
-        start_s: f64,
-    ) {
+impl ChamberStep {
+    /// What a step with the piston at `x_m` keeps fixed. Inflow is free through the
+    /// one-way valves; outflow passes the adjustable orifice in series with the 5/2 valve
+    /// and, in a cushion zone, the cushion needle.
+    fn new(p: &CylinderParams, flow: &FlowSettings, x_m: f64) -> Self {
         let x = x_m.clamp(0.0, p.stroke_m);
         let cushioned = |in_zone: bool, c_out: f64| {
             if in_zone && p.cushion_length_m > 0.0 {
@@ -328,7 +265,7 @@ impl CylinderState {
             }
         };
         let cv = p.valve_conductance_m3_per_s_pa;
-        let k = ChamberStep {
+        ChamberStep {
             v_cap_m3: p.dead_volume_cap_m3 + p.cap_area_m2() * x,
             v_rod_m3: p.dead_volume_rod_m3 + p.annulus_area_m2() * (p.stroke_m - x),
             cap_area_m2: p.cap_area_m2(),
@@ -346,14 +283,57 @@ impl CylinderState {
                     flow.rod_out_m3_per_s_pa,
                 ),
             ),
-        };
-        let (pa, b, t, n) = (
+        }
+    }
+}
+
+impl CylinderState {
+    /// `substeps` equal steps of [`CylinderState::step`] over `dt_s` starting at
+    /// `start_s`, with the piston held at `x_m` moving at `v_m_per_s`: what the
+    /// sub-steps share computed once (the twin's hot loop: 20 sub-steps of 9 cylinders
+    /// every millisecond), the same bits as calling `step` that often.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_substeps(
+        &mut self,
+        p: &CylinderParams,
+        flow: &FlowSettings,
+        x_m: f64,
+        v_m_per_s: f64,
+        dt_s: f64,
+        substeps: usize,
+        start_s: f64,
+    ) {
+        let k = ChamberStep::new(p, flow, x_m);
+        let h = dt_s / substeps as f64;
+        for s in 1..=substeps {
+            let now_s = start_s + dt_s * s as f64 / substeps as f64;
+            self.substep(p, &k, v_m_per_s, h, now_s);
+        }
+    }
+
+    /// One explicit step of `h_s` ending at `now_s`: the valve switches if its delay is
+    /// over, then dp/dt = n (R T mdot - p dV/dt) / V in each chamber.
+    fn substep(
+        &mut self,
+        p: &CylinderParams,
+        k: &ChamberStep,
+        v_m_per_s: f64,
+        h_s: f64,
+        now_s: f64,
+    ) {
+        if let Some((valve, at)) = self.pending
+            && now_s >= at
+        {
+            self.valve = valve;
+            self.pending = None;
+        }
+        let (pa, b, t, n, cv) = (
             p.atmosphere_pa,
             p.critical_pressure_ratio,
             p.temperature_k,
             p.polytropic_index,
+            p.valve_conductance_m3_per_s_pa,
         );
-        let h = dt_s / substeps as f64;
         let flow_of = |pressure: f64, supplied: bool, exhaust: f64| -> f64 {
             if supplied {
                 iso6358_flow(cv, b, k.supply_pa, pressure, k.temperature_factor)
@@ -362,24 +342,15 @@ impl CylinderState {
                 -iso6358_flow(exhaust, b, pressure, pa, k.temperature_factor)
             }
         };
-        for s in 1..=substeps {
-            let now_s = start_s + dt_s * s as f64 / substeps as f64;
-            if let Some((valve, at)) = self.pending
-                && now_s >= at
-            {
-                self.valve = valve;
-                self.pending = None;
-            }
-            let extend = self.valve == ValveState::Extend;
-            let m_cap = flow_of(self.p_cap_pa, extend, k.cap_exhaust);
-            let m_rod = flow_of(self.p_rod_pa, !extend, k.rod_exhaust);
-            let dp_cap =
-                n * (R_AIR * t * m_cap - self.p_cap_pa * k.cap_area_m2 * v_m_per_s) / k.v_cap_m3;
-            let dp_rod = n * (R_AIR * t * m_rod + self.p_rod_pa * k.annulus_area_m2 * v_m_per_s)
-                / k.v_rod_m3;
-            self.p_cap_pa = (self.p_cap_pa + dp_cap * h).max(0.05 * pa);
-            self.p_rod_pa = (self.p_rod_pa + dp_rod * h).max(0.05 * pa);
-        }
+        let extend = self.valve == ValveState::Extend;
+        let m_cap = flow_of(self.p_cap_pa, extend, k.cap_exhaust);
+        let m_rod = flow_of(self.p_rod_pa, !extend, k.rod_exhaust);
+        let dp_cap =
+            n * (R_AIR * t * m_cap - self.p_cap_pa * k.cap_area_m2 * v_m_per_s) / k.v_cap_m3;
+        let dp_rod =
+            n * (R_AIR * t * m_rod + self.p_rod_pa * k.annulus_area_m2 * v_m_per_s) / k.v_rod_m3;
+        self.p_cap_pa = (self.p_cap_pa + dp_cap * h_s).max(0.05 * pa);
+        self.p_rod_pa = (self.p_rod_pa + dp_rod * h_s).max(0.05 * pa);
     }
 }
 

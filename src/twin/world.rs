@@ -574,9 +574,6 @@ pub struct Twin {
     /// The joint along each cylinder's axis, whose velocity motor is the seal's dry
     /// friction.
     axial_joints: Vec<ImpulseJointHandle>,
-    /// The force bound each axial motor holds now, N (rapier re-stages every joint of the
-    /// world when one is touched, so a bound is only written when it changes).
-    motor_bounds_n: Vec<f32>,
     /// Chamber and valve state of each model cylinder.
     pub cylinders: Vec<CylinderState>,
     pub time_s: f64,
@@ -616,7 +613,6 @@ impl Clone for Twin {
             },
             bodies: self.bodies.clone(),
             axial_joints: self.axial_joints.clone(),
-            motor_bounds_n: self.motor_bounds_n.clone(),
             cylinders: self.cylinders.clone(),
             time_s: self.time_s,
         }
@@ -721,16 +717,15 @@ pub fn axial_load(x_m: f64, stroke_m: f64, force_n: f64, dry_limit_n: f64) -> (f
 /// Load one cylinder for the coming step: `axial_force_n` (pressure and viscous) as an
 /// equal and opposite pair on the barrel at its joint origin and on the rod end, and
 /// the dry friction as the force bound of the axial joint's motor.
-/// `axial_joint` is None when the motor already holds this bound.
 fn drive_cylinder(
     world: &mut PhysicsWorld,
-    axial_joint: Option<ImpulseJointHandle>,
+    axial_joint: ImpulseJointHandle,
     [barrel, end]: [RigidBodyHandle; 2],
     ends: &CylinderEnds,
     axial_force_n: f64,
     dry_limit_n: f64,
 ) {
-    if let Some(j) = axial_joint.and_then(|h| world.impulse_joints.get_mut(h, false)) {
+    if let Some(j) = world.impulse_joints.get_mut(axial_joint, false) {
         j.data
             .set_motor_max_force(JointAxis::LinX, dry_limit_n as f32);
     }
@@ -840,7 +835,7 @@ impl CylinderRig {
         );
         drive_cylinder(
             &mut self.world,
-            Some(self.joint),
+            self.joint,
             [self.barrel, self.rod],
             &ends,
             force_n,
@@ -989,7 +984,6 @@ impl Twin {
             model,
             world,
             bodies,
-            motor_bounds_n: vec![0.0; axial_joints.len()],
             axial_joints,
             cylinders,
             time_s: 0.0,
@@ -1085,12 +1079,9 @@ impl Twin {
                 c.pressure_force_n(&p) + friction.viscous_n,
                 friction.dry_limit_n,
             );
-            let bound = bound_n as f32;
-            let joint = (bound != self.motor_bounds_n[i]).then_some(self.axial_joints[i]);
-            self.motor_bounds_n[i] = bound;
             drive_cylinder(
                 &mut self.world,
-                joint,
+                self.axial_joints[i],
                 [self.bodies[spec.barrel], self.bodies[spec.rod]],
                 &e,
                 axial_force_n,
