@@ -32,9 +32,14 @@ pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
+/// `s` with every run of whitespace, line breaks included, as one space.
+pub fn flatten(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
 /// `s` on one line, cut to at most 200 characters (messages quote input back).
 pub fn one_line(s: &str) -> String {
-    let flat = s.split_whitespace().collect::<Vec<_>>().join(" ");
+    let flat = flatten(s);
     if flat.chars().count() <= 200 {
         flat
     } else {

@@ -203,7 +203,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Model, ModelErrorKind> {
     }
     check_xml_depth(text, MAX_XML_DEPTH)?;
     let robot = urdf_rs::read_from_string(text)
-        .map_err(|e| ModelErrorKind::Urdf(one_line(&e.to_string())))?;
+        .map_err(|e| ModelErrorKind::Urdf(crate::diagnostics::flatten(&e.to_string())))?;
     let (ball_constraints, cylinders) = read_extensions(text)?;
     let joints: HashMap<&str, &urdf_rs::Joint> =
         robot.joints.iter().map(|j| (j.name.as_str(), j)).collect();
@@ -260,10 +260,6 @@ pub fn parse(text: &str, path: &Path) -> Result<Model, ModelErrorKind> {
         ball_constraints,
         cylinders,
     })
-}
-
-fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// A vector attribute that is not three finite numbers.

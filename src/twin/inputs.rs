@@ -74,7 +74,7 @@ pub fn read_calibration(path: &Path, cylinders: usize) -> Result<CalibrationFile
     let c = CalibrationFile::read(path)?;
     if c.flow.len() != cylinders
         || c.flow.iter().any(|f| {
-            let (lo, hi) = crate::twin::pneumatic::FLOW_CONDUCTANCE_RANGE;
+            let (lo, hi) = crate::twin::pneumatic::CONDUCTANCE_RANGE;
             ![f.cap_out_m3_per_s_pa, f.rod_out_m3_per_s_pa]
                 .iter()
                 .all(|g| (lo..=hi).contains(g))

@@ -500,8 +500,8 @@ fn ranges(f: &PneumaticsFile) -> [(&'static str, f64, f64, f64); 22] {
         (
             "cylinder.valve_conductance_m3_per_s_pa",
             c.valve_conductance_m3_per_s_pa,
-            1e-15,
-            1e-3,
+            CONDUCTANCE_RANGE.0,
+            CONDUCTANCE_RANGE.1,
         ),
         (
             // The ISO 6358 model holds for b < 1.
@@ -551,26 +551,31 @@ fn ranges(f: &PneumaticsFile) -> [(&'static str, f64, f64, f64); 22] {
         (
             "cylinder.cushion_conductance_m3_per_s_pa",
             c.cushion_conductance_m3_per_s_pa,
-            if c.cushion_length_m > 0.0 { 1e-15 } else { 0.0 },
-            1e-3,
+            if c.cushion_length_m > 0.0 {
+                CONDUCTANCE_RANGE.0
+            } else {
+                0.0
+            },
+            CONDUCTANCE_RANGE.1,
         ),
         (
             "default_flow.cap_out_m3_per_s_pa",
             g.cap_out_m3_per_s_pa,
-            FLOW_CONDUCTANCE_RANGE.0,
-            FLOW_CONDUCTANCE_RANGE.1,
+            CONDUCTANCE_RANGE.0,
+            CONDUCTANCE_RANGE.1,
         ),
         (
             "default_flow.rod_out_m3_per_s_pa",
             g.rod_out_m3_per_s_pa,
-            FLOW_CONDUCTANCE_RANGE.0,
-            FLOW_CONDUCTANCE_RANGE.1,
+            CONDUCTANCE_RANGE.0,
+            CONDUCTANCE_RANGE.1,
         ),
     ]
 }
 
-/// The range of a meter-out conductance, m^3/(s Pa) (as the pneumatics file's).
-pub const FLOW_CONDUCTANCE_RANGE: (f64, f64) = (1e-15, 1e-3);
+/// The range of every sonic conductance (valve, meter-out orifices, cushion needle),
+/// m^3/(s Pa).
+pub const CONDUCTANCE_RANGE: (f64, f64) = (1e-15, 1e-3);
 
 impl PneumaticsFile {
     pub fn read(path: &std::path::Path) -> Result<Self, ParamsFileError> {

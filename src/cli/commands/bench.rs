@@ -161,9 +161,10 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         )
         .map_err(Failure::run)?
     };
+    // The three named transitions and the random ones, as compare_fidelity runs them.
+    let compared = shard.indices(3 + args.compare).count();
     let comparison = if base != reference {
-        let pairs = 3 + args.compare;
-        let bar = Bar::new(shard.indices(pairs).count(), "compare");
+        let bar = Bar::new(compared, "compare");
         Some(
             twin_ex::compare_fidelity(&inputs, base, reference, args.compare, 1, shard, &bar)
                 .map_err(Failure::run)?,
@@ -177,8 +178,7 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
                 solver_iterations: iterations,
                 ..reference
             };
-            let pairs = 3 + args.compare;
-            let bar = Bar::new(2 * shard.indices(pairs).count(), "converged");
+            let bar = Bar::new(2 * compared, "converged");
             let against = |s| {
                 twin_ex::compare_fidelity(&inputs, s, fine, args.compare, 1, shard, &bar)
                     .map_err(Failure::run)
