@@ -208,12 +208,24 @@ fn bench_twin_measures_the_default_solver_and_rejects_bad_settings() {
         "200",
         "--compare",
         "0",
+        "--sensitivity",
+        "1",
         "--json",
         json.to_str().unwrap(),
     ]);
     let rows: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let _ = std::fs::remove_file(&json);
+    // The reference against itself with gravity 1 ppm higher on the three named
+    // transitions: a change no one could measure, yet not zero (the check that the
+    // perturbed run is a different run).
+    let s = &rows["sensitivity"];
+    assert_eq!(s["gravity_ppm"], 1, "{s}");
+    assert_eq!(s["comparison"]["transitions"].as_array().unwrap().len(), 3);
+    assert!(
+        s["comparison"]["worst_max_dev_diff"].as_f64().unwrap() > 0.0,
+        "{s}"
+    );
     // The default is the reference fidelity: one row, nothing to compare.
     let row = &rows["settings"][0];
     assert_eq!(rows["settings"].as_array().unwrap().len(), 1);
@@ -627,6 +639,8 @@ fn sharded_runs_merge_into_the_unsharded_result_and_bad_sets_are_refused() {
         "fast",
         "--compare",
         "1",
+        "--sensitivity",
+        "1",
         "--repeats",
         "1",
     ];
@@ -658,6 +672,13 @@ fn sharded_runs_merge_into_the_unsharded_result_and_bad_sets_are_refused() {
     assert_eq!(read("bench.json")["settings"].as_array().unwrap().len(), 2);
     assert_eq!(
         read("bench.json")["comparison"]["transitions"]
+            .as_array()
+            .unwrap()
+            .len(),
+        4
+    );
+    assert_eq!(
+        read("bench.json")["sensitivity"]["comparison"]["transitions"]
             .as_array()
             .unwrap()
             .len(),

@@ -452,6 +452,12 @@ pub struct BenchTwinArgs {
     /// transitions: how far each is from the solution both approximate.
     #[arg(long, value_name = "ITERATIONS")]
     pub converged: Option<usize>,
+    /// Also compare the reference with itself under gravity changed by this many parts
+    /// per million, 1..=10000, on the same transitions: the model's own response to a
+    /// change no measurement could see (1 ppm of g is 3 m of height), the floor below which
+    /// no other setting can be expected to follow the reference.
+    #[arg(long, value_name = "PPM")]
+    pub sensitivity: Option<usize>,
     /// Timed runs per setting, 1..=100 (the fastest counts).
     #[arg(long, default_value_t = 3)]
     pub repeats: usize,

@@ -194,6 +194,25 @@ pub struct BenchTwin {
     /// iterations (`--converged N`): how far each is from the solution both approximate.
     #[serde(default)]
     pub converged: Option<ConvergedCheck>,
+    /// The reference against itself under gravity changed by a few parts per million
+    /// (`--sensitivity PPM`): how far a negligible change of the model moves its results.
+    #[serde(default)]
+    pub sensitivity: Option<SensitivityCheck>,
+}
+
+/// The reference against itself with gravity scaled by 1 + `gravity_ppm` / 10^6.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SensitivityCheck {
+    pub gravity_ppm: usize,
+    pub comparison: FidelityComparison,
+}
+
+/// `settings` with gravity scaled by 1 + `ppm` / 10^6.
+pub fn perturbed_gravity(settings: TwinSettings, ppm: usize) -> TwinSettings {
+    TwinSettings {
+        gravity_m_per_s2: settings.gravity_m_per_s2 * (1.0 + ppm as f64 * 1e-6),
+        ..settings
+    }
 }
 
 /// The flags' settings and the reference, each against a converged run.
@@ -212,11 +231,18 @@ impl BenchTwin {
         let mut transitions = Vec::new();
         let mut compared = false;
         let mut converged: Option<(usize, Vec<TransitionDelta>, Vec<TransitionDelta>)> = None;
+        let mut sensitivity: Option<(usize, Vec<TransitionDelta>)> = None;
         for p in parts {
             settings.extend(p.settings);
             if let Some(c) = p.comparison {
                 compared = true;
                 transitions.extend(c.transitions);
+            }
+            if let Some(c) = p.sensitivity {
+                sensitivity
+                    .get_or_insert_with(|| (c.gravity_ppm, vec![]))
+                    .1
+                    .extend(c.comparison.transitions);
             }
             if let Some(c) = p.converged {
                 let entry = converged.get_or_insert_with(|| (c.solver_iterations, vec![], vec![]));
@@ -232,6 +258,10 @@ impl BenchTwin {
                 solver_iterations,
                 flags: FidelityComparison::from_transitions(flags),
                 reference: FidelityComparison::from_transitions(reference),
+            }),
+            sensitivity: sensitivity.map(|(gravity_ppm, t)| SensitivityCheck {
+                gravity_ppm,
+                comparison: FidelityComparison::from_transitions(t),
             }),
         }
     }

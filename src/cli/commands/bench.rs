@@ -137,6 +137,9 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     if let Some(n) = args.converged {
         count_in("--converged", n, 8, 64)?;
     }
+    if let Some(n) = args.sensitivity {
+        count_in("--sensitivity", n, 1, 10_000)?;
+    }
     let inputs = twin_inputs(&args.files)?;
     let base = inputs.settings;
     let reference = Fidelity::Reference.settings();
@@ -191,15 +194,36 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         }
         None => None,
     };
+    let sensitivity = match args.sensitivity {
+        Some(ppm) => {
+            let bar = Bar::new(compared, "sensitivity");
+            let perturbed = twin_ex::perturbed_gravity(reference, ppm);
+            Some(twin_ex::SensitivityCheck {
+                gravity_ppm: ppm,
+                comparison: twin_ex::compare_fidelity(
+                    &inputs,
+                    perturbed,
+                    reference,
+                    args.compare,
+                    1,
+                    shard,
+                    &bar,
+                )
+                .map_err(Failure::run)?,
+            })
+        }
+        None => None,
+    };
     let result = twin_ex::BenchTwin {
         settings: rows,
         comparison,
         converged,
+        sensitivity,
     };
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
         let settings_text = format!(
-            "bench-twin {settings:?} repeats {} static stride {} compare {} converged {:?}",
-            args.repeats, args.static_stride, args.compare, args.converged
+            "bench-twin {settings:?} repeats {} static stride {} compare {} converged {:?} sensitivity {:?}",
+            args.repeats, args.static_stride, args.compare, args.converged, args.sensitivity
         );
         let part = crate::shard::Part::new("bench-twin", settings_text, shard, &result);
         write_json(path, &part)?;
@@ -262,6 +286,17 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
             c.solver_iterations,
             line("the flags'", &c.flags),
             line("reference", &c.reference)
+        );
+    }
+    if let Some(c) = &result.sensitivity {
+        let f = &c.comparison;
+        println!(
+            "\nthe reference against itself with gravity {} ppm higher (the same transitions): worst {:.2} points of stroke and {:.1} ms, medians {:.2} points and {:.1} ms",
+            c.gravity_ppm,
+            f.worst_max_dev_diff * 100.0,
+            f.worst_start_delay_diff_s * 1e3,
+            f.median_max_dev_diff * 100.0,
+            f.median_start_delay_diff_s * 1e3
         );
     }
     if let Some(path) = &args.json {
