@@ -831,3 +831,43 @@ fn the_transition_table_gives_deviations_in_percent_as_every_other_report() {
         "{row}"
     );
 }
+
+#[test]
+fn an_ensemble_shows_how_far_each_figure_moves_under_ppm_changes_of_gravity() {
+    let args = [
+        "twin",
+        "transition",
+        "--from",
+        "548",
+        "--to",
+        "125",
+        "--no-record",
+    ];
+    let plain = dahm_ok(&[&args[..], &["--json"]].concat());
+    let with = dahm_ok(&[&args[..], &["--json", "--ensemble", "4"]].concat());
+    let plain: serde_json::Value = serde_json::from_slice(&plain.stdout).unwrap();
+    let with: serde_json::Value = serde_json::from_slice(&with.stdout).unwrap();
+    // The ensemble leaves the nominal run as it is.
+    assert_eq!(plain["cylinders"], with["cylinders"]);
+    let e = &with["ensemble"];
+    assert_eq!(e["runs"], 4);
+    assert_eq!(e["gravity_ppm"], serde_json::json!([0, 1, 2, 3]));
+    let cylinders = e["cylinders"].as_array().unwrap();
+    assert_eq!(cylinders.len(), 9);
+    // 548 -> 125 moves m1c1, m2c2, m3c2 and m3c3 (digits 5 -> 1, 4 -> 2, 8 -> 5); the
+    // others stay in every run.
+    let started: Vec<u64> = cylinders
+        .iter()
+        .map(|c| c["started_in"].as_u64().unwrap())
+        .collect();
+    assert_eq!(started, [4, 0, 0, 0, 4, 0, 0, 4, 4], "{e}");
+    // A few ppm of gravity move this transition's start delays by milliseconds (it
+    // starts near a stuck balance; docs/twin-fidelity.md): the perturbed runs are runs.
+    let spread_ms = cylinders
+        .iter()
+        .filter_map(|c| {
+            Some((c["start_delay_max_s"].as_f64()? - c["start_delay_min_s"].as_f64()?) * 1e3)
+        })
+        .fold(0.0, f64::max);
+    assert!(spread_ms >= 1.0, "{e}");
+}

@@ -180,6 +180,23 @@ fn every_failure_of_the_campaign_is_a_clean_refusal() {
         &["frames.toml", "precision_frames", "at most 1000"],
     );
 
+    c.refuses(
+        "an ensemble of 10^9 runs",
+        &[
+            "twin",
+            "transition",
+            "--from",
+            "111",
+            "--to",
+            "888",
+            "--ensemble",
+            "1000000000",
+            "--plot",
+            &never_svg,
+        ],
+        &["--ensemble", "found 1000000000"],
+    );
+
     // --- Hangs and runaway work.
     c.refuses(
         "a 0.4 ms transition with a plot (was an endless plot range)",

@@ -267,6 +267,12 @@ pub struct TwinTransitionArgs {
     /// Write the Fig. 13 plot (9 panels) as SVG.
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
+    /// Also run the change K - 1 more times with gravity raised by 1, 2, ... parts per
+    /// million (2..=64 runs in all, on every core) and print each cylinder's spread of max
+    /// deviation and start delay: how much of each figure survives changes no measurement
+    /// could see (the plot and the recording show the nominal run).
+    #[arg(long, value_name = "K")]
+    pub ensemble: Option<usize>,
     #[command(flatten)]
     pub record: RecordArgs,
 }

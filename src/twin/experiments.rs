@@ -681,3 +681,130 @@ impl FidelityComparison {
         )
     }
 }
+
+/// One cylinder's figures over an ensemble of runs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CylinderSpread {
+    pub module: usize,
+    pub cylinder: usize,
+    /// Least and largest max deviation from the constant-speed line, fraction of stroke.
+    pub max_dev_min: f64,
+    pub max_dev_max: f64,
+    /// Least and largest start delay, s, over the runs in which the cylinder started.
+    pub start_delay_min_s: Option<f64>,
+    pub start_delay_max_s: Option<f64>,
+    /// Runs in which it started.
+    pub started_in: usize,
+}
+
+/// A transition run again with gravity raised by 1, 2, ... parts per million: how far
+/// each figure moves under changes no measurement of the arm could see (a few of the
+/// prototype's transitions sit near a stuck balance and amplify any difference; see
+/// `docs/twin-fidelity.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TransitionEnsemble {
+    /// Runs in the ensemble, the nominal one included.
+    pub runs: usize,
+    /// Gravity of each run above the nominal, parts per million (0 is the nominal run).
+    pub gravity_ppm: Vec<usize>,
+    pub cylinders: Vec<CylinderSpread>,
+}
+
+/// The ensemble of `nominal` (a run of `from -> to` at `inputs`' settings) and `runs - 1`
+/// more with gravity raised by 1 ..= runs - 1 ppm, one twin per run on the current rayon
+/// pool (the result does not depend on the thread count).
+pub fn transition_ensemble(
+    inputs: &TwinInputs,
+    nominal: &TransitionRun,
+    from: &Code,
+    to: &Code,
+    duration_s: f64,
+    runs: usize,
+    progress: &dyn crate::planner::experiments::Progress,
+) -> Result<TransitionEnsemble, TwinError> {
+    let gravity_ppm: Vec<usize> = (0..runs.max(1)).collect();
+    let perturbed: Vec<TransitionRun> = gravity_ppm[1..]
+        .par_iter()
+        .map(|&ppm| {
+            let mut i = inputs.clone();
+            i.settings = perturbed_gravity(inputs.settings, ppm);
+            let mut twin = Twin::new(i.model()?, from)?;
+            let run = run_transition(
+                &mut twin,
+                from,
+                to,
+                inputs.stroke_time_s,
+                duration_s,
+                &mut NoSink,
+            );
+            progress.tick();
+            run
+        })
+        .collect::<Result<_, TwinError>>()?;
+    let all: Vec<&TransitionRun> = std::iter::once(nominal).chain(&perturbed).collect();
+    let cylinders = nominal
+        .cylinders
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let dev = all.iter().map(|r| r.cylinders[i].max_dev);
+            let starts: Vec<f64> = all
+                .iter()
+                .filter_map(|r| r.cylinders[i].start_delay_s)
+                .collect();
+            CylinderSpread {
+                module: c.module,
+                cylinder: c.cylinder,
+                max_dev_min: dev.clone().fold(f64::INFINITY, f64::min),
+                max_dev_max: dev.fold(f64::NEG_INFINITY, f64::max),
+                start_delay_min_s: starts.iter().copied().reduce(f64::min),
+                start_delay_max_s: starts.iter().copied().reduce(f64::max),
+                started_in: starts.len(),
+            }
+        })
+        .collect();
+    Ok(TransitionEnsemble {
+        runs: all.len(),
+        gravity_ppm,
+        cylinders,
+    })
+}
+
+impl TransitionEnsemble {
+    /// The spread table `dahm twin transition --ensemble K` prints.
+    pub fn markdown(&self) -> String {
+        // "a–b", or one figure when both print alike.
+        let range = |a: String, b: String| if a == b { a } else { format!("{a}–{b}") };
+        let ms = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{:.0}", x * 1e3));
+        let rows = self.cylinders.iter().map(|c| {
+            vec![
+                c.module.to_string(),
+                c.cylinder.to_string(),
+                format!(
+                    "{} %",
+                    range(
+                        format!("{:.1}", c.max_dev_min * 100.0),
+                        format!("{:.1}", c.max_dev_max * 100.0)
+                    )
+                ),
+                range(ms(c.start_delay_min_s), ms(c.start_delay_max_s)),
+                format!("{} of {}", c.started_in, self.runs),
+            ]
+        });
+        format!(
+            "ensemble of {} runs, gravity raised by 0 to {} ppm (changes no measurement could see):\n{}",
+            self.runs,
+            self.runs.saturating_sub(1),
+            markdown_table(
+                &[
+                    "module",
+                    "cylinder",
+                    "max dev (of stroke)",
+                    "start delay ms",
+                    "started in",
+                ],
+                rows
+            )
+        )
+    }
+}

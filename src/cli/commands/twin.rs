@@ -49,6 +49,9 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     let duration = args.duration_s.unwrap_or(2.5 * inputs.stroke_time_s);
     // At least ten steps of the 1 ms world.
     seconds_in("--duration-s", duration, 0.01, 600.0)?;
+    if let Some(k) = args.ensemble {
+        count_in("--ensemble", k, 2, 64)?;
+    }
     if !inputs.calibrated() {
         eprintln!(
             "note: {} not found; using the uncalibrated default flow settings",
@@ -70,14 +73,31 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         )
         .map_err(Failure::run)?
     };
+    let ensemble = match args.ensemble {
+        Some(k) => {
+            let bar = Bar::new(k - 1, "ensemble");
+            Some(
+                ex::transition_ensemble(&inputs, &run, &from, &to, duration, k, &bar)
+                    .map_err(Failure::run)?,
+            )
+        }
+        None => None,
+    };
     if let Some(path) = &args.plot {
         crate::telemetry::plot::plot_cylinders(path, &run).map_err(Failure::run)?;
         eprintln!("plot: {}", path.display());
     }
     if args.json {
-        print_json(&run.json(args.series))?;
+        let mut j = run.json(args.series);
+        if let Some(e) = &ensemble {
+            j["ensemble"] = serde_json::to_value(e).map_err(Failure::run)?;
+        }
+        print_json(&j)?;
     } else {
         println!("{}", run.markdown());
+        if let Some(e) = &ensemble {
+            println!("\n{}", e.markdown());
+        }
     }
     if let Some(path) = finish_recorder(rec)? {
         eprintln!("recording: {}", path.display());
