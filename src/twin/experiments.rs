@@ -1,7 +1,8 @@
 //! The twin's experiments as library code: the static sweep (settle configurations and
-//! compare with forward kinematics), the solver-settings sweep behind `dahm bench twin`,
-//! and the trace of a planned line executed in the twin (the paper's Figs. 14-15). Each
-//! returns a serialisable result; the CLI prints and writes it.
+//! compare with forward kinematics), the solver-settings sweep and the fidelity
+//! comparisons behind `dahm bench twin`, the ensemble behind `dahm twin transition
+//! --ensemble`, and the trace of a planned line executed in the twin (the paper's Figs.
+//! 14-15). Each returns a serialisable result; the CLI prints and writes it.
 
 use std::sync::Arc;
 
