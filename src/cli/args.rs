@@ -117,7 +117,7 @@ pub fn seconds_in(
 pub struct TwinSolverArgs {
     /// reference (8 x 1 solver iterations, one relax pass, no warm start: the settings
     /// of every earlier result) or fast (5 x 2 warm-started iterations, no relax pass:
-    /// 1.4-1.85x the speed, but up to 10 points of stroke and 43 ms off the reference on
+    /// 1.2-1.85x the speed, but up to 10 points of stroke and 43 ms off the reference on
     /// random transitions); see docs/twin-fidelity.md [default: reference]
     #[arg(long)]
     pub fidelity: Option<crate::twin::world::Fidelity>,
