@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use super::inputs::TwinInputs;
 use super::replay::{
-    NoSink, StaticFidelity, TransitionRun, TwinSink, execute, run_transition, settle,
+    NoSink, StaticFidelity, TransitionRun, TwinSink, execute, run_from_rest, run_transition, settle,
 };
 use super::world::{Twin, TwinError, TwinModel, TwinSettings};
 use crate::collision::{CheckMode, GridChecker, ObstacleField, SetupError};
@@ -581,15 +581,7 @@ pub fn compare_fidelity(
         .par_iter()
         .map(|(index, (from, to))| {
             let run = |m: &Arc<TwinModel>| {
-                let mut twin = Twin::new(Arc::clone(m), from)?;
-                run_transition(
-                    &mut twin,
-                    from,
-                    to,
-                    inputs.stroke_time_s,
-                    duration,
-                    &mut NoSink,
-                )
+                run_from_rest(Arc::clone(m), from, to, inputs.stroke_time_s, duration)
             };
             let both = [run(&models[0])?, run(&models[1])?];
             progress.tick();
@@ -729,15 +721,7 @@ pub fn transition_ensemble(
         .map(|&ppm| {
             let mut i = inputs.clone();
             i.settings = perturbed_gravity(inputs.settings, ppm);
-            let mut twin = Twin::new(i.model()?, from)?;
-            let run = run_transition(
-                &mut twin,
-                from,
-                to,
-                inputs.stroke_time_s,
-                duration_s,
-                &mut NoSink,
-            );
+            let run = run_from_rest(i.model()?, from, to, inputs.stroke_time_s, duration_s);
             progress.tick();
             run
         })

@@ -95,6 +95,20 @@ fn arrived(twin: &Twin, ends_m: &[f64]) -> Result<bool, TwinError> {
     Ok(true)
 }
 
+/// A new state of `model` assembled in `from`, then [`run_transition`] to `to` with
+/// nothing recorded: one independent run, as comparisons, ensembles and calibration
+/// make them.
+pub fn run_from_rest(
+    model: Arc<TwinModel>,
+    from: &Code,
+    to: &Code,
+    stroke_time_s: f64,
+    duration_s: f64,
+) -> Result<TransitionRun, TwinError> {
+    let mut twin = Twin::new(model, from)?;
+    run_transition(&mut twin, from, to, stroke_time_s, duration_s, &mut NoSink)
+}
+
 /// Command `to` and simulate for `duration_s`.
 pub fn run_transition(
     twin: &mut Twin,
@@ -239,8 +253,13 @@ pub fn calibrate(
     let duration = 2.5 * stroke_time_s;
     // Both calibration changes with given settings.
     let run = |from: &Code, to: &Code, flows: &[FlowSettings]| -> Result<_, TwinError> {
-        let mut twin = Twin::new(Arc::new(model.with_flows(flows)?), from)?;
-        run_transition(&mut twin, from, to, stroke_time_s, duration, &mut NoSink)
+        run_from_rest(
+            Arc::new(model.with_flows(flows)?),
+            from,
+            to,
+            stroke_time_s,
+            duration,
+        )
     };
     // Both directions at once, one twin state each (identical to running them in turn).
     let runs = |flows: &[FlowSettings]| -> Result<(TransitionRun, TransitionRun), TwinError> {
