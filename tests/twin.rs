@@ -330,7 +330,7 @@ fn audit_reports_contacts_with_an_obstacle_on_the_path() {
     };
     let audit = |obstacles: &[dahm::collision::ObstacleShape]| {
         let mut t = twin("383");
-        t.add_obstacles(obstacles);
+        t.add_obstacles(obstacles).unwrap();
         dahm::twin::replay::audit(
             &mut t,
             &seq,
@@ -643,4 +643,102 @@ fn pistons_pressed_on_their_caps_leave_the_settled_arm_where_kinematics_puts_it(
     let mut t = twin("551");
     let f = settle(&mut t, &"551".parse().unwrap(), 0.5).unwrap();
     assert!(f.frame_error_m < 0.15e-3, "{f:?}");
+}
+
+/// The twin's inputs with the fast (reduced-coordinate) fidelity.
+fn fast_inputs() -> &'static TwinInputs {
+    static I: std::sync::OnceLock<TwinInputs> = std::sync::OnceLock::new();
+    I.get_or_init(|| {
+        let mut i = inputs().clone();
+        i.settings = dahm::twin::world::Fidelity::Fast.settings();
+        i
+    })
+}
+
+#[test]
+fn the_reduced_engine_settles_where_kinematics_puts_it_with_exact_closures() {
+    let model = fast_inputs().model().unwrap();
+    for index in (0..512usize).step_by(16) {
+        let code: Code = (0..3)
+            .map(|k| char::from(b'1' + ((index >> (3 * (2 - k))) & 7) as u8))
+            .collect::<String>()
+            .parse()
+            .unwrap();
+        let mut t = dahm::twin::world::Twin::new(model.clone(), &code).unwrap();
+        let f = settle(&mut t, &code, 0.5).unwrap();
+        // The rapier reference sits up to 0.19 mm off here; lengths as coordinates and
+        // pistons held on their caps leave nothing to sag.
+        assert!(f.frame_error_m < 1e-6, "{code}: {f:?}");
+        assert!(f.closure_drift_m < 1e-9, "{code}: {f:?}");
+    }
+}
+
+#[test]
+fn the_reduced_engine_keeps_the_paper_observations_on_333_to_666() {
+    let mut t = fast_inputs().twin(&"333".parse().unwrap()).unwrap();
+    let run = run_transition(
+        &mut t,
+        &"333".parse().unwrap(),
+        &"666".parse().unwrap(),
+        inputs().stroke_time_s,
+        2.5,
+        &mut NoSink,
+    )
+    .unwrap();
+    let dev = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].max_dev;
+    let start = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].start_delay_s.unwrap();
+    let worst = run
+        .cylinders
+        .iter()
+        .max_by(|a, b| a.max_dev.total_cmp(&b.max_dev))
+        .unwrap();
+    assert_eq!((worst.module, worst.cylinder), (1, 2));
+    for m in 1..=3 {
+        assert!(dev(m, 2) > dev(m, 1) && dev(m, 2) > dev(m, 3), "module {m}");
+        assert!(
+            start(m, 2) > start(m, 1) && start(m, 2) > start(m, 3),
+            "module {m}"
+        );
+    }
+    assert!(start(1, 2) > start(2, 2) && start(2, 2) > start(3, 2));
+    // Within a few points and milliseconds of the rapier reference (which the comparison
+    // against 64 solver iterations shows to be the less converged of the two).
+    let reference = transition("333", "666", 2.5);
+    for (a, b) in run.cylinders.iter().zip(&reference.cylinders) {
+        assert!((a.max_dev - b.max_dev).abs() < 0.02, "{a:?} vs {b:?}");
+        let (sa, sb) = (a.start_delay_s.unwrap(), b.start_delay_s.unwrap());
+        assert!((sa - sb).abs() < 0.02, "{a:?} vs {b:?}");
+    }
+}
+
+#[test]
+fn the_unpowered_frictionless_reduced_arm_conserves_energy() {
+    // The arm in 444 with every piston free (no force, no friction, no stops near) falls
+    // under gravity for 40 ms: kinetic energy gained is potential energy lost, which
+    // checks the mass matrix against gravity's generalized forces (the velocity-product
+    // terms are too small at these speeds to show here).
+    let model = fast_inputs().model().unwrap();
+    let mut arm = dahm::twin::reduced::ReducedArm::new(&model, &"444".parse().unwrap()).unwrap();
+    let n = arm.q_m.len();
+    let (k0, p0) = arm.energy_j(&model).unwrap();
+    assert_eq!(k0, 0.0);
+    let free = vec![[0.2, 0.5]; n];
+    for _ in 0..40 {
+        arm.step(&model, 1e-3, 4, &vec![0.0; n], &vec![0.0; n], &free)
+            .unwrap();
+    }
+    let (k1, p1) = arm.energy_j(&model).unwrap();
+    assert!(p0 - p1 > 1e-3, "fell by {} J", p0 - p1);
+    assert!(
+        ((k1 - k0) / (p0 - p1) - 1.0).abs() < 0.01,
+        "kinetic {k1} J gained for {} J lost",
+        p0 - p1
+    );
+}
+
+#[test]
+fn the_reduced_engine_refuses_obstacles_it_cannot_touch() {
+    let mut t = fast_inputs().twin(&"333".parse().unwrap()).unwrap();
+    let e = t.add_obstacles(&[]).unwrap_err();
+    assert!(e.to_string().contains("--fidelity reference"), "{e}");
 }

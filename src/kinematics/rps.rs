@@ -33,6 +33,20 @@ fn radial(i: usize) -> Vector3<f64> {
     Vector3::new(alpha.cos(), alpha.sin(), 0.0)
 }
 
+/// The top frame of the moving triangle `B_1 B_2 B_3`: origin at its centroid, x towards
+/// `B_1`, z its normal.
+pub fn top_from_joints([b1, b2, b3]: [Vector3<f64>; 3]) -> Isometry3<f64> {
+    let centroid = (b1 + b2 + b3) / 3.0;
+    let z = (b2 - b1).cross(&(b3 - b1)).normalize();
+    let x = (b1 - centroid).normalize();
+    let y = z.cross(&x);
+    let rot = Rotation3::from_basis_unchecked(&[x, y, z]);
+    Isometry3::from_parts(
+        Translation3::from(centroid),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    )
+}
+
 impl RpsModule {
     /// The paper's 3D case study module: a = b = 1/20, legs 1/20 and 1.5/20.
     pub fn case_study() -> Self {
@@ -57,7 +71,8 @@ impl RpsModule {
         Ok(self.joints_at(lengths_m, phi))
     }
 
-    fn joints_at(&self, lengths_m: [f64; 3], phi: [f64; 3]) -> [Vector3<f64>; 3] {
+    /// Moving joints `B_i` in the module base frame at given leg angles.
+    pub fn joints_at(&self, lengths_m: [f64; 3], phi: [f64; 3]) -> [Vector3<f64>; 3] {
         let a = self.base_joints();
         let z = Vector3::z();
         [0, 1, 2].map(|i| a[i] + lengths_m[i] * (phi[i].cos() * radial(i) + phi[i].sin() * z))
@@ -66,11 +81,21 @@ impl RpsModule {
     /// Newton on the leg angles `phi_i` from the vertical legs (`pi/2`), the branch with
     /// the platform above the base.
     pub fn solve_leg_angles(&self, lengths_m: [f64; 3]) -> Result<[f64; 3], KinematicsError> {
+        self.solve_leg_angles_from(lengths_m, [FRAC_PI_2; 3])
+    }
+
+    /// Newton on the leg angles from `start` (a nearby solution converges in two or
+    /// three iterations: the reduced-coordinate twin solves every step from the last).
+    pub fn solve_leg_angles_from(
+        &self,
+        lengths_m: [f64; 3],
+        start: [f64; 3],
+    ) -> Result<[f64; 3], KinematicsError> {
         let side_sq = 3.0 * self.top_radius_b_m * self.top_radius_b_m;
         let side = side_sq.sqrt();
         let pairs = [(0usize, 1usize), (1, 2), (2, 0)];
         let z = Vector3::z();
-        let mut phi = [FRAC_PI_2; 3];
+        let mut phi = start;
         let mut residual_m = f64::INFINITY;
         if lengths_m.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
             return Err(KinematicsError::NoAssembly {
@@ -125,16 +150,7 @@ impl Module for RpsModule {
     }
 
     fn top_from_base(&self, lengths_m: [f64; 3]) -> Result<Self::Pose, KinematicsError> {
-        let [b1, b2, b3] = self.top_joints(lengths_m)?;
-        let centroid = (b1 + b2 + b3) / 3.0;
-        let z = (b2 - b1).cross(&(b3 - b1)).normalize();
-        let x = (b1 - centroid).normalize();
-        let y = z.cross(&x);
-        let rot = Rotation3::from_basis_unchecked(&[x, y, z]);
-        Ok(Isometry3::from_parts(
-            Translation3::from(centroid),
-            UnitQuaternion::from_rotation_matrix(&rot),
-        ))
+        Ok(top_from_joints(self.top_joints(lengths_m)?))
     }
 
     fn body(&self, lengths_m: [f64; 3]) -> Result<Body, KinematicsError> {

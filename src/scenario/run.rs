@@ -260,7 +260,7 @@ pub fn run(
                         .map(|w| !checker.check(&w[0], &w[1]).is_collision())
                         .collect();
                     let mut twin = Twin::new(model.clone(), &sequence[0])?;
-                    twin.add_obstacles(&obstacles::shapes(&l.scenario.obstacles, &checker.grid));
+                    twin.add_obstacles(&obstacles::shapes(&l.scenario.obstacles, &checker.grid))?;
                     let mut sink = TwinRecorder::new(rec, twin.settings().dt_s);
                     sink.time_offset_s = 1000.0;
                     twin_out.audit = Some(crate::twin::replay::audit(

@@ -787,7 +787,7 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
                 slot += 1;
             }
         }
-        if !twin.world.colliders.is_empty() {
+        if twin.has_obstacles() {
             // An audit: the deepest arm-obstacle penetration and the contact count.
             let contacts = twin.obstacle_contacts();
             let prefix = self.prefix.clone();

@@ -5,5 +5,6 @@
 pub mod experiments;
 pub mod inputs;
 pub mod pneumatic;
+pub mod reduced;
 pub mod replay;
 pub mod world;

@@ -23,6 +23,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 
 use super::pneumatic::{CylinderParams, CylinderState, FlowSettings, ValveState};
+use super::reduced::ReducedArm;
 use crate::kinematics::{
     Chain, Code, KinematicsError, Module, Pose as _, RpsModule, actuator_bits,
 };
@@ -47,6 +48,10 @@ pub enum TwinError {
     Flows { expected: usize, found: usize },
     #[error("the rigid body of link {0:?} is not in the world")]
     MissingBody(String),
+    #[error(
+        "the reduced-coordinate engine (--fidelity fast) simulates no contacts; run obstacles with --fidelity reference"
+    )]
+    NoContacts,
     #[error(transparent)]
     Settings(#[from] SettingsError),
     #[error(transparent)]
@@ -71,6 +76,21 @@ pub struct TwinSettings {
     pub stabilization_iterations: usize,
     /// Gravity along -z, m/s^2 (default: 9.81).
     pub gravity_m_per_s2: f64,
+    /// What integrates the arm (default: rapier's maximal-coordinate world). With the
+    /// reduced-coordinate engine, `solver_iterations` is its number of substeps per step
+    /// and the PGS, warm-start and stabilization settings do not apply.
+    pub engine: Engine,
+}
+
+/// What integrates the arm's bodies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Engine {
+    /// Every link a rapier rigid body, every joint and closure an impulse joint.
+    Rapier,
+    /// The nine cylinder lengths as coordinates (`reduced`): same bodies, joints,
+    /// cylinders and friction, closures exact.
+    Reduced,
 }
 
 /// A named set of twin solver settings: the reference is what every earlier result was
@@ -118,22 +138,21 @@ impl Fidelity {
             warmstart_joints: false,
             stabilization_iterations: 1,
             gravity_m_per_s2: 9.81,
+            engine: Engine::Rapier,
         };
         match self {
             Fidelity::Reference => reference,
             Fidelity::Fast => TwinSettings {
-                solver_iterations: FAST_SOLVER_ITERATIONS,
-                pgs_iterations: FAST_PGS_ITERATIONS,
-                warmstart_joints: true,
-                stabilization_iterations: 0,
+                solver_iterations: FAST_SUBSTEPS,
+                engine: Engine::Reduced,
                 ..reference
             },
         }
     }
 }
 
-const FAST_SOLVER_ITERATIONS: usize = 5;
-const FAST_PGS_ITERATIONS: usize = 2;
+/// Substeps per 1 ms step of the reduced-coordinate engine.
+const FAST_SUBSTEPS: usize = 1;
 
 impl Default for TwinSettings {
     /// The reference fidelity (the fast one does not pass the fidelity checks, see
@@ -237,11 +256,11 @@ pub struct TwinCylinder {
     pub leg: usize,
     pub joint: String,
     /// Links (indices into the model's links) of the barrel and the rod.
-    barrel: usize,
-    rod: usize,
+    pub(super) barrel: usize,
+    pub(super) rod: usize,
     /// The prismatic joint's frame on the barrel and its axis there.
-    origin_on_barrel: Isometry3<f64>,
-    axis_on_barrel: Vector3<f64>,
+    pub(super) origin_on_barrel: Isometry3<f64>,
+    pub(super) axis_on_barrel: Vector3<f64>,
     /// Node-to-node length when retracted (the prismatic lower limit).
     pub retracted_m: f64,
     pub flow: FlowSettings,
@@ -249,28 +268,31 @@ pub struct TwinCylinder {
 
 /// A rigid body of the model.
 #[derive(Debug, Clone)]
-struct LinkSpec {
-    name: String,
-    fixed: bool,
+pub(super) struct LinkSpec {
+    pub(super) name: String,
+    pub(super) fixed: bool,
     mass: Option<MassProperties>,
+    /// The URDF inertial in f64: mass (kg), centre of mass in the link (m), principal
+    /// moments about it along the link axes (kg m^2); None for the fixed base.
+    pub(super) inertial: Option<(f64, Vector3<f64>, Vector3<f64>)>,
     /// URDF collision cylinders: (origin in the link, radius, length), for audits.
     collision: Vec<(Vector3<f64>, f64, f64)>,
 }
 
 /// A tree joint of the model.
 #[derive(Debug, Clone)]
-struct JointSpec {
-    name: String,
-    parent: usize,
-    child: usize,
-    kind: urdf_rs::JointType,
-    origin: Isometry3<f64>,
-    axis: Vector3<f64>,
+pub(super) struct JointSpec {
+    pub(super) name: String,
+    pub(super) parent: usize,
+    pub(super) child: usize,
+    pub(super) kind: urdf_rs::JointType,
+    pub(super) origin: Isometry3<f64>,
+    pub(super) axis: Vector3<f64>,
     limits: [f64; 2],
 }
 
 /// A ball constraint: (body A, anchor in A, body B, anchor in B).
-type Closure = (usize, Vector3<f64>, usize, Vector3<f64>);
+pub(super) type Closure = (usize, Vector3<f64>, usize, Vector3<f64>);
 
 /// What never changes while a twin runs.
 #[derive(Debug, Clone)]
@@ -280,14 +302,14 @@ pub struct TwinModel {
     pub settings: TwinSettings,
     /// Module-major, leg-minor.
     pub cylinders: Vec<TwinCylinder>,
-    links: Vec<LinkSpec>,
+    pub(super) links: Vec<LinkSpec>,
     /// Tree joints in URDF order (the order they enter the world).
-    joints: Vec<JointSpec>,
+    pub(super) joints: Vec<JointSpec>,
     /// Joint indices in an order where every parent is placed before its child.
-    placement: Vec<usize>,
-    closures: Vec<Closure>,
+    pub(super) placement: Vec<usize>,
+    pub(super) closures: Vec<Closure>,
     /// Link index of each module's top plate.
-    tops: Vec<usize>,
+    pub(super) tops: Vec<usize>,
 }
 
 fn urdf_origin(o: &urdf_rs::Pose) -> Isometry3<f64> {
@@ -344,6 +366,13 @@ impl TwinModel {
                                 i.inertia.iyy as f32,
                                 i.inertia.izz as f32,
                             ),
+                        )
+                    }),
+                    inertial: (!fixed).then(|| {
+                        (
+                            i.mass.value,
+                            Vector3::from(i.origin.xyz.0),
+                            Vector3::new(i.inertia.ixx, i.inertia.iyy, i.inertia.izz),
                         )
                     }),
                     collision: l
@@ -577,6 +606,9 @@ pub struct Twin {
     /// Chamber and valve state of each model cylinder.
     pub cylinders: Vec<CylinderState>,
     pub time_s: f64,
+    /// The arm in reduced coordinates, when the settings choose that engine (the rapier
+    /// world then holds no bodies).
+    reduced: Option<ReducedArm>,
 }
 
 impl std::fmt::Debug for Twin {
@@ -615,6 +647,7 @@ impl Clone for Twin {
             axial_joints: self.axial_joints.clone(),
             cylinders: self.cylinders.clone(),
             time_s: self.time_s,
+            reduced: self.reduced.clone(),
         }
     }
 }
@@ -897,12 +930,35 @@ impl Twin {
     /// A new state of `model`: the world with the arm assembled in `code`, valves
     /// holding it there, at time 0.
     pub fn new(model: Arc<TwinModel>, code: &Code) -> Result<Self, TwinError> {
-        let poses = model.link_poses(code)?;
         let settings = model.settings;
         let mut world = physics_world(
             &settings,
             Vector::new(0.0, 0.0, -settings.gravity_m_per_s2 as f32),
         );
+        let cylinders = model
+            .cylinders
+            .iter()
+            .map(|c| {
+                let valve = if actuator_bits(code.state(c.module))[c.leg] {
+                    ValveState::Extend
+                } else {
+                    ValveState::Retract
+                };
+                CylinderState::at_rest(&model.params, valve)
+            })
+            .collect();
+        if settings.engine == Engine::Reduced {
+            return Ok(Self {
+                reduced: Some(ReducedArm::new(&model, code)?),
+                model,
+                world,
+                bodies: Vec::new(),
+                axial_joints: Vec::new(),
+                cylinders,
+                time_s: 0.0,
+            });
+        }
+        let poses = model.link_poses(code)?;
         let bodies: Vec<RigidBodyHandle> = model
             .links
             .iter()
@@ -968,18 +1024,6 @@ impl Twin {
             })
             .collect::<Result<Vec<_>, _>>()?;
         apply_mass_properties(&mut world);
-        let cylinders = model
-            .cylinders
-            .iter()
-            .map(|c| {
-                let valve = if actuator_bits(code.state(c.module))[c.leg] {
-                    ValveState::Extend
-                } else {
-                    ValveState::Retract
-                };
-                CylinderState::at_rest(&model.params, valve)
-            })
-            .collect();
         Ok(Self {
             model,
             world,
@@ -987,6 +1031,7 @@ impl Twin {
             axial_joints,
             cylinders,
             time_s: 0.0,
+            reduced: None,
         })
     }
 
@@ -998,6 +1043,14 @@ impl Twin {
     /// The settings the world steps with.
     pub fn settings(&self) -> &TwinSettings {
         &self.model.settings
+    }
+
+    /// World pose of link `link`, from whichever engine runs the arm.
+    fn pose_of(&self, link: usize) -> Result<Isometry3<f64>, TwinError> {
+        match &self.reduced {
+            Some(arm) => Ok(arm.poses()[link]),
+            None => Ok(pose64(self.body(link)?.position())),
+        }
     }
 
     fn body(&self, link: usize) -> Result<&RigidBody, TwinError> {
@@ -1028,6 +1081,12 @@ impl Twin {
 
     /// Node-to-node length and rate of cylinder `i` (model order).
     pub fn cylinder_length(&self, i: usize) -> Result<CylinderReading, TwinError> {
+        if let Some(arm) = &self.reduced {
+            return Ok(CylinderReading {
+                length_m: arm.q_m[i],
+                rate_m_per_s: arm.v_m_per_s[i],
+            });
+        }
         let e = self.ends(i)?;
         Ok(CylinderReading {
             length_m: e.length_m(),
@@ -1061,6 +1120,38 @@ impl Twin {
         let dt = model.settings.dt_s;
         let sub = model.settings.pneumatic_substeps;
         let p = model.params;
+        if let Some(arm) = &mut self.reduced {
+            let n = model.cylinders.len();
+            let mut force = Vec::with_capacity(n);
+            let mut bound = Vec::with_capacity(n);
+            let mut stroke = Vec::with_capacity(n);
+            for (i, spec) in model.cylinders.iter().enumerate() {
+                let rate = arm.v_m_per_s[i];
+                let x = arm.q_m[i] - spec.retracted_m;
+                let c = &mut self.cylinders[i];
+                c.step_substeps(&p, &spec.flow, x, rate, dt, sub, self.time_s);
+                let friction = c.seal_friction(&p, rate);
+                let (axial_force_n, bound_n) = axial_load(
+                    x,
+                    p.stroke_m,
+                    c.pressure_force_n(&p) + friction.viscous_n,
+                    friction.dry_limit_n,
+                );
+                force.push(axial_force_n);
+                bound.push(bound_n);
+                stroke.push([spec.retracted_m, spec.retracted_m + p.stroke_m]);
+            }
+            arm.step(
+                &model,
+                dt,
+                model.settings.solver_iterations,
+                &force,
+                &bound,
+                &stroke,
+            )?;
+            self.time_s += dt;
+            return Ok(());
+        }
         for h in &self.bodies {
             if let Some(b) = self.world.bodies.get_mut(*h) {
                 b.reset_forces(false);
@@ -1096,7 +1187,13 @@ impl Twin {
     /// Give the arm colliders (barrels and rods as capsules from their URDF collision
     /// cylinders, plates as discs) that touch only the obstacles, and add the obstacles as
     /// fixed cuboids. Arm colliders carry no mass (the URDF inertials stay the masses).
-    pub fn add_obstacles(&mut self, obstacles: &[crate::collision::ObstacleShape]) {
+    pub fn add_obstacles(
+        &mut self,
+        obstacles: &[crate::collision::ObstacleShape],
+    ) -> Result<(), TwinError> {
+        if self.reduced.is_some() {
+            return Err(TwinError::NoContacts);
+        }
         let arm = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
         let walls =
             InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
@@ -1135,6 +1232,12 @@ impl Twin {
             .build();
             self.world.colliders.insert(collider);
         }
+        Ok(())
+    }
+
+    /// Has the world any obstacles?
+    pub fn has_obstacles(&self) -> bool {
+        !self.world.colliders.is_empty()
     }
 
     /// Contact points between the arm and obstacles now, and the deepest penetration.
@@ -1168,6 +1271,10 @@ impl Twin {
 
     /// World pose of a link.
     pub fn link_pose(&self, name: &str) -> Option<Isometry3<f64>> {
+        if let Some(arm) = &self.reduced {
+            let i = self.model.links.iter().position(|l| l.name == name)?;
+            return Some(arm.poses()[i]);
+        }
         self.body_handle(name)
             .and_then(|h| self.world.bodies.get(h))
             .map(|b| pose64(b.position()))
@@ -1175,15 +1282,23 @@ impl Twin {
 
     /// Top frames of every module in the base frame.
     pub fn module_frames(&self) -> Result<Vec<Isometry3<f64>>, TwinError> {
-        self.model
-            .tops
-            .iter()
-            .map(|&t| Ok(pose64(self.body(t)?.position())))
-            .collect()
+        self.model.tops.iter().map(|&t| self.pose_of(t)).collect()
     }
 
     /// Every leg's base and top joint in the world frame: barrel origin and rod end.
     pub fn leg_segments(&self) -> Result<Vec<LegSegment>, TwinError> {
+        if let Some(arm) = &self.reduced {
+            let p = arm.poses();
+            return Ok(self
+                .model
+                .cylinders
+                .iter()
+                .map(|c| LegSegment {
+                    base_m: (p[c.barrel] * c.origin_on_barrel).translation.vector,
+                    top_m: p[c.rod].translation.vector,
+                })
+                .collect());
+        }
         (0..self.model.cylinders.len())
             .map(|i| {
                 let e = self.ends(i)?;
@@ -1199,8 +1314,8 @@ impl Twin {
     pub fn closure_drift_m(&self) -> Result<f64, TwinError> {
         let mut worst = 0.0_f64;
         for (a, pa, b, pb) in &self.model.closures {
-            let wa = pose64(self.body(*a)?.position()) * nalgebra::Point3::from(*pa);
-            let wb = pose64(self.body(*b)?.position()) * nalgebra::Point3::from(*pb);
+            let wa = self.pose_of(*a)? * nalgebra::Point3::from(*pa);
+            let wb = self.pose_of(*b)? * nalgebra::Point3::from(*pb);
             worst = worst.max((wa - wb).norm());
         }
         Ok(worst)
@@ -1214,7 +1329,7 @@ impl Twin {
             .tops
             .last()
             .ok_or_else(|| TwinError::MissingLink("m1_top".into()))?;
-        let t = pose64(self.body(top)?.position());
+        let t = self.pose_of(top)?;
         Ok(FrameError {
             distance_m: fk.position_distance_m(&t),
             angle_rad: fk.angle_to_rad(&t),

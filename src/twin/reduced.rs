@@ -1,0 +1,508 @@
+//! The twin's arm in reduced coordinates: the same bodies, inertials, joints, cylinders,
+//! chambers and seal friction as the rapier world of `world`, but with the nine cylinder
+//! lengths as the only coordinates. Each 3-RPS module is exactly constrained (its three
+//! lengths fix its pose), so every link's pose is a function of the lengths, found by
+//! the module's closed-loop Newton solve; the closures then hold exactly, with no
+//! constraint drift and no joint compliance for a solver to converge.
+//!
+//! Why: the maximal-coordinate rapier model solves 21 bodies and about 130 constraint rows
+//! by projected Gauss-Seidel several times per millisecond, and costs 60-90 us per 1 ms
+//! step; one substep alone is 20 us. Here a step is a 9 x 9 mass matrix, a 9 x 9 solve and
+//! a box-constrained impulse problem on 9 coordinates, solved to convergence.
+//!
+//! The equations of motion are Lagrange's in the lengths q: M(q) q'' = Q, with
+//! M = sum over links of m J_v^T J_v + J_w^T I_w J_w, J_v and J_w the Jacobians of each
+//! link's centre of mass and rotation (central differences of the assembly, step 1e-6 m),
+//! and Q the cylinders' axial forces (an axial pair on barrel and rod does work F dq on its
+//! own length), gravity, and the velocity-product terms J^T (m a_b, I a_b + w x I w), where
+//! a_b is each link's acceleration along q(s) = q + s q' (second differences). The step is
+//! semi-implicit Euler; the seal's dry friction and the stroke ends are impulses on each
+//! coordinate, bounded as rapier's friction motor and stroke limits are (static or
+//! Coulomb friction from the chamber pressures; a stop never passed), found by projected
+//! Gauss-Seidel on the 9 x 9 inverse mass matrix until they change by less than 1e-12 N s.
+
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix3xX, Translation3, UnitQuaternion, Vector3,
+};
+
+use super::world::{TwinError, TwinModel};
+use crate::kinematics::{Code, KinematicsError, Module};
+
+/// Central-difference step of the Jacobians, m.
+const JACOBIAN_STEP_M: f64 = 1e-6;
+/// Displacement of the fastest coordinate in the second differences of the
+/// velocity-product terms, m.
+const BIAS_STEP_M: f64 = 1e-5;
+/// The impulse solve stops when no impulse changed by more than this, N s.
+const IMPULSE_TOLERANCE_N_S: f64 = 1e-12;
+/// And after this many sweeps in any case.
+const MAX_SWEEPS: usize = 200;
+
+/// How a tree joint's value follows from the module assemblies.
+#[derive(Debug, Clone, Copy)]
+enum Rule {
+    /// The base revolute of leg i of module k: pi/2 - phi_i.
+    Angle(usize, usize),
+    /// The prismatic of leg i of module k: its length.
+    Length(usize, usize),
+    /// A module's floating top: the chain frame.
+    Top(usize),
+    /// Anything else: held at zero.
+    Zero,
+}
+
+/// One module's closed loop at given lengths.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Assembly {
+    lengths_m: [f64; 3],
+    phi: [f64; 3],
+    top: Isometry3<f64>,
+}
+
+/// The kinematic and inertial tables of the reduced model, built from a [`TwinModel`].
+#[derive(Debug, Clone)]
+pub struct ReducedModel {
+    /// Placed joints with their rules, parents before children.
+    rules: Vec<(usize, Rule)>,
+    /// Module of each link (the last module whose lengths move it); None for the base.
+    link_module: Vec<Option<usize>>,
+    /// (link, mass, centre of mass in the link, principal moments), moving links only.
+    inertials: Vec<(usize, f64, Vector3<f64>, Vector3<f64>)>,
+}
+
+impl ReducedModel {
+    pub fn new(model: &TwinModel) -> Result<Self, TwinError> {
+        let n = model.chain.module_count();
+        let mut rules = Vec::with_capacity(model.placement.len());
+        let mut link_module = vec![None; model.links.len()];
+        for &ji in &model.placement {
+            let j = &model.joints[ji];
+            let rule = if let Some(k) = model.tops.iter().position(|t| *t == j.child) {
+                Rule::Top(k)
+            } else {
+                let mut rule = Rule::Zero;
+                for k in 0..n {
+                    for i in 0..3 {
+                        if j.name == format!("m{}_leg{}_base", k + 1, i + 1) {
+                            rule = Rule::Angle(k, i);
+                        } else if j.name == format!("m{}_leg{}", k + 1, i + 1) {
+                            rule = Rule::Length(k, i);
+                        }
+                    }
+                }
+                rule
+            };
+            link_module[j.child] = match rule {
+                Rule::Angle(k, _) | Rule::Length(k, _) | Rule::Top(k) => Some(k),
+                Rule::Zero => link_module[j.parent],
+            };
+            rules.push((ji, rule));
+        }
+        let inertials = model
+            .links
+            .iter()
+            .enumerate()
+            .filter_map(|(l, spec)| {
+                let (m, com, inertia) = spec.inertial?;
+                link_module[l]?;
+                Some((l, m, com, inertia))
+            })
+            .collect();
+        Ok(Self {
+            rules,
+            link_module,
+            inertials,
+        })
+    }
+}
+
+/// The reduced-coordinate state of the arm: lengths and rates, and the last assemblies.
+#[derive(Debug, Clone)]
+pub struct ReducedArm {
+    tables: std::sync::Arc<ReducedModel>,
+    /// Node-to-node lengths (m) and rates (m/s), module-major, leg-minor.
+    pub q_m: Vec<f64>,
+    pub v_m_per_s: Vec<f64>,
+    assemblies: Vec<Assembly>,
+    /// World poses of every link at `q_m`.
+    poses: Vec<Isometry3<f64>>,
+    work: Workspace,
+    /// Most sweeps the impulse solve took in any substep so far.
+    pub sweeps: usize,
+    /// The last substep's impulse on each coordinate, N s (the next one starts from it).
+    impulses_n_s: Vec<f64>,
+}
+
+/// Buffers reused every step.
+#[derive(Debug, Clone)]
+struct Workspace {
+    /// Per link: linear (centre of mass) and angular Jacobian, 3 x N each.
+    jv: Vec<Matrix3xX<f64>>,
+    jw: Vec<Matrix3xX<f64>>,
+    plus: Vec<Isometry3<f64>>,
+    minus: Vec<Isometry3<f64>>,
+    mass: DMatrix<f64>,
+    force: DVector<f64>,
+}
+
+impl ReducedArm {
+    /// The arm assembled at `code`, at rest.
+    pub fn new(model: &TwinModel, code: &Code) -> Result<Self, TwinError> {
+        let tables = std::sync::Arc::new(ReducedModel::new(model)?);
+        let n = model.chain.module_count();
+        let mut q = Vec::with_capacity(3 * n);
+        for (k, m) in model.chain.modules.iter().enumerate() {
+            q.extend(m.state_lengths_m(code.state(k)));
+        }
+        let links = model.links.len();
+        let dof = 3 * n;
+        let mut arm = Self {
+            tables,
+            v_m_per_s: vec![0.0; dof],
+            assemblies: Vec::with_capacity(n),
+            poses: vec![Isometry3::identity(); links],
+            work: Workspace {
+                jv: vec![Matrix3xX::zeros(dof); links],
+                jw: vec![Matrix3xX::zeros(dof); links],
+                plus: vec![Isometry3::identity(); links],
+                minus: vec![Isometry3::identity(); links],
+                mass: DMatrix::zeros(dof, dof),
+                force: DVector::zeros(dof),
+            },
+            q_m: q,
+            sweeps: 0,
+            impulses_n_s: Vec::new(),
+        };
+        for k in 0..n {
+            let a = assemble(model, k, arm.lengths(k), [std::f64::consts::FRAC_PI_2; 3])?;
+            arm.assemblies.push(a);
+        }
+        let mut poses = std::mem::take(&mut arm.poses);
+        arm.link_poses(model, &arm.assemblies, 0, &mut poses);
+        arm.poses = poses;
+        Ok(arm)
+    }
+
+    fn lengths(&self, k: usize) -> [f64; 3] {
+        [self.q_m[3 * k], self.q_m[3 * k + 1], self.q_m[3 * k + 2]]
+    }
+
+    /// World poses of every link at the current lengths.
+    pub fn poses(&self) -> &[Isometry3<f64>] {
+        &self.poses
+    }
+
+    /// Poses of the links of modules `from..` for `assemblies` (the others are left as
+    /// they are in `out`).
+    fn link_poses(
+        &self,
+        model: &TwinModel,
+        assemblies: &[Assembly],
+        from: usize,
+        out: &mut [Isometry3<f64>],
+    ) {
+        for &(ji, rule) in &self.tables.rules {
+            let j = &model.joints[ji];
+            if self.tables.link_module[j.child].is_none_or(|k| k < from) {
+                continue;
+            }
+            let parent = out[j.parent];
+            out[j.child] = match rule {
+                Rule::Top(k) => parent * assemblies[k].top,
+                Rule::Angle(k, i) => {
+                    let angle = std::f64::consts::FRAC_PI_2 - assemblies[k].phi[i];
+                    parent * j.origin * UnitQuaternion::from_scaled_axis(j.axis.normalize() * angle)
+                }
+                Rule::Length(k, i) => {
+                    parent * j.origin * Translation3::from(j.axis * assemblies[k].lengths_m[i])
+                }
+                Rule::Zero => parent * j.origin,
+            };
+        }
+    }
+
+    /// Advance by `dt_s` under constant axial forces `force_n` (+ extends) with each
+    /// coordinate's dry friction bounded by `friction_n` and its stroke `[lo, hi]` m.
+    pub fn step(
+        &mut self,
+        model: &TwinModel,
+        dt_s: f64,
+        substeps: usize,
+        force_n: &[f64],
+        friction_n: &[f64],
+        stroke_m: &[[f64; 2]],
+    ) -> Result<(), TwinError> {
+        let h = dt_s / substeps as f64;
+        for _ in 0..substeps {
+            self.substep(model, h, force_n, friction_n, stroke_m)?;
+        }
+        Ok(())
+    }
+
+    fn substep(
+        &mut self,
+        model: &TwinModel,
+        h: f64,
+        force_n: &[f64],
+        friction_n: &[f64],
+        stroke_m: &[[f64; 2]],
+    ) -> Result<(), TwinError> {
+        let dof = self.q_m.len();
+        self.dynamics(model)?;
+        let Workspace { mass, force, .. } = &mut self.work;
+        for i in 0..dof {
+            force[i] += force_n[i];
+        }
+        let Some(chol) = mass.clone().cholesky() else {
+            return Err(TwinError::Joint(
+                "reduced model".into(),
+                "the mass matrix is not positive definite".into(),
+            ));
+        };
+        let w = chol.inverse();
+        let accel = chol.solve(force);
+        let mut v: Vec<f64> = (0..dof).map(|i| self.v_m_per_s[i] + h * accel[i]).collect();
+        // One impulse per coordinate: the seal's friction and the stroke ends together.
+        // Warm start from the last substep's impulses.
+        let mut lambda = std::mem::take(&mut self.impulses_n_s);
+        lambda.resize(dof, 0.0);
+        for i in 0..dof {
+            for (j, vj) in v.iter_mut().enumerate() {
+                *vj += w[(j, i)] * lambda[i];
+            }
+        }
+        let mut sweeps = 0;
+        while sweeps < MAX_SWEEPS {
+            sweeps += 1;
+            let mut change = 0.0_f64;
+            for i in 0..dof {
+                let wii = w[(i, i)];
+                let others = v[i] - wii * lambda[i];
+                let [lo, hi] = stroke_m[i];
+                let new = coordinate_impulse(
+                    others,
+                    wii,
+                    h * friction_n[i],
+                    [(lo - self.q_m[i]) / h, (hi - self.q_m[i]) / h],
+                );
+                let d = new - lambda[i];
+                if d != 0.0 {
+                    lambda[i] = new;
+                    for (j, vj) in v.iter_mut().enumerate() {
+                        *vj += w[(j, i)] * d;
+                    }
+                    change = change.max(d.abs());
+                }
+            }
+            if change <= IMPULSE_TOLERANCE_N_S {
+                break;
+            }
+        }
+        self.sweeps = self.sweeps.max(sweeps);
+        self.impulses_n_s = lambda;
+        for (q, v) in self.q_m.iter_mut().zip(&v) {
+            *q += h * v;
+        }
+        self.v_m_per_s = v;
+        let n = self.assemblies.len();
+        for k in 0..n {
+            self.assemblies[k] = assemble(model, k, self.lengths(k), self.assemblies[k].phi)?;
+        }
+        let mut poses = std::mem::take(&mut self.poses);
+        self.link_poses(model, &self.assemblies, 0, &mut poses);
+        self.poses = poses;
+        Ok(())
+    }
+
+    /// Kinetic and potential energy of the arm now, J (the potential from z = 0 under
+    /// the model's gravity).
+    pub fn energy_j(&mut self, model: &TwinModel) -> Result<(f64, f64), TwinError> {
+        self.dynamics(model)?;
+        let v = DVector::from_column_slice(&self.v_m_per_s);
+        let kinetic = 0.5 * v.dot(&(&self.work.mass * &v));
+        let potential = self
+            .tables
+            .inertials
+            .iter()
+            .map(|&(link, m, com, _)| {
+                m * model.settings.gravity_m_per_s2
+                    * (self.poses[link] * nalgebra::Point3::from(com)).z
+            })
+            .sum();
+        Ok((kinetic, potential))
+    }
+
+    /// The mass matrix and the generalized forces of gravity and the velocity products
+    /// at the current state, into the workspace.
+    fn dynamics(&mut self, model: &TwinModel) -> Result<(), TwinError> {
+        let dof = self.q_m.len();
+        let n = self.assemblies.len();
+        let mut work = std::mem::replace(
+            &mut self.work,
+            Workspace {
+                jv: Vec::new(),
+                jw: Vec::new(),
+                plus: Vec::new(),
+                minus: Vec::new(),
+                mass: DMatrix::zeros(0, 0),
+                force: DVector::zeros(0),
+            },
+        );
+        // Jacobians by central differences, one module re-assembled at a time.
+        let mut trial = self.assemblies.clone();
+        for c in 0..dof {
+            let k = c / 3;
+            work.plus.copy_from_slice(&self.poses);
+            work.minus.copy_from_slice(&self.poses);
+            let mut l = self.lengths(k);
+            l[c % 3] += JACOBIAN_STEP_M;
+            trial[k] = assemble(model, k, l, self.assemblies[k].phi)?;
+            self.link_poses(model, &trial, k, &mut work.plus);
+            l[c % 3] -= 2.0 * JACOBIAN_STEP_M;
+            trial[k] = assemble(model, k, l, self.assemblies[k].phi)?;
+            self.link_poses(model, &trial, k, &mut work.minus);
+            trial[k] = self.assemblies[k];
+            for &(link, _, com, _) in &self.tables.inertials {
+                if self.tables.link_module[link].is_none_or(|m| m < k) {
+                    continue;
+                }
+                let dp = (work.plus[link] * nalgebra::Point3::from(com))
+                    - (work.minus[link] * nalgebra::Point3::from(com));
+                let dr =
+                    (work.plus[link].rotation * work.minus[link].rotation.inverse()).scaled_axis();
+                for r in 0..3 {
+                    work.jv[link][(r, c)] = dp[r] / (2.0 * JACOBIAN_STEP_M);
+                    work.jw[link][(r, c)] = dr[r] / (2.0 * JACOBIAN_STEP_M);
+                }
+            }
+        }
+        // Accelerations along q + s v (the velocity-product terms), by second differences.
+        let speed = self.v_m_per_s.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let bias = speed > 0.0;
+        let ds = if bias { BIAS_STEP_M / speed } else { 0.0 };
+        if bias {
+            let mut plus = self.assemblies.clone();
+            let mut minus = self.assemblies.clone();
+            for k in 0..n {
+                let l = self.lengths(k);
+                let v = [0, 1, 2].map(|i| self.v_m_per_s[3 * k + i]);
+                let lp = [0, 1, 2].map(|i| l[i] + ds * v[i]);
+                let lm = [0, 1, 2].map(|i| l[i] - ds * v[i]);
+                plus[k] = assemble(model, k, lp, self.assemblies[k].phi)?;
+                minus[k] = assemble(model, k, lm, self.assemblies[k].phi)?;
+            }
+            self.link_poses(model, &plus, 0, &mut work.plus);
+            self.link_poses(model, &minus, 0, &mut work.minus);
+        }
+        let g = Vector3::new(0.0, 0.0, -model.settings.gravity_m_per_s2);
+        work.mass.fill(0.0);
+        work.force.fill(0.0);
+        let v = DVector::from_column_slice(&self.v_m_per_s);
+        for &(link, m, com, principal) in &self.tables.inertials {
+            let cols = 3 * (self.tables.link_module[link].unwrap_or(0) + 1);
+            let pose = self.poses[link];
+            let rot = pose.rotation.to_rotation_matrix();
+            let inertia =
+                rot.matrix() * Matrix3::from_diagonal(&principal) * rot.matrix().transpose();
+            let jv = work.jv[link].columns(0, cols);
+            let jw = work.jw[link].columns(0, cols);
+            let mut block = work.mass.view_mut((0, 0), (cols, cols));
+            block += (jv.transpose() * jv) * m + jw.transpose() * (inertia * jw);
+            let mut lin = g * m;
+            let mut ang = Vector3::zeros();
+            if bias {
+                let c0 = pose * nalgebra::Point3::from(com);
+                let cp = work.plus[link] * nalgebra::Point3::from(com);
+                let cm = work.minus[link] * nalgebra::Point3::from(com);
+                let a_b = ((cp - c0) - (c0 - cm)) / (ds * ds);
+                let w_p = (work.plus[link].rotation * pose.rotation.inverse()).scaled_axis() / ds;
+                let w_m = (pose.rotation * work.minus[link].rotation.inverse()).scaled_axis() / ds;
+                let alpha_b = (w_p - w_m) / ds;
+                let omega = Vector3::from_iterator(
+                    (work.jw[link].columns(0, cols) * v.rows(0, cols))
+                        .iter()
+                        .copied(),
+                );
+                lin -= a_b * m;
+                ang -= inertia * alpha_b + omega.cross(&(inertia * omega));
+            }
+            let mut f = work.force.rows_mut(0, cols);
+            f += jv.transpose() * lin + jw.transpose() * ang;
+        }
+        self.work = work;
+        Ok(())
+    }
+}
+
+/// The impulse on one coordinate (N s) given its speed without it (`others`, m/s), its
+/// inverse mass `w`, the dry friction's impulse bound `friction` and the speeds that
+/// reach its two stroke ends within the step: stick if the friction can hold it, else
+/// slip against the bound, and never past an end.
+fn coordinate_impulse(others: f64, w: f64, friction: f64, [to_lo, to_hi]: [f64; 2]) -> f64 {
+    let stick = -others / w;
+    let mut lambda = stick.clamp(-friction, friction);
+    // A piston at an end is held there by the cap whatever the load.
+    if (to_lo >= 0.0 && stick > friction) || (to_hi <= 0.0 && stick < -friction) {
+        lambda = stick;
+    }
+    let v = others + w * lambda;
+    if v < to_lo {
+        lambda = (to_lo - others) / w;
+    } else if v > to_hi {
+        lambda = (to_hi - others) / w;
+    }
+    lambda
+}
+
+/// Module `k` assembled at `lengths_m`, Newton from `phi`.
+fn assemble(
+    model: &TwinModel,
+    k: usize,
+    lengths_m: [f64; 3],
+    phi: [f64; 3],
+) -> Result<Assembly, KinematicsError> {
+    let m = &model.chain.modules[k];
+    let phi = m.solve_leg_angles_from(lengths_m, phi)?;
+    let top = crate::kinematics::rps::top_from_joints(m.joints_at(lengths_m, phi));
+    Ok(Assembly {
+        lengths_m,
+        phi,
+        top,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::coordinate_impulse;
+
+    const W: f64 = 2.0; // inverse mass, 1/kg
+
+    #[test]
+    fn a_load_within_the_friction_bound_sticks() {
+        // 0.1 m/s of free speed needs 0.05 N s to stop; the bound is 0.06.
+        let l = coordinate_impulse(0.1, W, 0.06, [-1.0, 1.0]);
+        assert!((l + 0.05).abs() < 1e-15);
+        assert!((0.1 + W * l).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_load_beyond_the_bound_slips_against_it() {
+        let l = coordinate_impulse(0.1, W, 0.02, [-1.0, 1.0]);
+        assert_eq!(l, -0.02);
+        let l = coordinate_impulse(-0.1, W, 0.02, [-1.0, 1.0]);
+        assert_eq!(l, 0.02);
+    }
+
+    #[test]
+    fn an_end_cap_stops_the_piston_and_holds_it_whatever_the_load() {
+        // 0.1 m/s inwards with 5 mm/s left before the cap: the cap takes the rest.
+        let l = coordinate_impulse(-0.1, W, 0.02, [-0.005, 1.0]);
+        assert!((-0.1 + W * l + 0.005).abs() < 1e-15);
+        // On the cap (no room inwards) a load far beyond friction is held.
+        let l = coordinate_impulse(-0.1, W, 0.02, [0.0, 1.0]);
+        assert!((-0.1 + W * l).abs() < 1e-15);
+        // But a load away from the cap above the friction lifts it off.
+        let l = coordinate_impulse(0.1, W, 0.02, [0.0, 1.0]);
+        assert_eq!(l, -0.02);
+    }
+}
