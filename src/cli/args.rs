@@ -115,10 +115,10 @@ pub fn seconds_in(
 /// twin` measures both). The flags override the fidelity's own settings.
 #[derive(Debug, Clone, Default, Args)]
 pub struct TwinSolverArgs {
-    /// reference (8 x 1 solver iterations, one relax pass, no warm start: the settings
-    /// of every earlier result) or fast (5 x 2 warm-started iterations, no relax pass:
-    /// 1.2-1.85x the speed, but up to 10 points of stroke and 43 ms off the reference on
-    /// random transitions); see docs/twin-fidelity.md [default: reference]
+    /// reference (rapier, 8 x 1 solver iterations, one relax pass, no warm start: the
+    /// settings of every earlier result) or fast (the same model in reduced coordinates,
+    /// closures exact, about 2x the speed, no obstacle contacts; --solver-iterations sets
+    /// its substeps); see docs/twin-fidelity.md [default: reference]
     #[arg(long)]
     pub fidelity: Option<crate::twin::world::Fidelity>,
     /// Solver iterations (rapier substeps) per 1 ms step, 1..64 [default: the fidelity's]

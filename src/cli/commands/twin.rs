@@ -235,7 +235,7 @@ pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
     let shapes = obstacles::shapes(&field, &checker.grid);
     let mut twin =
         Twin::new(inputs.model().map_err(Failure::run)?, &sequence[0]).map_err(Failure::run)?;
-    twin.add_obstacles(&shapes).map_err(Failure::run)?;
+    twin.add_obstacles(&shapes).map_err(Failure::bad)?;
     let rec = open_recorder(&args.record, "recordings/twin_audit.rrd")?;
     log_scene(&rec, &checker.grid, &checker.obstacles, &shapes).map_err(Failure::run)?;
     let steps = {
