@@ -27,10 +27,17 @@ pub struct RpsModule {
     pub plate_thickness_m: f64,
 }
 
-/// Unit radial directions of the three legs, `alpha_i = 0, 2pi/3, 4pi/3`.
+/// Unit radial directions of the three legs, `alpha_i = 0, 2pi/3, 4pi/3` (computed once:
+/// the closure solve calls this every Newton iteration, the twin's reduced engine every
+/// step).
 fn radial(i: usize) -> Vector3<f64> {
-    let alpha = 2.0 * PI * i as f64 / 3.0;
-    Vector3::new(alpha.cos(), alpha.sin(), 0.0)
+    static RADIAL: std::sync::LazyLock<[Vector3<f64>; 3]> = std::sync::LazyLock::new(|| {
+        [0, 1, 2].map(|i| {
+            let alpha = 2.0 * PI * i as f64 / 3.0;
+            Vector3::new(alpha.cos(), alpha.sin(), 0.0)
+        })
+    });
+    RADIAL[i]
 }
 
 /// The top frame of the moving triangle `B_1 B_2 B_3`: origin at its centroid, x towards

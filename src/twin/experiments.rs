@@ -139,6 +139,9 @@ pub fn static_sweep(
 pub struct SolverRow {
     /// The setting's position in the measured list.
     pub index: usize,
+    /// What integrated the arm (rows written before the reduced engine are rapier's).
+    #[serde(default)]
+    pub engine: crate::twin::world::Engine,
     pub solver_iterations: usize,
     pub pgs_iterations: usize,
     pub warmstart_joints: bool,
@@ -321,6 +324,7 @@ pub fn solver_sweep(
         )?;
         rows.push(SolverRow {
             index,
+            engine: s.engine,
             solver_iterations: s.solver_iterations,
             pgs_iterations: s.pgs_iterations,
             warmstart_joints: s.warmstart_joints,
@@ -350,11 +354,18 @@ pub fn solver_markdown(
 ) -> String {
     let (from, to) = (Code::uniform(modules, 2), Code::uniform(modules, 5));
     let rows = rows.iter().map(|r| {
+        let rapier = r.engine == crate::twin::world::Engine::Rapier;
+        let solver = |text: String| if rapier { text } else { "-".to_owned() };
         vec![
+            match r.engine {
+                crate::twin::world::Engine::Rapier => "rapier",
+                crate::twin::world::Engine::Reduced => "reduced",
+            }
+            .to_owned(),
             r.solver_iterations.to_string(),
-            r.pgs_iterations.to_string(),
-            if r.warmstart_joints { "yes" } else { "no" }.to_owned(),
-            r.stabilization_iterations.to_string(),
+            solver(r.pgs_iterations.to_string()),
+            solver(if r.warmstart_joints { "yes" } else { "no" }.to_owned()),
+            solver(r.stabilization_iterations.to_string()),
             format!("{:.1}", r.cpu_ms),
             format!("{:.1}", r.real_time_factor),
             format!("{:.1}", r.us_per_step),
@@ -371,7 +382,8 @@ pub fn solver_markdown(
         (1.0 / dt_s).round(),
         markdown_table(
             &[
-                "solver iterations",
+                "engine",
+                "substeps",
                 "PGS",
                 "warm-start joints",
                 "relax",

@@ -12,10 +12,12 @@
 //!
 //! The equations of motion are Lagrange's in the lengths q: M(q) q'' = Q, with
 //! M = sum over links of m J_v^T J_v + J_w^T I_w J_w, J_v and J_w the Jacobians of each
-//! link's centre of mass and rotation (central differences of the assembly, step 1e-6 m),
-//! and Q the cylinders' axial forces (an axial pair on barrel and rod does work F dq on its
-//! own length), gravity, and the velocity-product terms J^T (m a_b, I a_b + w x I w), where
-//! a_b is each link's acceleration along q(s) = q + s q' (second differences). The step is
+//! link's centre of mass and rotation (propagated down the tree from each module's
+//! implicit derivative of its closure; a test holds them to central differences of the
+//! assembly), and Q the cylinders' axial forces (an axial pair on barrel and rod does work
+//! F dq on its own length), gravity, and the velocity-product terms J^T (m a_b, I a_b +
+//! w x I w), where a_b is each link's acceleration along q(s) = q + s q' (second
+//! differences, 10 um of travel). The step is
 //! semi-implicit Euler; the seal's dry friction and the stroke ends are impulses on each
 //! coordinate, bounded as rapier's friction motor and stroke limits are (static or
 //! Coulomb friction from the chamber pressures; a stop never passed), found by projected
@@ -29,6 +31,7 @@ use super::world::{TwinError, TwinModel};
 use crate::kinematics::{Code, KinematicsError, Module};
 
 /// Central-difference step of the Jacobians, m.
+#[cfg(test)]
 const JACOBIAN_STEP_M: f64 = 1e-6;
 /// Displacement of the fastest coordinate in the second differences of the
 /// velocity-product terms, m.
@@ -139,6 +142,14 @@ struct Workspace {
     /// Per link: linear (centre of mass) and angular Jacobian, 3 x N each.
     jv: Vec<Matrix3xX<f64>>,
     jw: Vec<Matrix3xX<f64>>,
+    /// Per link: Jacobian of the link frame's origin, 3 x N.
+    jo: Vec<Matrix3xX<f64>>,
+    /// Each module's rates at the current state (the Jacobians' first factor, and the
+    /// Newton solves' predictor).
+    rates: Vec<ModuleRates>,
+    /// Scratch Jacobians, 3 x N.
+    tmp_w: Matrix3xX<f64>,
+    tmp_o: Matrix3xX<f64>,
     plus: Vec<Isometry3<f64>>,
     minus: Vec<Isometry3<f64>>,
     mass: DMatrix<f64>,
@@ -164,6 +175,10 @@ impl ReducedArm {
             work: Workspace {
                 jv: vec![Matrix3xX::zeros(dof); links],
                 jw: vec![Matrix3xX::zeros(dof); links],
+                jo: vec![Matrix3xX::zeros(dof); links],
+                rates: Vec::new(),
+                tmp_w: Matrix3xX::zeros(dof),
+                tmp_o: Matrix3xX::zeros(dof),
                 plus: vec![Isometry3::identity(); links],
                 minus: vec![Isometry3::identity(); links],
                 mass: DMatrix::zeros(dof, dof),
@@ -306,7 +321,9 @@ impl ReducedArm {
         self.v_m_per_s = v;
         let n = self.assemblies.len();
         for k in 0..n {
-            self.assemblies[k] = assemble(model, k, self.lengths(k), self.assemblies[k].phi)?;
+            let l = self.lengths(k);
+            let start = predict(&self.assemblies[k], self.work.rates.get(k), l);
+            self.assemblies[k] = assemble(model, k, l, start)?;
         }
         let mut poses = std::mem::take(&mut self.poses);
         self.link_poses(model, &self.assemblies, 0, &mut poses);
@@ -332,23 +349,11 @@ impl ReducedArm {
         Ok((kinetic, potential))
     }
 
-    /// The mass matrix and the generalized forces of gravity and the velocity products
-    /// at the current state, into the workspace.
-    fn dynamics(&mut self, model: &TwinModel) -> Result<(), TwinError> {
+    /// The same Jacobians by central differences of the assembly, one module
+    /// re-assembled at a time (the check of [`Self::jacobians`]).
+    #[cfg(test)]
+    fn jacobians_fd(&self, model: &TwinModel, work: &mut Workspace) -> Result<(), TwinError> {
         let dof = self.q_m.len();
-        let n = self.assemblies.len();
-        let mut work = std::mem::replace(
-            &mut self.work,
-            Workspace {
-                jv: Vec::new(),
-                jw: Vec::new(),
-                plus: Vec::new(),
-                minus: Vec::new(),
-                mass: DMatrix::zeros(0, 0),
-                force: DVector::zeros(0),
-            },
-        );
-        // Jacobians by central differences, one module re-assembled at a time.
         let mut trial = self.assemblies.clone();
         for c in 0..dof {
             let k = c / 3;
@@ -376,6 +381,96 @@ impl ReducedArm {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Each link's angular and centre-of-mass Jacobians at the current state, by
+    /// velocity propagation down the tree: a module's leg-angle rates follow from its
+    /// length rates through the closure's implicit derivative, its plate's twist from
+    /// the three joint velocities, each barrel turns about its hinge and each rod slides
+    /// along its barrel.
+    fn jacobians(&self, model: &TwinModel, work: &mut Workspace) {
+        work.rates.clear();
+        work.rates.extend(
+            self.assemblies
+                .iter()
+                .enumerate()
+                .map(|(k, a)| module_rates(model, k, a)),
+        );
+        let rates = &work.rates;
+        for j in work.jw.iter_mut().chain(work.jo.iter_mut()) {
+            j.fill(0.0);
+        }
+        for &(ji, rule) in &self.tables.rules {
+            let joint = &model.joints[ji];
+            let (p, c) = (joint.parent, joint.child);
+            let parent = self.poses[p];
+            let arm = self.poses[c].translation.vector - parent.translation.vector;
+            let (jw, jo) = (&mut work.tmp_w, &mut work.tmp_o);
+            jw.copy_from(&work.jw[p]);
+            jo.copy_from(&work.jo[p]);
+            sub_cross(jo, &arm, &work.jw[p]);
+            match rule {
+                Rule::Top(k) => {
+                    let r = parent.rotation.to_rotation_matrix();
+                    let w = r.matrix() * rates[k].omega;
+                    let v = r.matrix() * rates[k].velocity;
+                    for col in 0..3 {
+                        for row in 0..3 {
+                            jw[(row, 3 * k + col)] += w[(row, col)];
+                            jo[(row, 3 * k + col)] += v[(row, col)];
+                        }
+                    }
+                }
+                Rule::Angle(k, i) => {
+                    let axis = (parent * joint.origin).rotation * joint.axis.normalize();
+                    for col in 0..3 {
+                        let rate = -rates[k].phi[(i, col)];
+                        for row in 0..3 {
+                            jw[(row, 3 * k + col)] += axis[row] * rate;
+                        }
+                    }
+                }
+                Rule::Length(k, i) => {
+                    let axis = (parent * joint.origin).rotation * joint.axis;
+                    for row in 0..3 {
+                        jo[(row, 3 * k + i)] += axis[row];
+                    }
+                }
+                Rule::Zero => {}
+            }
+            work.jw[c].copy_from(jw);
+            work.jo[c].copy_from(jo);
+        }
+        for &(link, _, com, _) in &self.tables.inertials {
+            let pose = self.poses[link];
+            let arm = pose.rotation * com;
+            let (jv, jo, jw) = (&mut work.jv[link], &work.jo[link], &work.jw[link]);
+            jv.copy_from(jo);
+            sub_cross(jv, &arm, jw);
+        }
+    }
+
+    /// The mass matrix and the generalized forces of gravity and the velocity products
+    /// at the current state, into the workspace.
+    fn dynamics(&mut self, model: &TwinModel) -> Result<(), TwinError> {
+        let n = self.assemblies.len();
+        let mut work = std::mem::replace(
+            &mut self.work,
+            Workspace {
+                jv: Vec::new(),
+                jw: Vec::new(),
+                jo: Vec::new(),
+                rates: Vec::new(),
+                tmp_w: Matrix3xX::zeros(0),
+                tmp_o: Matrix3xX::zeros(0),
+                plus: Vec::new(),
+                minus: Vec::new(),
+                mass: DMatrix::zeros(0, 0),
+                force: DVector::zeros(0),
+            },
+        );
+        self.jacobians(model, &mut work);
         // Accelerations along q + s v (the velocity-product terms), by second differences.
         let speed = self.v_m_per_s.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let bias = speed > 0.0;
@@ -388,8 +483,9 @@ impl ReducedArm {
                 let v = [0, 1, 2].map(|i| self.v_m_per_s[3 * k + i]);
                 let lp = [0, 1, 2].map(|i| l[i] + ds * v[i]);
                 let lm = [0, 1, 2].map(|i| l[i] - ds * v[i]);
-                plus[k] = assemble(model, k, lp, self.assemblies[k].phi)?;
-                minus[k] = assemble(model, k, lm, self.assemblies[k].phi)?;
+                let a = &self.assemblies[k];
+                plus[k] = assemble(model, k, lp, predict(a, work.rates.get(k), lp))?;
+                minus[k] = assemble(model, k, lm, predict(a, work.rates.get(k), lm))?;
             }
             self.link_poses(model, &plus, 0, &mut work.plus);
             self.link_poses(model, &minus, 0, &mut work.minus);
@@ -406,8 +502,11 @@ impl ReducedArm {
                 rot.matrix() * Matrix3::from_diagonal(&principal) * rot.matrix().transpose();
             let jv = work.jv[link].columns(0, cols);
             let jw = work.jw[link].columns(0, cols);
+            let mut iw = work.tmp_w.columns_mut(0, cols);
+            iw.gemm(1.0, &inertia, &jw, 0.0);
             let mut block = work.mass.view_mut((0, 0), (cols, cols));
-            block += (jv.transpose() * jv) * m + jw.transpose() * (inertia * jw);
+            block.gemm_tr(m, &jv, &jv, 1.0);
+            block.gemm_tr(1.0, &jw, &iw, 1.0);
             let mut lin = g * m;
             let mut ang = Vector3::zeros();
             if bias {
@@ -415,19 +514,19 @@ impl ReducedArm {
                 let cp = work.plus[link] * nalgebra::Point3::from(com);
                 let cm = work.minus[link] * nalgebra::Point3::from(com);
                 let a_b = ((cp - c0) - (c0 - cm)) / (ds * ds);
-                let w_p = (work.plus[link].rotation * pose.rotation.inverse()).scaled_axis() / ds;
-                let w_m = (pose.rotation * work.minus[link].rotation.inverse()).scaled_axis() / ds;
+                let w_p =
+                    small_rotation(&(work.plus[link].rotation * pose.rotation.inverse())) / ds;
+                let w_m =
+                    small_rotation(&(pose.rotation * work.minus[link].rotation.inverse())) / ds;
                 let alpha_b = (w_p - w_m) / ds;
-                let omega = Vector3::from_iterator(
-                    (work.jw[link].columns(0, cols) * v.rows(0, cols))
-                        .iter()
-                        .copied(),
-                );
+                let mut omega = Vector3::zeros();
+                omega.gemv(1.0, &jw, &v.rows(0, cols), 0.0);
                 lin -= a_b * m;
                 ang -= inertia * alpha_b + omega.cross(&(inertia * omega));
             }
             let mut f = work.force.rows_mut(0, cols);
-            f += jv.transpose() * lin + jw.transpose() * ang;
+            f.gemv_tr(1.0, &jv, &lin, 1.0);
+            f.gemv_tr(1.0, &jw, &ang, 1.0);
         }
         self.work = work;
         Ok(())
@@ -454,6 +553,90 @@ fn coordinate_impulse(others: f64, w: f64, friction: f64, [to_lo, to_hi]: [f64; 
     lambda
 }
 
+/// The rotation vector of a small rotation, 2 sgn(w) (x, y, z) of its quaternion: within
+/// a relative 1e-8 of the exact one below 1e-4 rad (the second differences' rotations),
+/// without the exact one's arctangent.
+fn small_rotation(q: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let q = q.quaternion();
+    q.imag() * (2.0 * q.w.signum())
+}
+
+/// `out -= [r]x j`, column by column: the velocity a point at `r` from a frame's origin
+/// gains from the frame's turning, `v = v_o + w x r = v_o - r x w`.
+fn sub_cross(out: &mut Matrix3xX<f64>, r: &Vector3<f64>, j: &Matrix3xX<f64>) {
+    for (mut o, w) in out.column_iter_mut().zip(j.column_iter()) {
+        let w = Vector3::new(w[0], w[1], w[2]);
+        o -= r.cross(&w);
+    }
+}
+
+/// How a module moves with its three length rates, in its base frame.
+#[derive(Debug, Clone, Copy)]
+struct ModuleRates {
+    /// Leg-angle rates per length rate: -F_phi^-1 F_l of the closure F(phi, l) = 0.
+    phi: Matrix3<f64>,
+    /// The plate's angular velocity and its origin's velocity per length rate.
+    omega: Matrix3<f64>,
+    velocity: Matrix3<f64>,
+}
+
+fn module_rates(model: &TwinModel, k: usize, a: &Assembly) -> ModuleRates {
+    let m = &model.chain.modules[k];
+    let base = m.base_joints();
+    let b = m.joints_at(a.lengths_m, a.phi);
+    let z = Vector3::z();
+    let u: [Vector3<f64>; 3] = [0, 1, 2].map(|i| (b[i] - base[i]) / a.lengths_m[i]);
+    let du: [Vector3<f64>; 3] = [0, 1, 2].map(|i| {
+        let radial = Vector3::new(base[i].x, base[i].y, 0.0).normalize();
+        -a.phi[i].sin() * radial + a.phi[i].cos() * z
+    });
+    let mut f_phi = Matrix3::zeros();
+    let mut f_l = Matrix3::zeros();
+    for (row, (i, j)) in [(0usize, 1usize), (1, 2), (2, 0)].into_iter().enumerate() {
+        let d = b[i] - b[j];
+        f_phi[(row, i)] = 2.0 * d.dot(&(a.lengths_m[i] * du[i]));
+        f_phi[(row, j)] = -2.0 * d.dot(&(a.lengths_m[j] * du[j]));
+        f_l[(row, i)] = 2.0 * d.dot(&u[i]);
+        f_l[(row, j)] = -2.0 * d.dot(&u[j]);
+    }
+    let phi = -(f_phi.try_inverse().unwrap_or_else(Matrix3::zeros) * f_l);
+    // Joint velocities per length rate: dB_i = u_i dl_i + l_i u_i' dphi_i.
+    let d: [Matrix3<f64>; 3] = [0, 1, 2].map(|i| {
+        let mut di = du[i] * (phi.row(i) * a.lengths_m[i]);
+        for r in 0..3 {
+            di[(r, i)] += u[i][r];
+        }
+        di
+    });
+    let velocity = (d[0] + d[1] + d[2]) / 3.0;
+    let centroid = (b[0] + b[1] + b[2]) / 3.0;
+    let mut inertia = Matrix3::zeros();
+    let mut moment = Matrix3::zeros();
+    for i in 0..3 {
+        let r = b[i] - centroid;
+        inertia += Matrix3::identity() * r.norm_squared() - r * r.transpose();
+        moment += r.cross_matrix() * (d[i] - velocity);
+    }
+    let omega = inertia.try_inverse().unwrap_or_else(Matrix3::zeros) * moment;
+    ModuleRates {
+        phi,
+        omega,
+        velocity,
+    }
+}
+
+/// The leg angles to start Newton from at `lengths_m`: the last ones moved along their
+/// rates (one iteration then usually meets the tolerance), or the last ones as they are
+/// when no rates are known yet.
+fn predict(a: &Assembly, rates: Option<&ModuleRates>, lengths_m: [f64; 3]) -> [f64; 3] {
+    let Some(r) = rates else {
+        return a.phi;
+    };
+    let dl = Vector3::from(lengths_m) - Vector3::from(a.lengths_m);
+    let dphi = r.phi * dl;
+    [0, 1, 2].map(|i| a.phi[i] + dphi[i])
+}
+
 /// Module `k` assembled at `lengths_m`, Newton from `phi`.
 fn assemble(
     model: &TwinModel,
@@ -473,7 +656,59 @@ fn assemble(
 
 #[cfg(test)]
 mod tests {
-    use super::coordinate_impulse;
+    use super::{ReducedArm, coordinate_impulse};
+
+    #[test]
+    fn the_propagated_jacobians_are_the_finite_differences_of_the_assembly() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let urdf = root.join("models/prototype.urdf");
+        let inputs = crate::twin::inputs::TwinInputs::load(
+            crate::model::load(&urdf).unwrap(),
+            &urdf,
+            None,
+            None,
+            crate::twin::inputs::MissingCalibration::Fail,
+        )
+        .unwrap();
+        let model = inputs.model().unwrap();
+        for (code, offsets) in [("111", 0.0), ("487", 0.0), ("444", 0.013), ("836", -0.021)] {
+            let mut arm = ReducedArm::new(&model, &code.parse().unwrap()).unwrap();
+            // Away from the stroke ends too: lengths moved by different amounts.
+            for (i, q) in arm.q_m.iter_mut().enumerate() {
+                *q += offsets * (1.0 + 0.3 * i as f64) / 3.0;
+            }
+            for k in 0..arm.assemblies.len() {
+                let l = arm.lengths(k);
+                arm.assemblies[k] = super::assemble(&model, k, l, arm.assemblies[k].phi).unwrap();
+            }
+            let mut poses = std::mem::take(&mut arm.poses);
+            arm.link_poses(&model, &arm.assemblies, 0, &mut poses);
+            arm.poses = poses;
+            let mut fd = arm.work.clone();
+            arm.jacobians_fd(&model, &mut fd).unwrap();
+            let mut an = arm.work.clone();
+            arm.jacobians(&model, &mut an);
+            let (mut worst, mut largest, mut barrel_turn) = (0.0_f64, 0.0_f64, 0.0_f64);
+            for &(link, ..) in &arm.tables.inertials {
+                let cols = 3 * (arm.tables.link_module[link].unwrap() + 1);
+                let dv = (fd.jv[link].columns(0, cols) - an.jv[link].columns(0, cols)).amax();
+                let dw = (fd.jw[link].columns(0, cols) - an.jw[link].columns(0, cols)).amax();
+                worst = worst.max(dv).max(dw);
+                largest = largest.max(an.jv[link].amax());
+                if model.links[link].name.ends_with("_barrel") {
+                    barrel_turn = barrel_turn.max(an.jw[link].amax());
+                }
+            }
+            // And not trivially: rods and plates move by centimetres per centimetre of
+            // length, and barrels turn except where every leg of a module is vertical
+            // (equal lengths: the joints then move along the legs to first order).
+            assert!(largest > 0.5, "{code}: {largest}");
+            if offsets != 0.0 {
+                assert!(barrel_turn > 0.1, "{code}: {barrel_turn}");
+            }
+            assert!(worst < 1e-6, "{code}: worst difference {worst}");
+        }
+    }
 
     const W: f64 = 2.0; // inverse mass, 1/kg
 

@@ -83,10 +83,11 @@ pub struct TwinSettings {
 }
 
 /// What integrates the arm's bodies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Engine {
     /// Every link a rapier rigid body, every joint and closure an impulse joint.
+    #[default]
     Rapier,
     /// The nine cylinder lengths as coordinates (`reduced`): same bodies, joints,
     /// cylinders and friction, closures exact.
