@@ -16,8 +16,8 @@
 //! implicit derivative of its closure; a test holds them to central differences of the
 //! assembly), and Q the cylinders' axial forces (an axial pair on barrel and rod does work
 //! F dq on its own length), gravity, and the velocity-product terms J^T (m a_b, I a_b +
-//! w x I w), where a_b is each link's acceleration along q(s) = q + s q' (second
-//! differences, 10 um of travel). The step is
+//! w x I w), where a_b = J' q' is each link's acceleration at q'' = 0 (J' the change of
+//! the Jacobians over the last substep). The step is
 //! semi-implicit Euler; the seal's dry friction and the stroke ends are impulses on each
 //! coordinate, bounded as rapier's friction motor and stroke limits are (static or
 //! Coulomb friction from the chamber pressures; a stop never passed), found by projected
@@ -33,9 +33,6 @@ use crate::kinematics::{Code, KinematicsError, Module};
 /// Central-difference step of the Jacobians, m.
 #[cfg(test)]
 const JACOBIAN_STEP_M: f64 = 1e-6;
-/// Displacement of the fastest coordinate in the second differences of the
-/// velocity-product terms, m.
-const BIAS_STEP_M: f64 = 1e-5;
 /// The impulse solve stops when no impulse changed by more than this, N s.
 const IMPULSE_TOLERANCE_N_S: f64 = 1e-12;
 /// And after this many sweeps in any case.
@@ -147,11 +144,13 @@ struct Workspace {
     /// Each module's rates at the current state (the Jacobians' first factor, and the
     /// Newton solves' predictor).
     rates: Vec<ModuleRates>,
+    /// The last substep's centre-of-mass and angular Jacobians, and whether there was one.
+    previous_jv: Vec<Matrix3xX<f64>>,
+    previous_jw: Vec<Matrix3xX<f64>>,
+    has_previous: bool,
     /// Scratch Jacobians, 3 x N.
     tmp_w: Matrix3xX<f64>,
     tmp_o: Matrix3xX<f64>,
-    plus: Vec<Isometry3<f64>>,
-    minus: Vec<Isometry3<f64>>,
     mass: DMatrix<f64>,
     force: DVector<f64>,
 }
@@ -177,10 +176,11 @@ impl ReducedArm {
                 jw: vec![Matrix3xX::zeros(dof); links],
                 jo: vec![Matrix3xX::zeros(dof); links],
                 rates: Vec::new(),
+                previous_jv: vec![Matrix3xX::zeros(dof); links],
+                previous_jw: vec![Matrix3xX::zeros(dof); links],
+                has_previous: false,
                 tmp_w: Matrix3xX::zeros(dof),
                 tmp_o: Matrix3xX::zeros(dof),
-                plus: vec![Isometry3::identity(); links],
-                minus: vec![Isometry3::identity(); links],
                 mass: DMatrix::zeros(dof, dof),
                 force: DVector::zeros(dof),
             },
@@ -263,7 +263,7 @@ impl ReducedArm {
         stroke_m: &[[f64; 2]],
     ) -> Result<(), TwinError> {
         let dof = self.q_m.len();
-        self.dynamics(model)?;
+        self.dynamics(model, Some(h))?;
         let Workspace { mass, force, .. } = &mut self.work;
         for i in 0..dof {
             force[i] += force_n[i];
@@ -334,7 +334,7 @@ impl ReducedArm {
     /// Kinetic and potential energy of the arm now, J (the potential from z = 0 under
     /// the model's gravity).
     pub fn energy_j(&mut self, model: &TwinModel) -> Result<(f64, f64), TwinError> {
-        self.dynamics(model)?;
+        self.dynamics(model, None)?;
         let v = DVector::from_column_slice(&self.v_m_per_s);
         let kinetic = 0.5 * v.dot(&(&self.work.mass * &v));
         let potential = self
@@ -355,26 +355,26 @@ impl ReducedArm {
     fn jacobians_fd(&self, model: &TwinModel, work: &mut Workspace) -> Result<(), TwinError> {
         let dof = self.q_m.len();
         let mut trial = self.assemblies.clone();
+        let (mut plus, mut minus) = (self.poses.clone(), self.poses.clone());
         for c in 0..dof {
             let k = c / 3;
-            work.plus.copy_from_slice(&self.poses);
-            work.minus.copy_from_slice(&self.poses);
+            plus.copy_from_slice(&self.poses);
+            minus.copy_from_slice(&self.poses);
             let mut l = self.lengths(k);
             l[c % 3] += JACOBIAN_STEP_M;
             trial[k] = assemble(model, k, l, self.assemblies[k].phi)?;
-            self.link_poses(model, &trial, k, &mut work.plus);
+            self.link_poses(model, &trial, k, &mut plus);
             l[c % 3] -= 2.0 * JACOBIAN_STEP_M;
             trial[k] = assemble(model, k, l, self.assemblies[k].phi)?;
-            self.link_poses(model, &trial, k, &mut work.minus);
+            self.link_poses(model, &trial, k, &mut minus);
             trial[k] = self.assemblies[k];
             for &(link, _, com, _) in &self.tables.inertials {
                 if self.tables.link_module[link].is_none_or(|m| m < k) {
                     continue;
                 }
-                let dp = (work.plus[link] * nalgebra::Point3::from(com))
-                    - (work.minus[link] * nalgebra::Point3::from(com));
-                let dr =
-                    (work.plus[link].rotation * work.minus[link].rotation.inverse()).scaled_axis();
+                let dp = (plus[link] * nalgebra::Point3::from(com))
+                    - (minus[link] * nalgebra::Point3::from(com));
+                let dr = (plus[link].rotation * minus[link].rotation.inverse()).scaled_axis();
                 for r in 0..3 {
                     work.jv[link][(r, c)] = dp[r] / (2.0 * JACOBIAN_STEP_M);
                     work.jw[link][(r, c)] = dr[r] / (2.0 * JACOBIAN_STEP_M);
@@ -451,10 +451,9 @@ impl ReducedArm {
         }
     }
 
-    /// The mass matrix and the generalized forces of gravity and the velocity products
-    /// at the current state, into the workspace.
-    fn dynamics(&mut self, model: &TwinModel) -> Result<(), TwinError> {
-        let n = self.assemblies.len();
+    /// The mass matrix and the generalized forces of gravity and, when stepping by
+    /// `step_s`, the velocity products at the current state, into the workspace.
+    fn dynamics(&mut self, model: &TwinModel, step_s: Option<f64>) -> Result<(), TwinError> {
         let mut work = std::mem::replace(
             &mut self.work,
             Workspace {
@@ -462,39 +461,25 @@ impl ReducedArm {
                 jw: Vec::new(),
                 jo: Vec::new(),
                 rates: Vec::new(),
+                previous_jv: Vec::new(),
+                previous_jw: Vec::new(),
+                has_previous: false,
                 tmp_w: Matrix3xX::zeros(0),
                 tmp_o: Matrix3xX::zeros(0),
-                plus: Vec::new(),
-                minus: Vec::new(),
                 mass: DMatrix::zeros(0, 0),
                 force: DVector::zeros(0),
             },
         );
         self.jacobians(model, &mut work);
-        // Accelerations along q + s v (the velocity-product terms), by second differences.
-        let speed = self.v_m_per_s.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-        let bias = speed > 0.0;
-        let ds = if bias { BIAS_STEP_M / speed } else { 0.0 };
-        if bias {
-            let mut plus = self.assemblies.clone();
-            let mut minus = self.assemblies.clone();
-            for k in 0..n {
-                let l = self.lengths(k);
-                let v = [0, 1, 2].map(|i| self.v_m_per_s[3 * k + i]);
-                let lp = [0, 1, 2].map(|i| l[i] + ds * v[i]);
-                let lm = [0, 1, 2].map(|i| l[i] - ds * v[i]);
-                let a = &self.assemblies[k];
-                plus[k] = assemble(model, k, lp, predict(a, work.rates.get(k), lp))?;
-                minus[k] = assemble(model, k, lm, predict(a, work.rates.get(k), lm))?;
-            }
-            self.link_poses(model, &plus, 0, &mut work.plus);
-            self.link_poses(model, &minus, 0, &mut work.minus);
-        }
+        // The velocity-product terms: each link's acceleration at q'' = 0 is J' q', and J'
+        // is the change of the Jacobians since the last substep over its length (the
+        // coordinates moved by exactly h q' then).
+        let bias = step_s.filter(|_| work.has_previous);
         let g = Vector3::new(0.0, 0.0, -model.settings.gravity_m_per_s2);
         work.mass.fill(0.0);
         work.force.fill(0.0);
         let v = DVector::from_column_slice(&self.v_m_per_s);
-        for &(link, m, com, principal) in &self.tables.inertials {
+        for &(link, m, _, principal) in &self.tables.inertials {
             let cols = 3 * (self.tables.link_module[link].unwrap_or(0) + 1);
             let pose = self.poses[link];
             let rot = pose.rotation.to_rotation_matrix();
@@ -509,24 +494,28 @@ impl ReducedArm {
             block.gemm_tr(1.0, &jw, &iw, 1.0);
             let mut lin = g * m;
             let mut ang = Vector3::zeros();
-            if bias {
-                let c0 = pose * nalgebra::Point3::from(com);
-                let cp = work.plus[link] * nalgebra::Point3::from(com);
-                let cm = work.minus[link] * nalgebra::Point3::from(com);
-                let a_b = ((cp - c0) - (c0 - cm)) / (ds * ds);
-                let w_p =
-                    small_rotation(&(work.plus[link].rotation * pose.rotation.inverse())) / ds;
-                let w_m =
-                    small_rotation(&(pose.rotation * work.minus[link].rotation.inverse())) / ds;
-                let alpha_b = (w_p - w_m) / ds;
+            if let Some(h) = bias {
+                let v = v.rows(0, cols);
+                let mut a_b = Vector3::zeros();
+                a_b.gemv(1.0 / h, &jv, &v, 0.0);
+                a_b.gemv(-1.0 / h, &work.previous_jv[link].columns(0, cols), &v, 1.0);
                 let mut omega = Vector3::zeros();
-                omega.gemv(1.0, &jw, &v.rows(0, cols), 0.0);
+                omega.gemv(1.0, &jw, &v, 0.0);
+                let mut alpha_b = omega / h;
+                alpha_b.gemv(-1.0 / h, &work.previous_jw[link].columns(0, cols), &v, 1.0);
                 lin -= a_b * m;
                 ang -= inertia * alpha_b + omega.cross(&(inertia * omega));
             }
             let mut f = work.force.rows_mut(0, cols);
             f.gemv_tr(1.0, &jv, &lin, 1.0);
             f.gemv_tr(1.0, &jw, &ang, 1.0);
+        }
+        if step_s.is_some() {
+            for &(link, ..) in &self.tables.inertials {
+                work.previous_jv[link].copy_from(&work.jv[link]);
+                work.previous_jw[link].copy_from(&work.jw[link]);
+            }
+            work.has_previous = true;
         }
         self.work = work;
         Ok(())
@@ -551,14 +540,6 @@ fn coordinate_impulse(others: f64, w: f64, friction: f64, [to_lo, to_hi]: [f64; 
         lambda = (to_hi - others) / w;
     }
     lambda
-}
-
-/// The rotation vector of a small rotation, 2 sgn(w) (x, y, z) of its quaternion: within
-/// a relative 1e-8 of the exact one below 1e-4 rad (the second differences' rotations),
-/// without the exact one's arctangent.
-fn small_rotation(q: &UnitQuaternion<f64>) -> Vector3<f64> {
-    let q = q.quaternion();
-    q.imag() * (2.0 * q.w.signum())
 }
 
 /// `out -= [r]x j`, column by column: the velocity a point at `r` from a frame's origin
