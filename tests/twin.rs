@@ -742,3 +742,30 @@ fn the_reduced_engine_refuses_obstacles_it_cannot_touch() {
     let e = t.add_obstacles(&[]).unwrap_err();
     assert!(e.to_string().contains("--fidelity reference"), "{e}");
 }
+
+#[test]
+fn the_reduced_engine_stays_within_its_strokes_under_a_thousand_random_commands() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut t = fast_inputs().twin(&"111".parse().unwrap()).unwrap();
+    let stroke = t.model().params.stroke_m;
+    let (mut drift, mut past_end) = (0.0_f64, 0.0_f64);
+    for _ in 0..1000 {
+        let code = Code::from_states((0..3).map(|_| rng.random_range(0..8u8)).collect()).unwrap();
+        t.command(&code);
+        for _ in 0..100 {
+            t.step().unwrap();
+        }
+        drift = drift.max(t.closure_drift_m().unwrap());
+        for (i, spec) in t.model().cylinders.iter().enumerate() {
+            let r = t.cylinder_length(i).unwrap();
+            assert!(r.length_m.is_finite() && r.rate_m_per_s.is_finite());
+            let x = r.length_m - spec.retracted_m;
+            past_end = past_end.max(-x).max(x - stroke);
+        }
+    }
+    assert!(drift < 1e-9, "closure drift {drift} m");
+    // The stroke ends are impulses that never let a piston pass, to the impulse solve's
+    // tolerance (0.16 nm seen).
+    assert!(past_end < 1e-9, "{past_end} m past an end");
+}

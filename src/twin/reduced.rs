@@ -269,10 +269,7 @@ impl ReducedArm {
             force[i] += force_n[i];
         }
         let Some(chol) = mass.clone().cholesky() else {
-            return Err(TwinError::Joint(
-                "reduced model".into(),
-                "the mass matrix is not positive definite".into(),
-            ));
+            return Err(TwinError::MassMatrix(self.q_m.clone()));
         };
         let w = chol.inverse();
         let accel = chol.solve(force);

@@ -52,6 +52,8 @@ pub enum TwinError {
         "the reduced-coordinate engine (--fidelity fast) simulates no contacts; run obstacles with --fidelity reference"
     )]
     NoContacts,
+    #[error("the reduced-coordinate arm's mass matrix is not positive definite (lengths {0:?} m)")]
+    MassMatrix(Vec<f64>),
     #[error(transparent)]
     Settings(#[from] SettingsError),
     #[error(transparent)]
@@ -1055,9 +1057,9 @@ impl Twin {
     }
 
     fn body(&self, link: usize) -> Result<&RigidBody, TwinError> {
-        self.world
-            .bodies
-            .get(self.bodies[link])
+        self.bodies
+            .get(link)
+            .and_then(|h| self.world.bodies.get(*h))
             .ok_or_else(|| TwinError::MissingBody(self.model.links[link].name.clone()))
     }
 
@@ -1267,7 +1269,7 @@ impl Twin {
     /// The rigid body of a link.
     pub fn body_handle(&self, name: &str) -> Option<RigidBodyHandle> {
         let i = self.model.links.iter().position(|l| l.name == name)?;
-        Some(self.bodies[i])
+        self.bodies.get(i).copied()
     }
 
     /// World pose of a link.
