@@ -229,7 +229,11 @@ fn calibrated_extension_arrives_together() {
 
 #[test]
 fn the_paper_observations_on_333_to_666_emerge() {
-    let run = transition("333", "666", 2.5);
+    assert_paper_observations(&transition("333", "666", 2.5));
+}
+
+/// The paper's three observations on 333 -> 666.
+fn assert_paper_observations(run: &TransitionRun) {
     let dev = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].max_dev;
     let start = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].start_delay_s.unwrap();
     // Module 1 (it carries the other two) deviates most.
@@ -685,22 +689,7 @@ fn the_reduced_engine_keeps_the_paper_observations_on_333_to_666() {
         &mut NoSink,
     )
     .unwrap();
-    let dev = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].max_dev;
-    let start = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].start_delay_s.unwrap();
-    let worst = run
-        .cylinders
-        .iter()
-        .max_by(|a, b| a.max_dev.total_cmp(&b.max_dev))
-        .unwrap();
-    assert_eq!((worst.module, worst.cylinder), (1, 2));
-    for m in 1..=3 {
-        assert!(dev(m, 2) > dev(m, 1) && dev(m, 2) > dev(m, 3), "module {m}");
-        assert!(
-            start(m, 2) > start(m, 1) && start(m, 2) > start(m, 3),
-            "module {m}"
-        );
-    }
-    assert!(start(1, 2) > start(2, 2) && start(2, 2) > start(3, 2));
+    assert_paper_observations(&run);
     // Within a few points and milliseconds of the rapier reference (which the comparison
     // against 64 solver iterations shows to be the less converged of the two).
     let reference = transition("333", "666", 2.5);

@@ -750,6 +750,33 @@ pub fn axial_load(x_m: f64, stroke_m: f64, force_n: f64, dry_limit_n: f64) -> (f
     }
 }
 
+impl CylinderState {
+    /// Step the chambers over the coming step at piston position `x_m` (from the
+    /// retracted end) and rate, and return what the arm gets for that step: the axial
+    /// force (pressure and viscous, + extends) and the dry friction's bound, as
+    /// [`axial_load`] splits them. Both engines load their cylinders with this.
+    #[allow(clippy::too_many_arguments)]
+    pub fn load_for_step(
+        &mut self,
+        p: &CylinderParams,
+        flow: &FlowSettings,
+        x_m: f64,
+        rate_m_per_s: f64,
+        dt_s: f64,
+        substeps: usize,
+        now_s: f64,
+    ) -> (f64, f64) {
+        self.step_substeps(p, flow, x_m, rate_m_per_s, dt_s, substeps, now_s);
+        let friction = self.seal_friction(p, rate_m_per_s);
+        axial_load(
+            x_m,
+            p.stroke_m,
+            self.pressure_force_n(p) + friction.viscous_n,
+            friction.dry_limit_n,
+        )
+    }
+}
+
 /// Load one cylinder for the coming step: `axial_force_n` (pressure and viscous) as an
 /// equal and opposite pair on the barrel at its joint origin and on the rod end, and
 /// the dry friction as the force bound of the axial joint's motor.
@@ -1131,15 +1158,8 @@ impl Twin {
             for (i, spec) in model.cylinders.iter().enumerate() {
                 let rate = arm.v_m_per_s[i];
                 let x = arm.q_m[i] - spec.retracted_m;
-                let c = &mut self.cylinders[i];
-                c.step_substeps(&p, &spec.flow, x, rate, dt, sub, self.time_s);
-                let friction = c.seal_friction(&p, rate);
-                let (axial_force_n, bound_n) = axial_load(
-                    x,
-                    p.stroke_m,
-                    c.pressure_force_n(&p) + friction.viscous_n,
-                    friction.dry_limit_n,
-                );
+                let (axial_force_n, bound_n) =
+                    self.cylinders[i].load_for_step(&p, &spec.flow, x, rate, dt, sub, self.time_s);
                 force.push(axial_force_n);
                 bound.push(bound_n);
                 stroke.push([spec.retracted_m, spec.retracted_m + p.stroke_m]);
@@ -1163,16 +1183,9 @@ impl Twin {
         for (i, spec) in model.cylinders.iter().enumerate() {
             let e = self.ends(i)?;
             let rate = e.rate as f64;
-            let c = &mut self.cylinders[i];
             let x = e.length_m() - spec.retracted_m;
-            c.step_substeps(&p, &spec.flow, x, rate, dt, sub, self.time_s);
-            let friction = c.seal_friction(&p, rate);
-            let (axial_force_n, bound_n) = axial_load(
-                x,
-                p.stroke_m,
-                c.pressure_force_n(&p) + friction.viscous_n,
-                friction.dry_limit_n,
-            );
+            let (axial_force_n, bound_n) =
+                self.cylinders[i].load_for_step(&p, &spec.flow, x, rate, dt, sub, self.time_s);
             drive_cylinder(
                 &mut self.world,
                 self.axial_joints[i],
