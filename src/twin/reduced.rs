@@ -71,7 +71,7 @@ pub struct ReducedModel {
 }
 
 impl ReducedModel {
-    pub fn new(model: &TwinModel) -> Result<Self, TwinError> {
+    pub fn new(model: &TwinModel) -> Self {
         let n = model.chain.module_count();
         let mut rules = Vec::with_capacity(model.placement.len());
         let mut link_module = vec![None; model.links.len()];
@@ -108,11 +108,11 @@ impl ReducedModel {
                 Some((l, m, com, inertia))
             })
             .collect();
-        Ok(Self {
+        Self {
             rules,
             link_module,
             inertials,
-        })
+        }
     }
 }
 
@@ -127,14 +127,12 @@ pub struct ReducedArm {
     /// World poses of every link at `q_m`.
     poses: Vec<Isometry3<f64>>,
     work: Workspace,
-    /// Most sweeps the impulse solve took in any substep so far.
-    pub sweeps: usize,
     /// The last substep's impulse on each coordinate, N s (the next one starts from it).
     impulses_n_s: Vec<f64>,
 }
 
 /// Buffers reused every step.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 struct Workspace {
     /// Per link: linear (centre of mass) and angular Jacobian, 3 x N each.
     jv: Vec<Matrix3xX<f64>>,
@@ -158,7 +156,7 @@ struct Workspace {
 impl ReducedArm {
     /// The arm assembled at `code`, at rest.
     pub fn new(model: &TwinModel, code: &Code) -> Result<Self, TwinError> {
-        let tables = std::sync::Arc::new(ReducedModel::new(model)?);
+        let tables = std::sync::Arc::new(ReducedModel::new(model));
         let n = model.chain.module_count();
         let mut q = Vec::with_capacity(3 * n);
         for (k, m) in model.chain.modules.iter().enumerate() {
@@ -185,7 +183,6 @@ impl ReducedArm {
                 force: DVector::zeros(dof),
             },
             q_m: q,
-            sweeps: 0,
             impulses_n_s: Vec::new(),
         };
         for k in 0..n {
@@ -283,9 +280,7 @@ impl ReducedArm {
                 *vj += w[(j, i)] * lambda[i];
             }
         }
-        let mut sweeps = 0;
-        while sweeps < MAX_SWEEPS {
-            sweeps += 1;
+        for _ in 0..MAX_SWEEPS {
             let mut change = 0.0_f64;
             for i in 0..dof {
                 let wii = w[(i, i)];
@@ -310,7 +305,6 @@ impl ReducedArm {
                 break;
             }
         }
-        self.sweeps = self.sweeps.max(sweeps);
         self.impulses_n_s = lambda;
         for (q, v) in self.q_m.iter_mut().zip(&v) {
             *q += h * v;
@@ -451,22 +445,7 @@ impl ReducedArm {
     /// The mass matrix and the generalized forces of gravity and, when stepping by
     /// `step_s`, the velocity products at the current state, into the workspace.
     fn dynamics(&mut self, model: &TwinModel, step_s: Option<f64>) -> Result<(), TwinError> {
-        let mut work = std::mem::replace(
-            &mut self.work,
-            Workspace {
-                jv: Vec::new(),
-                jw: Vec::new(),
-                jo: Vec::new(),
-                rates: Vec::new(),
-                previous_jv: Vec::new(),
-                previous_jw: Vec::new(),
-                has_previous: false,
-                tmp_w: Matrix3xX::zeros(0),
-                tmp_o: Matrix3xX::zeros(0),
-                mass: DMatrix::zeros(0, 0),
-                force: DVector::zeros(0),
-            },
-        );
+        let mut work = std::mem::take(&mut self.work);
         self.jacobians(model, &mut work);
         // The velocity-product terms: each link's acceleration at q'' = 0 is J' q', and J'
         // is the change of the Jacobians since the last substep over its length (the

@@ -274,7 +274,6 @@ pub struct TwinCylinder {
 pub(super) struct LinkSpec {
     pub(super) name: String,
     pub(super) fixed: bool,
-    mass: Option<MassProperties>,
     /// The URDF inertial in f64: mass (kg), centre of mass in the link (m), principal
     /// moments about it along the link axes (kg m^2); None for the fixed base.
     pub(super) inertial: Option<(f64, Vector3<f64>, Vector3<f64>)>,
@@ -360,17 +359,6 @@ impl TwinModel {
                 LinkSpec {
                     name: l.name.clone(),
                     fixed,
-                    mass: (!fixed).then(|| {
-                        MassProperties::new(
-                            v32(&Vector3::from(i.origin.xyz.0)),
-                            i.mass.value as f32,
-                            Vector::new(
-                                i.inertia.ixx as f32,
-                                i.inertia.iyy as f32,
-                                i.inertia.izz as f32,
-                            ),
-                        )
-                    }),
                     inertial: (!fixed).then(|| {
                         (
                             i.mass.value,
@@ -1000,8 +988,12 @@ impl Twin {
                     RigidBodyBuilder::dynamic()
                 };
                 let mut b = builder.pose(pose32(pose)).can_sleep(false);
-                if let Some(mass) = l.mass {
-                    b = b.additional_mass_properties(mass);
+                if let Some((mass, com, principal)) = l.inertial {
+                    b = b.additional_mass_properties(MassProperties::new(
+                        v32(&com),
+                        mass as f32,
+                        v32(&principal),
+                    ));
                 }
                 world.bodies.insert(b.build())
             })
