@@ -246,6 +246,7 @@ fn every_failure_of_the_campaign_is_a_clean_refusal() {
         ("--static-stride", vec!["bench", "twin"]),
         ("--compare", vec!["bench", "twin"]),
         ("--converged", vec!["bench", "twin"]),
+        ("--converged-pgs", vec!["bench", "twin"]),
         ("--sensitivity", vec!["bench", "twin"]),
         ("--iterations", vec!["twin", "calibrate", "-o", &never_toml]),
         ("--threads", vec!["bench", "table1"]),

@@ -711,10 +711,9 @@ fn the_unpowered_frictionless_reduced_arm_conserves_energy() {
     let n = arm.q_m.len();
     let (k0, p0) = arm.energy_j(&model).unwrap();
     assert_eq!(k0, 0.0);
-    let free = vec![[0.2, 0.5]; n];
+    arm.stroke_m = vec![[0.2, 0.5]; n];
     for _ in 0..40 {
-        arm.step(&model, 1e-3, 4, &vec![0.0; n], &vec![0.0; n], &free)
-            .unwrap();
+        arm.step(&model, 1e-3, 4, |_, _, _| (0.0, 0.0)).unwrap();
     }
     let (k1, p1) = arm.energy_j(&model).unwrap();
     assert!(p0 - p1 > 1e-3, "fell by {} J", p0 - p1);
@@ -757,4 +756,51 @@ fn the_reduced_engine_stays_within_its_strokes_under_a_thousand_random_commands(
     // The stroke ends are impulses that never let a piston pass, to the impulse solve's
     // tolerance (0.16 nm seen).
     assert!(past_end < 1e-9, "{past_end} m past an end");
+}
+
+/// The reduced engine integrates the reference's model without the solver's error: on
+/// 111 -> 888, 888 -> 111 and 333 -> 666 it gives what the rapier world gives once it is
+/// converged, in double precision (128 substeps per 1 ms of 16 Gauss-Seidel passes each;
+/// rapier3d's f32 world stops converging near 64 substeps, where a substep's motion of a
+/// starting piston falls below the last place of its position). The reference's own
+/// 8 x 1 is not converged, and the check tells: 888 -> 111 starts there tens of
+/// milliseconds early. Runs only in a build with `--features f64-physics` (`.ci/run`
+/// runs it).
+#[cfg(feature = "f64-physics")]
+#[test]
+fn the_reduced_engine_is_what_the_double_precision_rapier_model_converges_to() {
+    use dahm::twin::experiments::compare_fidelity;
+    let mut converged = inputs().settings;
+    converged.solver_iterations = 128;
+    converged.pgs_iterations = 16;
+    let named = |candidate| {
+        compare_fidelity(
+            inputs(),
+            candidate,
+            converged,
+            0,
+            1,
+            dahm::shard::Shard::WHOLE,
+            &dahm::progress::Silent,
+        )
+        .unwrap()
+    };
+    let fast = named(dahm::twin::world::Fidelity::Fast.settings());
+    assert_eq!(fast.transitions.len(), 3);
+    for t in &fast.transitions {
+        assert!(
+            t.max_dev_diff < 0.005 && t.start_delay_diff_s < 0.0025,
+            "{} -> {}: {:.2} points, {:.1} ms from the converged rapier run",
+            t.from,
+            t.to,
+            t.max_dev_diff * 100.0,
+            t.start_delay_diff_s * 1e3
+        );
+    }
+    let reference = named(inputs().settings);
+    assert!(
+        reference.transitions[1].start_delay_diff_s > 0.01,
+        "888 -> 111 at 8 substeps: {:.1} ms",
+        reference.transitions[1].start_delay_diff_s * 1e3
+    );
 }

@@ -121,7 +121,7 @@ pub struct TwinSolverArgs {
     /// its substeps); see docs/twin-fidelity.md [default: reference]
     #[arg(long)]
     pub fidelity: Option<crate::twin::world::Fidelity>,
-    /// Solver iterations (rapier substeps) per 1 ms step, 1..64 [default: the fidelity's]
+    /// Solver iterations (rapier substeps) per 1 ms step, 1..256 [default: the fidelity's]
     #[arg(long)]
     pub solver_iterations: Option<usize>,
     /// PGS iterations inside each solver iteration, 1..16 [default: the fidelity's]
@@ -454,10 +454,15 @@ pub struct BenchTwinArgs {
     #[arg(long, default_value_t = 20)]
     pub compare: usize,
     /// Also compare the flags' settings and the reference each with a run of this many
-    /// solver iterations (otherwise the reference's settings), 8..=64, on the same
-    /// transitions: how far each is from the solution both approximate.
+    /// solver iterations (otherwise the reference's settings), 8..=256, on the same
+    /// transitions: how far each is from the solution both approximate. Past 64, build
+    /// with `--features f64-physics`: rapier3d's f32 world stops converging there.
     #[arg(long, value_name = "ITERATIONS")]
     pub converged: Option<usize>,
+    /// PGS passes per solver iteration of the `--converged` run, 1..=16 (rapier in f64
+    /// converges on every compared transition at 256 x 16).
+    #[arg(long, value_name = "PASSES", default_value_t = 1)]
+    pub converged_pgs: usize,
     /// Also compare the reference with itself under gravity changed by this many parts
     /// per million, 1..=10000, on the same transitions: the model's own response to a
     /// change no measurement could see (1 ppm of g is 3 m of height), the floor below which

@@ -219,11 +219,25 @@ pub fn perturbed_gravity(settings: TwinSettings, ppm: usize) -> TwinSettings {
     }
 }
 
+fn one() -> usize {
+    1
+}
+
+fn f32_name() -> String {
+    "f32".to_owned()
+}
+
 /// The flags' settings and the reference, each against a converged run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ConvergedCheck {
-    /// Solver iterations of the converged run (otherwise the reference's settings).
+    /// Solver iterations and PGS passes of the converged run (otherwise the reference's
+    /// settings).
     pub solver_iterations: usize,
+    #[serde(default = "one")]
+    pub pgs_iterations: usize,
+    /// The rapier world's floating-point type in the build that ran it: f32 or f64.
+    #[serde(default = "f32_name")]
+    pub precision: String,
     pub flags: FidelityComparison,
     pub reference: FidelityComparison,
 }
@@ -234,7 +248,14 @@ impl BenchTwin {
         let mut settings = Vec::new();
         let mut transitions = Vec::new();
         let mut compared = false;
-        let mut converged: Option<(usize, Vec<TransitionDelta>, Vec<TransitionDelta>)> = None;
+        type Converged = (
+            usize,
+            usize,
+            String,
+            Vec<TransitionDelta>,
+            Vec<TransitionDelta>,
+        );
+        let mut converged: Option<Converged> = None;
         let mut sensitivity: Option<(usize, Vec<TransitionDelta>)> = None;
         for p in parts {
             settings.extend(p.settings);
@@ -249,20 +270,32 @@ impl BenchTwin {
                     .extend(c.comparison.transitions);
             }
             if let Some(c) = p.converged {
-                let entry = converged.get_or_insert_with(|| (c.solver_iterations, vec![], vec![]));
-                entry.1.extend(c.flags.transitions);
-                entry.2.extend(c.reference.transitions);
+                let entry = converged.get_or_insert_with(|| {
+                    (
+                        c.solver_iterations,
+                        c.pgs_iterations,
+                        c.precision,
+                        vec![],
+                        vec![],
+                    )
+                });
+                entry.3.extend(c.flags.transitions);
+                entry.4.extend(c.reference.transitions);
             }
         }
         settings.sort_by_key(|r| r.index);
         BenchTwin {
             settings,
             comparison: compared.then(|| FidelityComparison::from_transitions(transitions)),
-            converged: converged.map(|(solver_iterations, flags, reference)| ConvergedCheck {
-                solver_iterations,
-                flags: FidelityComparison::from_transitions(flags),
-                reference: FidelityComparison::from_transitions(reference),
-            }),
+            converged: converged.map(
+                |(solver_iterations, pgs_iterations, precision, flags, reference)| ConvergedCheck {
+                    solver_iterations,
+                    pgs_iterations,
+                    precision,
+                    flags: FidelityComparison::from_transitions(flags),
+                    reference: FidelityComparison::from_transitions(reference),
+                },
+            ),
             sensitivity: sensitivity.map(|(gravity_ppm, t)| SensitivityCheck {
                 gravity_ppm,
                 comparison: FidelityComparison::from_transitions(t),

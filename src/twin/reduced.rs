@@ -53,15 +53,17 @@ enum Rule {
 
 /// One module's closed loop at given lengths.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Assembly {
+pub(super) struct Assembly {
     lengths_m: [f64; 3],
     phi: [f64; 3],
     top: Isometry3<f64>,
 }
 
-/// The kinematic and inertial tables of the reduced model, built from a [`TwinModel`].
-#[derive(Debug, Clone)]
-pub struct ReducedModel {
+/// How every link's pose follows from the module assemblies, and the moving links'
+/// inertials: built once with the [`TwinModel`], used to place the rapier world's bodies
+/// and to move the reduced-coordinate arm.
+#[derive(Debug, Clone, Default)]
+pub(super) struct LinkTree {
     /// Placed joints with their rules, parents before children.
     rules: Vec<(usize, Rule)>,
     /// Module of each link (the last module whose lengths move it); None for the base.
@@ -70,8 +72,9 @@ pub struct ReducedModel {
     inertials: Vec<(usize, f64, Vector3<f64>, Vector3<f64>)>,
 }
 
-impl ReducedModel {
-    pub fn new(model: &TwinModel) -> Self {
+impl LinkTree {
+    /// The tree of `model`'s placed joints (its own `tree` is not read).
+    pub(super) fn new(model: &TwinModel) -> Self {
         let n = model.chain.module_count();
         let mut rules = Vec::with_capacity(model.placement.len());
         let mut link_module = vec![None; model.links.len()];
@@ -119,10 +122,12 @@ impl ReducedModel {
 /// The reduced-coordinate state of the arm: lengths and rates, and the last assemblies.
 #[derive(Debug, Clone)]
 pub struct ReducedArm {
-    tables: std::sync::Arc<ReducedModel>,
     /// Node-to-node lengths (m) and rates (m/s), module-major, leg-minor.
     pub q_m: Vec<f64>,
     pub v_m_per_s: Vec<f64>,
+    /// Each coordinate's stroke `[retracted, extended]`, m: the model's (open it to let
+    /// a piston pass its ends).
+    pub stroke_m: Vec<[f64; 2]>,
     assemblies: Vec<Assembly>,
     /// World poses of every link at `q_m`.
     poses: Vec<Isometry3<f64>>,
@@ -151,12 +156,14 @@ struct Workspace {
     tmp_o: Matrix3xX<f64>,
     mass: DMatrix<f64>,
     force: DVector<f64>,
+    /// This step's axial forces and friction bounds per coordinate, N.
+    axial_n: Vec<f64>,
+    friction_n: Vec<f64>,
 }
 
 impl ReducedArm {
     /// The arm assembled at `code`, at rest.
     pub fn new(model: &TwinModel, code: &Code) -> Result<Self, TwinError> {
-        let tables = std::sync::Arc::new(ReducedModel::new(model));
         let n = model.chain.module_count();
         let mut q = Vec::with_capacity(3 * n);
         for (k, m) in model.chain.modules.iter().enumerate() {
@@ -165,7 +172,11 @@ impl ReducedArm {
         let links = model.links.len();
         let dof = 3 * n;
         let mut arm = Self {
-            tables,
+            stroke_m: model
+                .cylinders
+                .iter()
+                .map(|c| [c.retracted_m, c.retracted_m + model.params.stroke_m])
+                .collect(),
             v_m_per_s: vec![0.0; dof],
             assemblies: Vec::with_capacity(n),
             poses: vec![Isometry3::identity(); links],
@@ -181,6 +192,8 @@ impl ReducedArm {
                 tmp_o: Matrix3xX::zeros(dof),
                 mass: DMatrix::zeros(dof, dof),
                 force: DVector::zeros(dof),
+                axial_n: Vec::with_capacity(dof),
+                friction_n: Vec::with_capacity(dof),
             },
             q_m: q,
             impulses_n_s: Vec::new(),
@@ -190,7 +203,7 @@ impl ReducedArm {
             arm.assemblies.push(a);
         }
         let mut poses = std::mem::take(&mut arm.poses);
-        arm.link_poses(model, &arm.assemblies, 0, &mut poses);
+        model.pose_links(&arm.assemblies, 0, &mut poses);
         arm.poses = poses;
         Ok(arm)
     }
@@ -204,51 +217,37 @@ impl ReducedArm {
         &self.poses
     }
 
-    /// Poses of the links of modules `from..` for `assemblies` (the others are left as
-    /// they are in `out`).
-    fn link_poses(
-        &self,
-        model: &TwinModel,
-        assemblies: &[Assembly],
-        from: usize,
-        out: &mut [Isometry3<f64>],
-    ) {
-        for &(ji, rule) in &self.tables.rules {
-            let j = &model.joints[ji];
-            if self.tables.link_module[j.child].is_none_or(|k| k < from) {
-                continue;
-            }
-            let parent = out[j.parent];
-            out[j.child] = match rule {
-                Rule::Top(k) => parent * assemblies[k].top,
-                Rule::Angle(k, i) => {
-                    let angle = std::f64::consts::FRAC_PI_2 - assemblies[k].phi[i];
-                    parent * j.origin * UnitQuaternion::from_scaled_axis(j.axis.normalize() * angle)
-                }
-                Rule::Length(k, i) => {
-                    parent * j.origin * Translation3::from(j.axis * assemblies[k].lengths_m[i])
-                }
-                Rule::Zero => parent * j.origin,
-            };
-        }
-    }
-
-    /// Advance by `dt_s` under constant axial forces `force_n` (+ extends) with each
-    /// coordinate's dry friction bounded by `friction_n` and its stroke `[lo, hi]` m.
+    /// Advance by `dt_s` in `substeps` equal substeps. `load(i, x_m, rate_m_per_s)` gives
+    /// cylinder i's axial force (N, + extends) and its dry friction's bound (N) for the
+    /// step at piston position `x_m` from retracted and the rate; both stay constant over
+    /// the step, and every piston stays within its stroke.
     pub fn step(
         &mut self,
         model: &TwinModel,
         dt_s: f64,
         substeps: usize,
-        force_n: &[f64],
-        friction_n: &[f64],
-        stroke_m: &[[f64; 2]],
+        mut load: impl FnMut(usize, f64, f64) -> (f64, f64),
     ) -> Result<(), TwinError> {
-        let h = dt_s / substeps as f64;
-        for _ in 0..substeps {
-            self.substep(model, h, force_n, friction_n, stroke_m)?;
+        let mut force_n = std::mem::take(&mut self.work.axial_n);
+        let mut friction_n = std::mem::take(&mut self.work.friction_n);
+        force_n.clear();
+        friction_n.clear();
+        for (i, spec) in model.cylinders.iter().enumerate() {
+            let (f, b) = load(i, self.q_m[i] - spec.retracted_m, self.v_m_per_s[i]);
+            force_n.push(f);
+            friction_n.push(b);
         }
-        Ok(())
+        let h = dt_s / substeps as f64;
+        let mut result = Ok(());
+        for _ in 0..substeps {
+            result = self.substep(model, h, &force_n, &friction_n);
+            if result.is_err() {
+                break;
+            }
+        }
+        self.work.axial_n = force_n;
+        self.work.friction_n = friction_n;
+        result
     }
 
     fn substep(
@@ -257,7 +256,6 @@ impl ReducedArm {
         h: f64,
         force_n: &[f64],
         friction_n: &[f64],
-        stroke_m: &[[f64; 2]],
     ) -> Result<(), TwinError> {
         let dof = self.q_m.len();
         self.dynamics(model, Some(h))?;
@@ -285,7 +283,7 @@ impl ReducedArm {
             for i in 0..dof {
                 let wii = w[(i, i)];
                 let others = v[i] - wii * lambda[i];
-                let [lo, hi] = stroke_m[i];
+                let [lo, hi] = self.stroke_m[i];
                 let new = coordinate_impulse(
                     others,
                     wii,
@@ -317,7 +315,7 @@ impl ReducedArm {
             self.assemblies[k] = assemble(model, k, l, start)?;
         }
         let mut poses = std::mem::take(&mut self.poses);
-        self.link_poses(model, &self.assemblies, 0, &mut poses);
+        model.pose_links(&self.assemblies, 0, &mut poses);
         self.poses = poses;
         Ok(())
     }
@@ -328,8 +326,8 @@ impl ReducedArm {
         self.dynamics(model, None)?;
         let v = DVector::from_column_slice(&self.v_m_per_s);
         let kinetic = 0.5 * v.dot(&(&self.work.mass * &v));
-        let potential = self
-            .tables
+        let potential = model
+            .tree
             .inertials
             .iter()
             .map(|&(link, m, com, _)| {
@@ -354,13 +352,13 @@ impl ReducedArm {
             let mut l = self.lengths(k);
             l[c % 3] += JACOBIAN_STEP_M;
             trial[k] = assemble(model, k, l, self.assemblies[k].phi)?;
-            self.link_poses(model, &trial, k, &mut plus);
+            model.pose_links(&trial, k, &mut plus);
             l[c % 3] -= 2.0 * JACOBIAN_STEP_M;
             trial[k] = assemble(model, k, l, self.assemblies[k].phi)?;
-            self.link_poses(model, &trial, k, &mut minus);
+            model.pose_links(&trial, k, &mut minus);
             trial[k] = self.assemblies[k];
-            for &(link, _, com, _) in &self.tables.inertials {
-                if self.tables.link_module[link].is_none_or(|m| m < k) {
+            for &(link, _, com, _) in &model.tree.inertials {
+                if model.tree.link_module[link].is_none_or(|m| m < k) {
                     continue;
                 }
                 let dp = (plus[link] * nalgebra::Point3::from(com))
@@ -392,7 +390,7 @@ impl ReducedArm {
         for j in work.jw.iter_mut().chain(work.jo.iter_mut()) {
             j.fill(0.0);
         }
-        for &(ji, rule) in &self.tables.rules {
+        for &(ji, rule) in &model.tree.rules {
             let joint = &model.joints[ji];
             let (p, c) = (joint.parent, joint.child);
             let parent = self.poses[p];
@@ -433,7 +431,7 @@ impl ReducedArm {
             work.jw[c].copy_from(jw);
             work.jo[c].copy_from(jo);
         }
-        for &(link, _, com, _) in &self.tables.inertials {
+        for &(link, _, com, _) in &model.tree.inertials {
             let pose = self.poses[link];
             let arm = pose.rotation * com;
             let (jv, jo, jw) = (&mut work.jv[link], &work.jo[link], &work.jw[link]);
@@ -455,8 +453,8 @@ impl ReducedArm {
         work.mass.fill(0.0);
         work.force.fill(0.0);
         let v = DVector::from_column_slice(&self.v_m_per_s);
-        for &(link, m, _, principal) in &self.tables.inertials {
-            let cols = 3 * (self.tables.link_module[link].unwrap_or(0) + 1);
+        for &(link, m, _, principal) in &model.tree.inertials {
+            let cols = 3 * (model.tree.link_module[link].unwrap_or(0) + 1);
             let pose = self.poses[link];
             let rot = pose.rotation.to_rotation_matrix();
             let inertia =
@@ -487,7 +485,7 @@ impl ReducedArm {
             f.gemv_tr(1.0, &jw, &ang, 1.0);
         }
         if step_s.is_some() {
-            for &(link, ..) in &self.tables.inertials {
+            for &(link, ..) in &model.tree.inertials {
                 work.previous_jv[link].copy_from(&work.jv[link]);
                 work.previous_jw[link].copy_from(&work.jw[link]);
             }
@@ -594,8 +592,43 @@ fn predict(a: &Assembly, rates: Option<&ModuleRates>, lengths_m: [f64; 3]) -> [f
     [0, 1, 2].map(|i| a.phi[i] + dphi[i])
 }
 
+impl TwinModel {
+    /// Poses of the links of modules `from..` for `assemblies` (the others are left as
+    /// they are in `out`).
+    pub(super) fn pose_links(
+        &self,
+        assemblies: &[Assembly],
+        from: usize,
+        out: &mut [Isometry3<f64>],
+    ) {
+        for &(ji, rule) in &self.tree.rules {
+            let j = &self.joints[ji];
+            if self.tree.link_module[j.child].is_none_or(|k| k < from) {
+                continue;
+            }
+            let parent = out[j.parent];
+            out[j.child] = match rule {
+                Rule::Top(k) => parent * assemblies[k].top,
+                Rule::Angle(k, i) => {
+                    let angle = std::f64::consts::FRAC_PI_2 - assemblies[k].phi[i];
+                    parent
+                        * j.origin
+                        * UnitQuaternion::from_axis_angle(
+                            &nalgebra::Unit::new_normalize(j.axis),
+                            angle,
+                        )
+                }
+                Rule::Length(k, i) => {
+                    parent * j.origin * Translation3::from(j.axis * assemblies[k].lengths_m[i])
+                }
+                Rule::Zero => parent * j.origin,
+            };
+        }
+    }
+}
+
 /// Module `k` assembled at `lengths_m`, Newton from `phi`.
-fn assemble(
+pub(super) fn assemble(
     model: &TwinModel,
     k: usize,
     lengths_m: [f64; 3],
@@ -639,15 +672,15 @@ mod tests {
                 arm.assemblies[k] = super::assemble(&model, k, l, arm.assemblies[k].phi).unwrap();
             }
             let mut poses = std::mem::take(&mut arm.poses);
-            arm.link_poses(&model, &arm.assemblies, 0, &mut poses);
+            model.pose_links(&arm.assemblies, 0, &mut poses);
             arm.poses = poses;
             let mut fd = arm.work.clone();
             arm.jacobians_fd(&model, &mut fd).unwrap();
             let mut an = arm.work.clone();
             arm.jacobians(&model, &mut an);
             let (mut worst, mut largest, mut barrel_turn) = (0.0_f64, 0.0_f64, 0.0_f64);
-            for &(link, ..) in &arm.tables.inertials {
-                let cols = 3 * (arm.tables.link_module[link].unwrap() + 1);
+            for &(link, ..) in &model.tree.inertials {
+                let cols = 3 * (model.tree.link_module[link].unwrap() + 1);
                 let dv = (fd.jv[link].columns(0, cols) - an.jv[link].columns(0, cols)).amax();
                 let dw = (fd.jw[link].columns(0, cols) - an.jw[link].columns(0, cols)).amax();
                 worst = worst.max(dv).max(dw);

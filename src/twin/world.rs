@@ -20,10 +20,22 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use rapier3d::prelude::*;
+#[cfg(not(feature = "f64-physics"))]
+use rapier3d::{math::Real, prelude::*};
+#[cfg(feature = "f64-physics")]
+use rapier3d_f64::{math::Real, prelude::*};
+
+/// The floating-point type of the rapier world: `f32` (rapier3d), or `f64` in a build
+/// with the `f64-physics` feature (rapier3d-f64). Beyond about 64 substeps per 1 ms
+/// an f32 world stops converging: a substep's motion of a slowly starting piston falls
+/// below the last place of its position (docs/twin-fidelity.md).
+#[cfg(not(feature = "f64-physics"))]
+pub const RAPIER_PRECISION: &str = "f32";
+#[cfg(feature = "f64-physics")]
+pub const RAPIER_PRECISION: &str = "f64";
 
 use super::pneumatic::{CylinderParams, CylinderState, FlowSettings, ValveState};
-use super::reduced::ReducedArm;
+use super::reduced::{LinkTree, ReducedArm, assemble};
 use crate::kinematics::{
     Chain, Code, KinematicsError, Module, Pose as _, RpsModule, actuator_bits,
 };
@@ -96,10 +108,13 @@ pub enum Engine {
     Reduced,
 }
 
-/// A named set of twin solver settings: the reference is what every earlier result was
-/// measured with and the default; the fast one trades solver passes for speed and does
-/// not follow the reference closely enough to replace it (`dahm bench twin` measures
-/// both side by side; `docs/twin-fidelity.md` has the comparison).
+/// A named set of twin solver settings: the reference (rapier, 8 x 1, f32) is what every
+/// earlier result was measured with and the default; the fast one is the same model in
+/// reduced coordinates, which the rapier world converges to in double precision (within
+/// 0.46 points of stroke and 2 ms on 23 transitions) but from which the reference's own
+/// settings differ by up to 14 points and 180 ms, so it does not meet a bar measured
+/// against the reference (`dahm bench twin` measures both side by side;
+/// `docs/twin-fidelity.md` has the comparisons).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Fidelity {
@@ -158,8 +173,7 @@ impl Fidelity {
 const FAST_SUBSTEPS: usize = 1;
 
 impl Default for TwinSettings {
-    /// The reference fidelity (the fast one does not pass the fidelity checks, see
-    /// `docs/twin-fidelity.md`).
+    /// The reference fidelity (see [`Fidelity`] for why it is not the fast one).
     fn default() -> Self {
         Fidelity::Reference.settings()
     }
@@ -199,7 +213,7 @@ pub struct SettingsError {
 }
 
 impl TwinSettings {
-    /// Check every field against its bounds: solver iterations 1..64, PGS iterations
+    /// Check every field against its bounds: solver iterations 1..256, PGS iterations
     /// 1..16, stabilization iterations 0..16, a step of 10 us..10 ms, 1..1000 pneumatic sub-steps, finite gravity.
     pub fn validate(&self) -> Result<(), SettingsError> {
         let bad = |field, expected, found: String| {
@@ -209,10 +223,10 @@ impl TwinSettings {
                 found,
             })
         };
-        if !(1..=64).contains(&self.solver_iterations) {
+        if !(1..=256).contains(&self.solver_iterations) {
             return bad(
                 SettingsField::SolverIterations,
-                "1..64",
+                "1..256",
                 self.solver_iterations.to_string(),
             );
         }
@@ -312,6 +326,8 @@ pub struct TwinModel {
     pub(super) closures: Vec<Closure>,
     /// Link index of each module's top plate.
     pub(super) tops: Vec<usize>,
+    /// How each link's pose follows from the modules' assemblies.
+    pub(super) tree: LinkTree,
 }
 
 fn urdf_origin(o: &urdf_rs::Pose) -> Isometry3<f64> {
@@ -474,7 +490,7 @@ impl TwinModel {
         let tops = (1..=n)
             .map(|k| link(&format!("m{k}_top")))
             .collect::<Result<Vec<_>, _>>()?;
-        Ok(Self {
+        let mut model = Self {
             chain: chain.clone(),
             params,
             settings,
@@ -484,7 +500,10 @@ impl TwinModel {
             placement,
             closures,
             tops,
-        })
+            tree: LinkTree::default(),
+        };
+        model.tree = LinkTree::new(&model);
+        Ok(model)
     }
 
     /// The same model with other meter-out settings (calibration runs).
@@ -532,48 +551,14 @@ impl TwinModel {
 
     /// World poses of every link with the arm assembled in `code`.
     fn link_poses(&self, code: &Code) -> Result<Vec<Isometry3<f64>>, TwinError> {
-        let frames = self.chain.frames(code);
-        // Joint values of the assembled configuration: leg angles and lengths.
-        let mut joint_values: HashMap<String, f64> = HashMap::new();
-        for (k, m) in self.chain.modules.iter().enumerate() {
-            let lengths = m.state_lengths_m(code.state(k));
-            let phi = m.solve_leg_angles(lengths)?;
-            for i in 0..3 {
-                joint_values.insert(
-                    format!("m{}_leg{}_base", k + 1, i + 1),
-                    std::f64::consts::FRAC_PI_2 - phi[i],
-                );
-                joint_values.insert(format!("m{}_leg{}", k + 1, i + 1), lengths[i]);
-            }
-        }
+        let assemblies = (0..self.chain.module_count())
+            .map(|k| {
+                let lengths_m = self.chain.modules[k].state_lengths_m(code.state(k));
+                assemble(self, k, lengths_m, [std::f64::consts::FRAC_PI_2; 3])
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let mut poses = vec![Isometry3::identity(); self.links.len()];
-        for &ji in &self.placement {
-            let j = &self.joints[ji];
-            let parent = poses[j.parent];
-            poses[j.child] = if matches!(j.kind, urdf_rs::JointType::Floating) {
-                let k = self.tops.iter().position(|t| *t == j.child);
-                k.and_then(|k| frames.get(k).copied()).unwrap_or(parent)
-            } else {
-                let q = joint_values.get(&j.name).copied().unwrap_or(0.0);
-                let motion = match j.kind {
-                    urdf_rs::JointType::Prismatic => Isometry3::from_parts(
-                        Translation3::from(j.axis * q),
-                        UnitQuaternion::identity(),
-                    ),
-                    urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
-                        Isometry3::from_parts(
-                            Translation3::identity(),
-                            UnitQuaternion::from_axis_angle(
-                                &nalgebra::Unit::new_normalize(j.axis),
-                                q,
-                            ),
-                        )
-                    }
-                    _ => Isometry3::identity(),
-                };
-                parent * j.origin * motion
-            };
-        }
+        self.pose_links(&assemblies, 0, &mut poses);
         Ok(poses)
     }
 }
@@ -644,7 +629,7 @@ impl Clone for Twin {
 }
 
 fn v32(v: &Vector3<f64>) -> Vector {
-    Vector::new(v.x as f32, v.y as f32, v.z as f32)
+    Vector::new(v.x as Real, v.y as Real, v.z as Real)
 }
 
 fn v64(v: Vector) -> Vector3<f64> {
@@ -655,7 +640,7 @@ fn pose32(iso: &Isometry3<f64>) -> Pose {
     let q = iso.rotation.quaternion();
     Pose::from_parts(
         v32(&iso.translation.vector),
-        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+        Rotation::from_xyzw(q.i as Real, q.j as Real, q.k as Real, q.w as Real).normalize(),
     )
 }
 
@@ -682,7 +667,7 @@ fn physics_world(settings: &TwinSettings, gravity: Vector) -> PhysicsWorld {
         ..PhysicsWorld::default()
     };
     let ip = &mut world.integration_parameters;
-    ip.dt = settings.dt_s as f32;
+    ip.dt = settings.dt_s as Real;
     ip.num_solver_iterations = settings.solver_iterations;
     ip.num_internal_pgs_iterations = settings.pgs_iterations;
     ip.num_internal_stabilization_iterations = settings.stabilization_iterations;
@@ -702,7 +687,7 @@ fn apply_mass_properties(world: &mut PhysicsWorld) {
 /// Damping of the friction motor: large enough that the motor is a hard velocity
 /// constraint (rapier's constraint softness 1 / (dt D) is below 1e-2 at the finest
 /// substep the settings allow) whose only limit is its force bound.
-const FRICTION_MOTOR_DAMPING: f32 = 1e9;
+const FRICTION_MOTOR_DAMPING: Real = 1e9;
 
 /// The seal's dry friction as the solver sees it: a velocity motor on the joint's axis
 /// with target speed 0 whose force bound each step sets to the static or Coulomb
@@ -778,9 +763,9 @@ fn drive_cylinder(
 ) {
     if let Some(j) = world.impulse_joints.get_mut(axial_joint, false) {
         j.data
-            .set_motor_max_force(JointAxis::LinX, dry_limit_n as f32);
+            .set_motor_max_force(JointAxis::LinX, dry_limit_n as Real);
     }
-    let f = ends.axis * axial_force_n as f32;
+    let f = ends.axis * axial_force_n as Real;
     if let Some(r) = world.bodies.get_mut(end) {
         r.add_force_at_point(f, ends.end, false);
     }
@@ -829,17 +814,17 @@ impl CylinderRig {
         let barrel = world.bodies.insert(RigidBodyBuilder::fixed().build());
         let rod = world.bodies.insert(
             RigidBodyBuilder::dynamic()
-                .translation(Vector::new(x_m as f32, 0.0, 0.0))
+                .translation(Vector::new(x_m as Real, 0.0, 0.0))
                 .additional_mass_properties(MassProperties::new(
                     Vector::ZERO,
-                    rod_mass_kg as f32,
+                    rod_mass_kg as Real,
                     Vector::splat(1e-4),
                 ))
                 .can_sleep(false)
                 .build(),
         );
         let g = GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
-            .limits(JointAxis::LinX, [0.0, params.stroke_m as f32]);
+            .limits(JointAxis::LinX, [0.0, params.stroke_m as Real]);
         let joint = world
             .impulse_joints
             .insert(barrel, rod, friction_motor(g).build(), true);
@@ -874,9 +859,9 @@ impl CylinderRig {
         }
         let ends = CylinderEnds {
             base: Vector::ZERO,
-            end: Vector::new(x as f32, 0.0, 0.0),
+            end: Vector::new(x as Real, 0.0, 0.0),
             axis: Vector::X,
-            rate: v as f32,
+            rate: v as Real,
         };
         let (force_n, bound_n) = axial_load(
             x,
@@ -911,7 +896,7 @@ struct CylinderEnds {
     base: Vector,
     end: Vector,
     axis: Vector,
-    rate: f32,
+    rate: Real,
 }
 
 impl CylinderEnds {
@@ -951,7 +936,7 @@ impl Twin {
         let settings = model.settings;
         let mut world = physics_world(
             &settings,
-            Vector::new(0.0, 0.0, -settings.gravity_m_per_s2 as f32),
+            Vector::new(0.0, 0.0, -settings.gravity_m_per_s2 as Real),
         );
         let cylinders = model
             .cylinders
@@ -991,7 +976,7 @@ impl Twin {
                 if let Some((mass, com, principal)) = l.inertial {
                     b = b.additional_mass_properties(MassProperties::new(
                         v32(&com),
-                        mass as f32,
+                        mass as Real,
                         v32(&principal),
                     ));
                 }
@@ -1017,7 +1002,7 @@ impl Twin {
                 .local_frame2(pose32(&frame2))
                 .contacts_enabled(false);
             if matches!(j.kind, urdf_rs::JointType::Prismatic) {
-                g = g.limits(JointAxis::LinX, [j.limits[0] as f32, j.limits[1] as f32]);
+                g = g.limits(JointAxis::LinX, [j.limits[0] as Real, j.limits[1] as Real]);
             }
             if cylinder.is_some() {
                 g = friction_motor(g);
@@ -1143,26 +1128,15 @@ impl Twin {
         let sub = model.settings.pneumatic_substeps;
         let p = model.params;
         if let Some(arm) = &mut self.reduced {
-            let n = model.cylinders.len();
-            let mut force = Vec::with_capacity(n);
-            let mut bound = Vec::with_capacity(n);
-            let mut stroke = Vec::with_capacity(n);
-            for (i, spec) in model.cylinders.iter().enumerate() {
-                let rate = arm.v_m_per_s[i];
-                let x = arm.q_m[i] - spec.retracted_m;
-                let (axial_force_n, bound_n) =
-                    self.cylinders[i].load_for_step(&p, &spec.flow, x, rate, dt, sub, self.time_s);
-                force.push(axial_force_n);
-                bound.push(bound_n);
-                stroke.push([spec.retracted_m, spec.retracted_m + p.stroke_m]);
-            }
+            let (cylinders, time_s) = (&mut self.cylinders, self.time_s);
             arm.step(
                 &model,
                 dt,
                 model.settings.solver_iterations,
-                &force,
-                &bound,
-                &stroke,
+                |i, x, rate| {
+                    let flow = &model.cylinders[i].flow;
+                    cylinders[i].load_for_step(&p, flow, x, rate, dt, sub, time_s)
+                },
             )?;
             self.time_s += dt;
             return Ok(());
@@ -1211,12 +1185,12 @@ impl Twin {
             }
             for (origin, radius, length) in &link.collision {
                 let shape = if link.name.ends_with("_top") {
-                    ColliderBuilder::cylinder(0.5 * *length as f32, *radius as f32)
-                        .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                    ColliderBuilder::cylinder(0.5 * *length as Real, *radius as Real)
+                        .rotation(Vector::new(std::f64::consts::FRAC_PI_2 as Real, 0.0, 0.0))
                 } else {
                     ColliderBuilder::capsule_z(
-                        (0.5 * length - radius).max(0.0) as f32,
-                        *radius as f32,
+                        (0.5 * length - radius).max(0.0) as Real,
+                        *radius as Real,
                     )
                 };
                 let collider = shape
@@ -1231,9 +1205,9 @@ impl Twin {
         }
         for o in obstacles {
             let collider = ColliderBuilder::cuboid(
-                o.half_extents_m.x as f32,
-                o.half_extents_m.y as f32,
-                o.half_extents_m.z as f32,
+                o.half_extents_m.x as Real,
+                o.half_extents_m.y as Real,
+                o.half_extents_m.z as Real,
             )
             .position(pose32(&o.pose))
             .collision_groups(walls)

@@ -135,8 +135,9 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     count_in("--static-stride", args.static_stride, 1, 1 << 24)?;
     count_in("--compare", args.compare, 0, 1000)?;
     if let Some(n) = args.converged {
-        count_in("--converged", n, 8, 64)?;
+        count_in("--converged", n, 8, 256)?;
     }
+    count_in("--converged-pgs", args.converged_pgs, 1, 16)?;
     if let Some(n) = args.sensitivity {
         count_in("--sensitivity", n, 1, 10_000)?;
     }
@@ -179,6 +180,7 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         Some(iterations) => {
             let fine = crate::twin::world::TwinSettings {
                 solver_iterations: iterations,
+                pgs_iterations: args.converged_pgs,
                 ..reference
             };
             let bar = Bar::new(2 * compared, "converged");
@@ -188,6 +190,8 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
             };
             Some(twin_ex::ConvergedCheck {
                 solver_iterations: iterations,
+                pgs_iterations: args.converged_pgs,
+                precision: crate::twin::world::RAPIER_PRECISION.to_owned(),
                 flags: against(base)?,
                 reference: against(reference)?,
             })
@@ -282,8 +286,10 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
             )
         };
         println!(
-            "\nagainst {} solver iterations (the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) |\n|---|---|---|---|---|\n{}\n{}",
+            "\nagainst {} x {} solver iterations of rapier in {} (the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) |\n|---|---|---|---|---|\n{}\n{}",
             c.solver_iterations,
+            c.pgs_iterations,
+            c.precision,
             line("the flags'", &c.flags),
             line("reference", &c.reference)
         );
