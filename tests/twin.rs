@@ -725,10 +725,57 @@ fn the_unpowered_frictionless_reduced_arm_conserves_energy() {
 }
 
 #[test]
-fn the_reduced_engine_refuses_obstacles_it_cannot_touch() {
-    let mut t = fast_inputs().twin(&"333".parse().unwrap()).unwrap();
-    let e = t.add_obstacles(&[]).unwrap_err();
-    assert!(e.to_string().contains("--fidelity reference"), "{e}");
+fn a_wall_above_the_arm_stops_the_reduced_engine_where_the_reference_meets_it() {
+    // 111 -> 888 extends every leg; a wall 30 mm above the top plate's frame at 111 stops
+    // the arm on the way (unhindered it rises about 0.15 m). The reduced engine must hold
+    // the plate at the wall, not inside it, and meet the wall when the reference does;
+    // both report the contact from then on. (What follows is not compared: pressed
+    // against the wall by the nine pistons, the straight arm is an unstable equilibrium;
+    // the reference's soft contacts let it creep and buckle sideways, while the exact
+    // and symmetric reduced run stays straight.)
+    let top_z = |t: &dahm::twin::world::Twin| t.module_frames().unwrap()[2].translation.z;
+    let start = top_z(&twin("111"));
+    let wall_z = start + 0.03;
+    let wall = dahm::collision::ObstacleShape {
+        pose: nalgebra::Isometry3::translation(0.0, 0.0, wall_z + 0.05),
+        half_extents_m: nalgebra::Vector3::new(0.5, 0.5, 0.05),
+    };
+    let run = |inputs: &TwinInputs, obstacles: &[dahm::collision::ObstacleShape]| {
+        let mut t = inputs.twin(&"111".parse().unwrap()).unwrap();
+        t.add_obstacles(obstacles).unwrap();
+        assert_eq!(t.has_obstacles(), !obstacles.is_empty());
+        t.command(&"888".parse().unwrap());
+        let (mut deepest, mut first) = (0.0_f64, None);
+        for k in 1..=1500_usize {
+            t.step().unwrap();
+            let c = t.obstacle_contacts();
+            deepest = deepest.max(c.max_penetration_m);
+            if c.points > 0 && first.is_none() {
+                first = Some(k);
+            }
+        }
+        (top_z(&t), deepest, first)
+    };
+    let (fast_z, fast_depth, fast_first) = run(fast_inputs(), std::slice::from_ref(&wall));
+    let (_, _, ref_first) = run(inputs(), std::slice::from_ref(&wall));
+    let (free_z, _, free_first) = run(fast_inputs(), &[]);
+    assert!(
+        free_z > wall_z + 0.1 && free_first.is_none(),
+        "unhindered: {free_z} m"
+    );
+    assert!(fast_depth < 1e-4, "{fast_depth} m inside the wall");
+    assert!(
+        fast_z < wall_z && fast_z > wall_z - 0.01,
+        "plate frame at {fast_z} m, wall at {wall_z} m"
+    );
+    let (f, r) = (fast_first.unwrap(), ref_first.unwrap());
+    eprintln!(
+        "first contact: fast {f} ms, reference {r} ms; fast plate at {fast_z} m, {fast_depth} m deep"
+    );
+    assert!(
+        f.abs_diff(r) <= 5,
+        "first contact at {f} ms, reference {r} ms"
+    );
 }
 
 #[test]

@@ -117,7 +117,7 @@ pub fn seconds_in(
 pub struct TwinSolverArgs {
     /// reference (rapier, 8 x 1 solver iterations, one relax pass, no warm start: the
     /// settings of every earlier result) or fast (the same model in reduced coordinates,
-    /// closures exact, 5-6x the speed, no obstacle contacts; --solver-iterations sets
+    /// closures exact, hard obstacle contacts, 5-6x the speed; --solver-iterations sets
     /// its substeps); see docs/twin-fidelity.md [default: reference]
     #[arg(long)]
     pub fidelity: Option<crate::twin::world::Fidelity>,

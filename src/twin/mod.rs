@@ -2,6 +2,7 @@
 //! the rapier3d world built from the URDF (`world`), runs of it (`replay`) and its input
 //! files (`inputs`).
 
+pub mod contacts;
 pub mod experiments;
 pub mod inputs;
 pub mod pneumatic;

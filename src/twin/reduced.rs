@@ -27,6 +27,7 @@ use nalgebra::{
     DMatrix, DVector, Isometry3, Matrix3, Matrix3xX, Translation3, UnitQuaternion, Vector3,
 };
 
+use super::contacts::{CONTACT_FRICTION, ContactScene, DEPTH_CORRECTION, PREDICTION_M};
 use super::world::{TwinError, TwinModel};
 use crate::kinematics::{Code, KinematicsError, Module};
 
@@ -134,6 +135,20 @@ pub struct ReducedArm {
     work: Workspace,
     /// The last substep's impulse on each coordinate, N s (the next one starts from it).
     impulses_n_s: Vec<f64>,
+    /// Obstacles and the arm's colliders, when the twin has obstacles.
+    scene: Option<std::sync::Arc<ContactScene>>,
+}
+
+/// One contact's rows in the impulse problem: the normal and two tangents, each as its
+/// row of speeds g (dof), W g^T and g W g^T.
+#[derive(Debug, Clone)]
+struct ContactRows {
+    /// Normal, then the two tangents.
+    g: [DVector<f64>; 3],
+    wg: [DVector<f64>; 3],
+    k: [f64; 3],
+    /// Largest normal speed into the obstacle the substep allows, m/s.
+    bound_m_per_s: f64,
 }
 
 /// Buffers reused every step.
@@ -197,6 +212,7 @@ impl ReducedArm {
             },
             q_m: q,
             impulses_n_s: Vec::new(),
+            scene: None,
         };
         for k in 0..n {
             let a = assemble(model, k, arm.lengths(k), [std::f64::consts::FRAC_PI_2; 3])?;
@@ -278,6 +294,8 @@ impl ReducedArm {
                 *vj += w[(j, i)] * lambda[i];
             }
         }
+        let rows = self.contact_rows(h, &w);
+        let mut contact_n_s = vec![0.0; 3 * rows.len()];
         for _ in 0..MAX_SWEEPS {
             let mut change = 0.0_f64;
             for i in 0..dof {
@@ -299,6 +317,20 @@ impl ReducedArm {
                     change = change.max(d.abs());
                 }
             }
+            for (row, l) in rows.iter().zip(contact_n_s.chunks_exact_mut(3)) {
+                let (normal, friction) = l.split_at_mut(1);
+                // The normal: no faster into the obstacle than the bound, pushing only.
+                let u = dot(&row.g[0], &v);
+                let new = (normal[0] + (u - row.bound_m_per_s) / row.k[0]).max(0.0);
+                change = change.max(push(&mut v, &row.wg[0], &mut normal[0], new));
+                // Friction: toward no sliding, within the pyramid of the friction cone.
+                let cap = CONTACT_FRICTION * normal[0];
+                for (t, lt) in friction.iter_mut().enumerate() {
+                    let u = dot(&row.g[t + 1], &v);
+                    let new = (*lt + u / row.k[t + 1]).clamp(-cap, cap);
+                    change = change.max(push(&mut v, &row.wg[t + 1], lt, new));
+                }
+            }
             if change <= IMPULSE_TOLERANCE_N_S {
                 break;
             }
@@ -318,6 +350,55 @@ impl ReducedArm {
         model.pose_links(&self.assemblies, 0, &mut poses);
         self.poses = poses;
         Ok(())
+    }
+
+    /// Give the arm obstacles to touch (see [`ContactScene`]).
+    pub fn set_obstacles(&mut self, scene: std::sync::Arc<ContactScene>) {
+        self.scene = Some(scene);
+    }
+
+    /// The rows of every contact within the prediction distance at the current poses,
+    /// with the Jacobians of this substep and the inverse mass matrix `w`.
+    fn contact_rows(&self, h: f64, w: &DMatrix<f64>) -> Vec<ContactRows> {
+        let Some(scene) = &self.scene else {
+            return Vec::new();
+        };
+        let mut points = Vec::new();
+        scene.contacts(&self.poses, PREDICTION_M, &mut points);
+        let dof = self.q_m.len();
+        points
+            .iter()
+            .map(|p| {
+                // The contact point's velocity Jacobian, 3 x dof: v_o + w x r.
+                let r = p.point_m - self.poses[p.link].translation.vector;
+                let mut jp = self.work.jo[p.link].clone();
+                sub_cross(&mut jp, &r, &self.work.jw[p.link]);
+                let n = p.normal;
+                let t1 = n
+                    .cross(&if n.x.abs() < 0.9 {
+                        Vector3::x()
+                    } else {
+                        Vector3::y()
+                    })
+                    .normalize();
+                let t2 = n.cross(&t1);
+                let g = [n, t1, t2]
+                    .map(|d| DVector::from_iterator(dof, (0..dof).map(|c| d.dot(&jp.column(c)))));
+                let wg = [0, 1, 2].map(|i| w * &g[i]);
+                let k = [0, 1, 2].map(|i| g[i].dot(&wg[i]).max(1e-12));
+                let bound_m_per_s = if p.distance_m > 0.0 {
+                    p.distance_m / h
+                } else {
+                    DEPTH_CORRECTION * p.distance_m / h
+                };
+                ContactRows {
+                    g,
+                    wg,
+                    k,
+                    bound_m_per_s,
+                }
+            })
+            .collect()
     }
 
     /// Kinetic and potential energy of the arm now, J (the potential from z = 0 under
@@ -494,6 +575,24 @@ impl ReducedArm {
         self.work = work;
         Ok(())
     }
+}
+
+/// g . v.
+fn dot(g: &DVector<f64>, v: &[f64]) -> f64 {
+    g.iter().zip(v).map(|(a, b)| a * b).sum()
+}
+
+/// Set a contact row's impulse from `*lambda` to `new`, which takes W g^T times the change
+/// off the speeds; the change's size.
+fn push(v: &mut [f64], wg: &DVector<f64>, lambda: &mut f64, new: f64) -> f64 {
+    let d = new - *lambda;
+    if d != 0.0 {
+        *lambda = new;
+        for (vj, a) in v.iter_mut().zip(wg.iter()) {
+            *vj -= a * d;
+        }
+    }
+    d.abs()
 }
 
 /// The impulse on one coordinate (N s) given its speed without it (`others`, m/s), its

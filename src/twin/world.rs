@@ -34,6 +34,7 @@ pub const RAPIER_PRECISION: &str = "f32";
 #[cfg(feature = "f64-physics")]
 pub const RAPIER_PRECISION: &str = "f64";
 
+use super::contacts::{ContactScene, TOUCH_M};
 use super::pneumatic::{CylinderParams, CylinderState, FlowSettings, ValveState};
 use super::reduced::{LinkTree, ReducedArm, assemble};
 use crate::kinematics::{
@@ -60,10 +61,6 @@ pub enum TwinError {
     Flows { expected: usize, found: usize },
     #[error("the rigid body of link {0:?} is not in the world")]
     MissingBody(String),
-    #[error(
-        "the reduced-coordinate engine (--fidelity fast) simulates no contacts; run obstacles with --fidelity reference"
-    )]
-    NoContacts,
     #[error("the reduced-coordinate arm's mass matrix is not positive definite (lengths {0:?} m)")]
     MassMatrix(Vec<f64>),
     #[error(transparent)]
@@ -292,7 +289,7 @@ pub(super) struct LinkSpec {
     /// moments about it along the link axes (kg m^2); None for the fixed base.
     pub(super) inertial: Option<(f64, Vector3<f64>, Vector3<f64>)>,
     /// URDF collision cylinders: (origin in the link, radius, length), for audits.
-    collision: Vec<(Vector3<f64>, f64, f64)>,
+    pub(super) collision: Vec<(Vector3<f64>, f64, f64)>,
 }
 
 /// A tree joint of the model.
@@ -585,6 +582,9 @@ pub struct Twin {
     /// The arm in reduced coordinates, when the settings choose that engine (the rapier
     /// world then holds no bodies).
     reduced: Option<ReducedArm>,
+    /// The obstacles and the arm's colliders as parry shapes, once the twin has
+    /// obstacles: what both engines report contacts from.
+    scene: Option<Arc<ContactScene>>,
 }
 
 impl std::fmt::Debug for Twin {
@@ -624,6 +624,7 @@ impl Clone for Twin {
             cylinders: self.cylinders.clone(),
             time_s: self.time_s,
             reduced: self.reduced.clone(),
+            scene: self.scene.clone(),
         }
     }
 }
@@ -953,6 +954,7 @@ impl Twin {
         if settings.engine == Engine::Reduced {
             return Ok(Self {
                 reduced: Some(ReducedArm::new(&model, code)?),
+                scene: None,
                 model,
                 world,
                 bodies: Vec::new(),
@@ -1039,6 +1041,7 @@ impl Twin {
             cylinders,
             time_s: 0.0,
             reduced: None,
+            scene: None,
         })
     }
 
@@ -1173,8 +1176,11 @@ impl Twin {
         &mut self,
         obstacles: &[crate::collision::ObstacleShape],
     ) -> Result<(), TwinError> {
-        if self.reduced.is_some() {
-            return Err(TwinError::NoContacts);
+        let scene = Arc::new(ContactScene::new(&self.model, obstacles));
+        self.scene = Some(Arc::clone(&scene));
+        if let Some(arm) = &mut self.reduced {
+            arm.set_obstacles(scene);
+            return Ok(());
         }
         let arm = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
         let walls =
@@ -1219,30 +1225,35 @@ impl Twin {
 
     /// Has the world any obstacles?
     pub fn has_obstacles(&self) -> bool {
-        !self.world.colliders.is_empty()
+        self.scene.as_ref().is_some_and(|s| s.has_obstacles())
     }
 
-    /// Contact points between the arm and obstacles now, and the deepest penetration.
+    /// Contact points between the arm and obstacles now, and the deepest penetration:
+    /// parry's contact manifolds of the arm's colliders at the links' current poses,
+    /// the same for both engines, each point closer than [`TOUCH_M`] counted. (Rapier's
+    /// own manifolds are not read: with its contact recycling their distances are those
+    /// of when the contact was made, and an arm resting on a wall reported none.)
     pub fn obstacle_contacts(&self) -> ObstacleContacts {
-        let mut points = 0;
-        let mut depth = 0.0_f64;
-        for pair in self.world.narrow_phase.contact_pairs() {
-            if !pair.has_any_active_contact() {
-                continue;
-            }
-            for m in pair.manifolds() {
-                for p in &m.points {
-                    if p.dist < 0.0 {
-                        points += 1;
-                        depth = depth.max(-(p.dist as f64));
-                    }
-                }
-            }
+        let mut out = ObstacleContacts {
+            points: 0,
+            max_penetration_m: 0.0,
+        };
+        let Some(scene) = &self.scene else {
+            return out;
+        };
+        let poses: Vec<Isometry3<f64>> = match &self.reduced {
+            Some(arm) => arm.poses().to_vec(),
+            None => (0..self.model.links.len())
+                .map(|l| self.pose_of(l).unwrap_or_else(|_| Isometry3::identity()))
+                .collect(),
+        };
+        let mut points = Vec::new();
+        scene.contacts(&poses, TOUCH_M, &mut points);
+        for c in points.iter().filter(|c| c.distance_m < TOUCH_M) {
+            out.points += 1;
+            out.max_penetration_m = out.max_penetration_m.max(-c.distance_m);
         }
-        ObstacleContacts {
-            points,
-            max_penetration_m: depth,
-        }
+        out
     }
 
     /// The rigid body of a link.
