@@ -23,7 +23,8 @@ pub const DEFAULT_TOLERANCE_M: f64 = 1e-5;
 /// Distances are only resolved up to this lookahead; farther counts as "this far".
 const LOOKAHEAD_M: f64 = 0.15;
 
-fn pose_f32(iso: &Isometry3<f64>) -> Pose {
+/// A pose as parry's f32 type (the twin's contacts use it too).
+pub(crate) fn pose_f32(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
     let q = iso.rotation.quaternion();
     Pose::from_parts(

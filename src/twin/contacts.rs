@@ -15,6 +15,7 @@ use parry3d::shape::{Capsule, Cuboid, Cylinder, Shape};
 
 use super::world::TwinModel;
 use crate::collision::ObstacleShape;
+use crate::collision::exact::pose_f32;
 
 /// Friction coefficient of an arm-obstacle contact: rapier's default for both colliders
 /// (0.5, averaged), which the reference world's colliders keep.
@@ -67,16 +68,6 @@ impl std::fmt::Debug for ContactScene {
             self.obstacles.len()
         )
     }
-}
-
-fn pose_f32(iso: &Isometry3<f64>) -> Pose {
-    let t = iso.translation.vector;
-    let q = iso.rotation.quaternion();
-    Pose::from_parts(
-        Vector::new(t.x as f32, t.y as f32, t.z as f32),
-        parry3d::math::Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32)
-            .normalize(),
-    )
 }
 
 fn v64(v: Vector) -> Vector3<f64> {
