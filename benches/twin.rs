@@ -18,8 +18,10 @@ fn benches(c: &mut Criterion) {
         TwinInputs::load(model, &path, None, None, MissingCalibration::Fail).expect("twin inputs");
     let (from, to): (Code, Code) = ("333".parse().expect("code"), "666".parse().expect("code"));
     // The model is built once; every iteration runs a fresh state of it.
-    let model = inputs.model().expect("twin model");
-    let build = || dahm::twin::world::Twin::new(model.clone(), &from).expect("twin");
+    let model = inputs
+        .model(&dahm::twin::TwinSettings::default())
+        .expect("twin model");
+    let build = || dahm::twin::Twin::new(model.clone(), &from).expect("twin");
     let mut group = c.benchmark_group("twin");
     group.sample_size(10);
     group.bench_function("full_run_2_5_s_333_666_no_record", |b| {

@@ -13,7 +13,7 @@ use dahm::planner::bench::sequence_is_free;
 use dahm::planner::{Method, PlannerOptions, evaluate, plan, random_real_problem};
 use dahm::twin::inputs::{MissingCalibration, TwinInputs};
 use dahm::twin::replay::{NoSink, run_transition};
-use dahm::twin::world::Twin;
+use dahm::twin::{Twin, TwinSettings};
 
 /// What the example measured, for the test that runs it.
 #[derive(Debug)]
@@ -56,14 +56,14 @@ pub fn run(root: &Path) -> Result<Summary, Box<dyn std::error::Error>> {
         None,
         MissingCalibration::Fail,
     )?;
-    let twin_model = inputs.model()?;
+    let twin_model = inputs.model(&TwinSettings::default())?;
     let (from, to) = ("333".parse()?, "666".parse()?);
     let mut twin = Twin::new(twin_model, &from)?;
     let run = run_transition(
         &mut twin,
         &from,
         &to,
-        inputs.stroke_time_s,
+        inputs.stroke_time_s(),
         2.5,
         &mut NoSink,
     )?;

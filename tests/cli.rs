@@ -226,12 +226,20 @@ fn bench_twin_measures_the_default_solver_and_rejects_bad_settings() {
         s["comparison"]["worst_max_dev_diff"].as_f64().unwrap() > 0.0,
         "{s}"
     );
-    // The default is the reference fidelity: one row, nothing to compare.
-    let row = &rows["settings"][0];
-    assert_eq!(rows["settings"].as_array().unwrap().len(), 1);
-    assert_eq!(row["solver_iterations"], 8);
-    assert_eq!(row["pgs_iterations"], 1);
-    assert!(rows["comparison"].is_null());
+    // The default is the reduced engine, measured beside the rapier engine's defaults and
+    // compared with them on the three named transitions.
+    let rows_of = rows["settings"].as_array().unwrap();
+    assert_eq!(rows_of.len(), 2);
+    let row = &rows_of[0];
+    assert_eq!(row["engine"], "reduced");
+    assert_eq!(row["solver_iterations"], 1);
+    assert_eq!(rows_of[1]["engine"], "rapier");
+    assert_eq!(rows_of[1]["solver_iterations"], 32);
+    assert_eq!(rows["other"]["engine"], "rapier");
+    assert_eq!(
+        rows["comparison"]["transitions"].as_array().unwrap().len(),
+        3
+    );
     // Codes 0, 200 and 400 of 512: 111, 421 and 731.
     assert_eq!(row["static_codes"], 3);
     assert!(row["worst_frame_error_m"].as_f64().unwrap() < 1e-3, "{row}");
@@ -239,8 +247,18 @@ fn bench_twin_measures_the_default_solver_and_rejects_bad_settings() {
     let m1c2 = row["m1c2_max_dev"].as_f64().unwrap();
     assert!(m1c2 > 0.2 && m1c2 < 0.45, "{row}");
     for (flag, value) in [("--solver-iterations", "0"), ("--pgs-iterations", "17")] {
-        assert_bad_input(&dahm(&["bench", "twin", flag, value]), flag, &[flag]);
+        assert_bad_input(
+            &dahm(&["bench", "twin", "--engine", "rapier", flag, value]),
+            flag,
+            &[flag],
+        );
     }
+    // A rapier solver setting without the rapier engine is refused, naming the flag.
+    assert_bad_input(
+        &dahm(&["bench", "twin", "--pgs-iterations", "2"]),
+        "--pgs-iterations",
+        &["--engine rapier"],
+    );
 }
 
 #[test]
@@ -635,8 +653,6 @@ fn sharded_runs_merge_into_the_unsharded_result_and_bad_sets_are_refused() {
     let bench = [
         "bench",
         "twin",
-        "--fidelity",
-        "fast",
         "--compare",
         "1",
         "--sensitivity",
@@ -861,13 +877,37 @@ fn an_ensemble_shows_how_far_each_figure_moves_under_ppm_changes_of_gravity() {
         .map(|c| c["started_in"].as_u64().unwrap())
         .collect();
     assert_eq!(started, [4, 0, 0, 0, 4, 0, 0, 4, 4], "{e}");
-    // A few ppm of gravity move this transition's start delays by milliseconds (it
-    // starts near a stuck balance; docs/twin-fidelity.md): the perturbed runs are runs.
-    let spread_ms = cylinders
-        .iter()
-        .filter_map(|c| {
-            Some((c["start_delay_max_s"].as_f64()? - c["start_delay_min_s"].as_f64()?) * 1e3)
-        })
-        .fold(0.0, f64::max);
-    assert!(spread_ms >= 1.0, "{e}");
+    // The default engine is the converged model: a few ppm of gravity move its figures
+    // by parts per million (the perturbed runs are runs), its start delays not at all.
+    let spread = |e: &serde_json::Value, lo: &str, hi: &str| {
+        e["cylinders"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|c| Some(c[hi].as_f64()? - c[lo].as_f64()?))
+            .fold(0.0, f64::max)
+    };
+    let dev = spread(e, "max_dev_min", "max_dev_max");
+    assert!(dev > 0.0 && dev < 1e-5, "{e}");
+    assert_eq!(
+        spread(e, "start_delay_min_s", "start_delay_max_s"),
+        0.0,
+        "{e}"
+    );
+    // The rapier engine at its defaults is not converged: this transition starts near a
+    // stuck balance (docs/twin-fidelity.md), and its start delays move by milliseconds.
+    let rapier = dahm_ok(
+        &[
+            &args[..],
+            &["--json", "--ensemble", "4", "--engine", "rapier"],
+        ]
+        .concat(),
+    );
+    let rapier: serde_json::Value = serde_json::from_slice(&rapier.stdout).unwrap();
+    let spread_ms = spread(
+        &rapier["ensemble"],
+        "start_delay_min_s",
+        "start_delay_max_s",
+    ) * 1e3;
+    assert!(spread_ms >= 1.0, "{rapier}");
 }

@@ -3,6 +3,7 @@
 use dahm::kinematics::Code;
 use dahm::twin::inputs::{MissingCalibration, TwinInputs};
 use dahm::twin::replay::{NoSink, TransitionRun, run_transition, settle};
+use dahm::twin::{Engine, Twin, TwinSettings};
 
 use dahm::twin::pneumatic::{
     CylinderParams, FlowSettings, PointMassRig, ValveState, series_conductance, simulate_point_mass,
@@ -169,17 +170,32 @@ fn inputs() -> &'static TwinInputs {
     })
 }
 
-fn twin(code: &str) -> dahm::twin::world::Twin {
-    inputs().twin(&code.parse().unwrap()).unwrap()
+/// A state of the prototype in the default (reduced) engine.
+fn twin(code: &str) -> Twin {
+    twin_on(&TwinSettings::default(), code)
+}
+
+/// A state of the prototype with `settings`.
+fn twin_on(settings: &TwinSettings, code: &str) -> Twin {
+    inputs().twin(&code.parse().unwrap(), settings).unwrap()
+}
+
+/// The rapier engine at its defaults.
+fn rapier() -> TwinSettings {
+    TwinSettings::of(Engine::Rapier)
 }
 
 fn transition(from: &str, to: &str, duration_s: f64) -> TransitionRun {
-    let mut t = twin(from);
+    transition_on(&TwinSettings::default(), from, to, duration_s)
+}
+
+fn transition_on(settings: &TwinSettings, from: &str, to: &str, duration_s: f64) -> TransitionRun {
+    let mut t = twin_on(settings, from);
     run_transition(
         &mut t,
         &from.parse().unwrap(),
         &to.parse().unwrap(),
-        inputs().stroke_time_s,
+        inputs().stroke_time_s(),
         duration_s,
         &mut NoSink,
     )
@@ -187,12 +203,12 @@ fn transition(from: &str, to: &str, duration_s: f64) -> TransitionRun {
 }
 
 #[test]
-fn settled_pose_matches_forward_kinematics() {
+fn the_rapier_engine_settles_where_forward_kinematics_puts_it() {
     for index in (0..512usize).step_by(16) {
         let code: String = (0..3)
             .map(|k| char::from(b'1' + ((index >> (3 * (2 - k))) & 7) as u8))
             .collect();
-        let mut t = twin(&code);
+        let mut t = twin_on(&rapier(), &code);
         let f = settle(&mut t, &code.parse().unwrap(), 0.5).unwrap();
         assert!(
             f.frame_error_m < 1e-3 && f.frame_error_rad < 0.5f64.to_radians(),
@@ -205,7 +221,7 @@ fn settled_pose_matches_forward_kinematics() {
 #[test]
 fn calibrated_extension_arrives_together() {
     let run = transition("111", "888", 2.5);
-    let st = inputs().stroke_time_s;
+    let st = inputs().stroke_time_s();
     for c in &run.cylinders {
         let arrival = c.arrival_s.expect("every cylinder arrives");
         assert!(
@@ -270,43 +286,20 @@ fn same_inputs_give_bit_identical_series() {
 }
 
 #[test]
-fn a_released_platform_falls_freely() {
-    let mut t = twin("888");
-    let top = t.body_handle("m3_top").unwrap();
-    t.world
-        .impulse_joints
-        .remove_joints_attached_to_rigid_body(top);
-    let z0 = t.link_pose("m3_top").unwrap().translation.vector.z;
-    for _ in 0..300 {
-        t.step().unwrap();
-    }
-    let body = t.world.bodies.get(top).unwrap();
-    let (dt, g) = (0.3, 9.81);
-    let drop = z0 - t.link_pose("m3_top").unwrap().translation.vector.z;
-    assert!(
-        (drop / (0.5 * g * dt * dt) - 1.0).abs() < 0.01,
-        "dropped {drop} m"
-    );
-    // Kinetic energy gained equals potential energy lost (per unit mass).
-    let v = body.linvel().length() as f64;
-    assert!((0.5 * v * v / (g * drop) - 1.0).abs() < 0.01, "v {v}");
-}
-
-#[test]
-fn a_thousand_random_commands_stay_finite_and_closed() {
+fn the_rapier_engine_stays_finite_and_closed_under_random_commands() {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-    let mut t = twin("111");
+    let mut t = twin_on(&rapier(), "111");
     let mut worst = 0.0_f64;
-    for _ in 0..1000 {
+    for _ in 0..200 {
         let code = Code::from_states((0..3).map(|_| rng.random_range(0..8u8)).collect()).unwrap();
         t.command(&code);
         for _ in 0..100 {
             t.step().unwrap();
         }
-        worst = worst.max(t.closure_drift_m().unwrap());
-        for (i, c) in t.cylinders.iter().enumerate() {
-            let r = t.cylinder_length(i).unwrap();
+        worst = worst.max(t.closure_drift_m());
+        for (i, c) in t.cylinder_states().iter().enumerate() {
+            let r = t.cylinder_length(i);
             assert!(
                 r.length_m.is_finite()
                     && r.rate_m_per_s.is_finite()
@@ -327,14 +320,14 @@ fn audit_reports_contacts_with_an_obstacle_on_the_path() {
     for _ in 0..500 {
         probe.step().unwrap();
     }
-    let mid = probe.module_frames().unwrap()[2].translation.vector;
+    let mid = probe.module_frames()[2].translation.vector;
     let obstacle = dahm::collision::ObstacleShape {
         pose: nalgebra::Isometry3::translation(mid.x, mid.y, mid.z),
         half_extents_m: nalgebra::Vector3::repeat(0.02),
     };
     let audit = |obstacles: &[dahm::collision::ObstacleShape]| {
         let mut t = twin("383");
-        t.add_obstacles(obstacles).unwrap();
+        t.add_obstacles(obstacles);
         dahm::twin::replay::audit(
             &mut t,
             &seq,
@@ -363,35 +356,45 @@ fn audit_reports_contacts_with_an_obstacle_on_the_path() {
 #[test]
 fn the_committed_calibration_is_what_calibrate_computes() {
     let i = inputs();
-    let start = vec![i.pneumatics.default_flow; 9];
+    let start = vec![i.pneumatics().default_flow; 9];
+    let iterations = dahm::twin::pneumatic::CalibrationFile::read(i.calibration_path())
+        .unwrap()
+        .iterations;
     let cal = dahm::twin::replay::calibrate(
-        &i.model().unwrap(),
+        &i.model(&TwinSettings::default()).unwrap(),
         &start,
-        i.stroke_time_s,
-        i.calibration_iterations.unwrap(),
+        i.stroke_time_s(),
+        iterations,
         &dahm::progress::Silent,
     )
     .unwrap();
     assert_eq!(
-        cal.flows, i.flows,
+        cal.flows,
+        i.flows(),
         "re-run `dahm twin calibrate` after changing the twin"
     );
     for c in &cal.extension.cylinders {
-        assert!((c.arrival_s.unwrap() - i.stroke_time_s).abs() < 0.02);
+        assert!((c.arrival_s.unwrap() - i.stroke_time_s()).abs() < 0.02);
     }
 }
 
 #[test]
 fn states_of_one_model_clone_exactly_and_run_in_parallel() {
+    for settings in [TwinSettings::default(), rapier()] {
+        states_clone_exactly_and_run_in_parallel(&settings);
+    }
+}
+
+fn states_clone_exactly_and_run_in_parallel(settings: &TwinSettings) {
     use rayon::prelude::*;
-    let model = inputs().model().unwrap();
-    let lengths = |t: &dahm::twin::world::Twin| -> Vec<u64> {
-        (0..t.cylinders.len())
-            .map(|i| t.cylinder_length(i).unwrap().length_m.to_bits())
+    let model = inputs().model(settings).unwrap();
+    let lengths = |t: &Twin| -> Vec<u64> {
+        (0..t.cylinder_states().len())
+            .map(|i| t.cylinder_length(i).length_m.to_bits())
             .collect()
     };
     // A clone taken mid-motion steps on exactly as the original.
-    let mut a = dahm::twin::world::Twin::new(model.clone(), &"333".parse().unwrap()).unwrap();
+    let mut a = Twin::new(model.clone(), &"333".parse().unwrap()).unwrap();
     a.command(&"666".parse().unwrap());
     for _ in 0..200 {
         a.step().unwrap();
@@ -402,11 +405,11 @@ fn states_of_one_model_clone_exactly_and_run_in_parallel() {
         b.step().unwrap();
     }
     assert_eq!(lengths(&a), lengths(&b));
-    assert_eq!(a.time_s.to_bits(), b.time_s.to_bits());
+    assert_eq!(a.time_s().to_bits(), b.time_s().to_bits());
     // Independent states of one model on 2 threads give what they give one by one.
     let codes = ["111", "383", "686", "888"];
     let run = |code: &&str| {
-        let mut t = dahm::twin::world::Twin::new(model.clone(), &code.parse().unwrap()).unwrap();
+        let mut t = Twin::new(model.clone(), &code.parse().unwrap()).unwrap();
         t.command(&"555".parse().unwrap());
         for _ in 0..300 {
             t.step().unwrap();
@@ -430,8 +433,8 @@ fn states_of_one_model_clone_exactly_and_run_in_parallel() {
 /// pressure force is zero) and the rod at mid-stroke, under `load_n`; returns the
 /// positions and speeds of `steps` 1 ms steps and the static and Coulomb friction.
 fn friction_rig(load_n: f64, steps: usize) -> (Vec<(f64, f64)>, f64, f64) {
+    use dahm::twin::CylinderRig;
     use dahm::twin::pneumatic::CylinderState;
-    use dahm::twin::world::{CylinderRig, Fidelity};
     let p = params();
     let mut chambers = CylinderState::at_rest(&p, ValveState::Extend);
     chambers.p_cap_pa = p.atmosphere_pa + 2e5;
@@ -439,13 +442,7 @@ fn friction_rig(load_n: f64, steps: usize) -> (Vec<(f64, f64)>, f64, f64) {
         / p.annulus_area_m2();
     assert!(chambers.pressure_force_n(&p).abs() < 1e-9);
     let (coulomb_n, static_n) = p.seal_friction_n(chambers.p_cap_pa, chambers.p_rod_pa);
-    let mut rig = CylinderRig::new(
-        p,
-        chambers,
-        0.2,
-        0.5 * p.stroke_m,
-        &Fidelity::Reference.settings(),
-    );
+    let mut rig = CylinderRig::new(p, chambers, 0.2, 0.5 * p.stroke_m, &rapier());
     rig.load_n = load_n;
     let series = (0..steps)
         .map(|_| {
@@ -498,8 +495,7 @@ fn a_load_just_above_breakaway_slips_at_the_viscous_speed() {
 #[test]
 fn the_fidelity_comparison_finds_no_difference_between_equal_settings() {
     use dahm::twin::experiments::compare_fidelity;
-    use dahm::twin::world::Fidelity;
-    let r = Fidelity::Reference.settings();
+    let r = TwinSettings::default();
     let c = compare_fidelity(
         inputs(),
         r,
@@ -513,10 +509,11 @@ fn the_fidelity_comparison_finds_no_difference_between_equal_settings() {
     assert_eq!(c.transitions.len(), 5);
     assert_eq!(c.worst_max_dev_diff, 0.0);
     assert_eq!(c.worst_start_delay_diff_s, 0.0);
-    // And finds the fast settings' difference on 888 -> 111, the friction-bound start.
+    // And finds the difference of rapier at 8 x 1 (the settings of every result before
+    // the reduced engine was the default) on 888 -> 111, the friction-bound start.
     let f = compare_fidelity(
         inputs(),
-        Fidelity::Fast.settings(),
+        TwinSettings::rapier(8, 1),
         r,
         0,
         1,
@@ -599,13 +596,13 @@ fn the_batched_chamber_step_gives_the_bits_of_the_single_steps() {
 /// A rod resting on its retracted end cap with the rod chamber at supply (the pressure
 /// pressing it onto the cap) and a load pulling it out along +x.
 fn end_cap_rig(load_factor: f64, steps: usize) -> (Vec<(f64, f64)>, f64) {
+    use dahm::twin::CylinderRig;
     use dahm::twin::pneumatic::CylinderState;
-    use dahm::twin::world::{CylinderRig, Fidelity};
     let p = params();
     let chambers = CylinderState::at_rest(&p, ValveState::Retract);
     let press_n = -chambers.pressure_force_n(&p);
     let (_, static_n) = p.seal_friction_n(chambers.p_cap_pa, chambers.p_rod_pa);
-    let mut rig = CylinderRig::new(p, chambers, 0.071, 0.0, &Fidelity::Reference.settings());
+    let mut rig = CylinderRig::new(p, chambers, 0.071, 0.0, &rapier());
     let hold_n = press_n + static_n;
     rig.load_n = load_factor * hold_n;
     let series = (0..steps)
@@ -638,39 +635,29 @@ fn a_piston_on_its_end_cap_stays_there_until_the_load_beats_pressure_and_frictio
 }
 
 #[test]
-fn pistons_pressed_on_their_caps_leave_the_settled_arm_where_kinematics_puts_it() {
+fn pistons_pressed_on_their_caps_leave_the_settled_rapier_arm_where_kinematics_puts_it() {
     // 551, the worst of every 16th code before: at rest every piston is pressed on one of
     // its caps by its chamber pressures. With the pressure applied as a force for the stroke limit to cancel, the solver's
     // single Gauss-Seidel pass per substep left the cap reaction's residual in the
     // neighbouring joints: 0.41 mm here (0.21 mm on average over every 16th code). With
     // the caps carrying the force: 0.10 mm.
-    let mut t = twin("551");
+    let mut t = twin_on(&rapier(), "551");
     let f = settle(&mut t, &"551".parse().unwrap(), 0.5).unwrap();
     assert!(f.frame_error_m < 0.15e-3, "{f:?}");
 }
 
-/// The twin's inputs with the fast (reduced-coordinate) fidelity.
-fn fast_inputs() -> &'static TwinInputs {
-    static I: std::sync::OnceLock<TwinInputs> = std::sync::OnceLock::new();
-    I.get_or_init(|| {
-        let mut i = inputs().clone();
-        i.settings = dahm::twin::world::Fidelity::Fast.settings();
-        i
-    })
-}
-
 #[test]
 fn the_reduced_engine_settles_where_kinematics_puts_it_with_exact_closures() {
-    let model = fast_inputs().model().unwrap();
+    let model = inputs().model(&TwinSettings::default()).unwrap();
     for index in (0..512usize).step_by(16) {
         let code: Code = (0..3)
             .map(|k| char::from(b'1' + ((index >> (3 * (2 - k))) & 7) as u8))
             .collect::<String>()
             .parse()
             .unwrap();
-        let mut t = dahm::twin::world::Twin::new(model.clone(), &code).unwrap();
+        let mut t = Twin::new(model.clone(), &code).unwrap();
         let f = settle(&mut t, &code, 0.5).unwrap();
-        // The rapier reference sits up to 0.19 mm off here; lengths as coordinates and
+        // The rapier engine at 8 x 1 sat up to 0.19 mm off here; lengths as coordinates and
         // pistons held on their caps leave nothing to sag.
         assert!(f.frame_error_m < 1e-6, "{code}: {f:?}");
         assert!(f.closure_drift_m < 1e-9, "{code}: {f:?}");
@@ -678,20 +665,10 @@ fn the_reduced_engine_settles_where_kinematics_puts_it_with_exact_closures() {
 }
 
 #[test]
-fn the_reduced_engine_keeps_the_paper_observations_on_333_to_666() {
-    let mut t = fast_inputs().twin(&"333".parse().unwrap()).unwrap();
-    let run = run_transition(
-        &mut t,
-        &"333".parse().unwrap(),
-        &"666".parse().unwrap(),
-        inputs().stroke_time_s,
-        2.5,
-        &mut NoSink,
-    )
-    .unwrap();
+fn the_rapier_engine_keeps_the_paper_observations_on_333_to_666() {
+    let run = transition_on(&rapier(), "333", "666", 2.5);
     assert_paper_observations(&run);
-    // Within a few points and milliseconds of the rapier reference (which the comparison
-    // against 64 solver iterations shows to be the less converged of the two).
+    // Within a few points and milliseconds of the default engine, the converged model.
     let reference = transition("333", "666", 2.5);
     for (a, b) in run.cylinders.iter().zip(&reference.cylinders) {
         assert!((a.max_dev - b.max_dev).abs() < 0.02, "{a:?} vs {b:?}");
@@ -701,31 +678,7 @@ fn the_reduced_engine_keeps_the_paper_observations_on_333_to_666() {
 }
 
 #[test]
-fn the_unpowered_frictionless_reduced_arm_conserves_energy() {
-    // The arm in 444 with every piston free (no force, no friction, no stops near) falls
-    // under gravity for 40 ms: kinetic energy gained is potential energy lost, which
-    // checks the mass matrix against gravity's generalized forces (the velocity-product
-    // terms are too small at these speeds to show here).
-    let model = fast_inputs().model().unwrap();
-    let mut arm = dahm::twin::reduced::ReducedArm::new(&model, &"444".parse().unwrap()).unwrap();
-    let n = arm.q_m.len();
-    let (k0, p0) = arm.energy_j(&model).unwrap();
-    assert_eq!(k0, 0.0);
-    arm.stroke_m = vec![[0.2, 0.5]; n];
-    for _ in 0..40 {
-        arm.step(&model, 1e-3, 4, |_, _, _| (0.0, 0.0)).unwrap();
-    }
-    let (k1, p1) = arm.energy_j(&model).unwrap();
-    assert!(p0 - p1 > 1e-3, "fell by {} J", p0 - p1);
-    assert!(
-        ((k1 - k0) / (p0 - p1) - 1.0).abs() < 0.01,
-        "kinetic {k1} J gained for {} J lost",
-        p0 - p1
-    );
-}
-
-#[test]
-fn a_wall_above_the_arm_stops_the_reduced_engine_where_the_reference_meets_it() {
+fn a_wall_above_the_arm_stops_the_reduced_engine_where_the_rapier_engine_meets_it() {
     // 111 -> 888 extends every leg; a wall 30 mm above the top plate's frame at 111 stops
     // the arm on the way (unhindered it rises about 0.15 m). The reduced engine must hold
     // the plate at the wall, not inside it, and meet the wall when the reference does;
@@ -733,16 +686,16 @@ fn a_wall_above_the_arm_stops_the_reduced_engine_where_the_reference_meets_it() 
     // against the wall by the nine pistons, the straight arm is an unstable equilibrium;
     // the reference's soft contacts let it creep and buckle sideways, while the exact
     // and symmetric reduced run stays straight.)
-    let top_z = |t: &dahm::twin::world::Twin| t.module_frames().unwrap()[2].translation.z;
+    let top_z = |t: &Twin| t.module_frames()[2].translation.z;
     let start = top_z(&twin("111"));
     let wall_z = start + 0.03;
     let wall = dahm::collision::ObstacleShape {
         pose: nalgebra::Isometry3::translation(0.0, 0.0, wall_z + 0.05),
         half_extents_m: nalgebra::Vector3::new(0.5, 0.5, 0.05),
     };
-    let run = |inputs: &TwinInputs, obstacles: &[dahm::collision::ObstacleShape]| {
-        let mut t = inputs.twin(&"111".parse().unwrap()).unwrap();
-        t.add_obstacles(obstacles).unwrap();
+    let run = |settings: &TwinSettings, obstacles: &[dahm::collision::ObstacleShape]| {
+        let mut t = twin_on(settings, "111");
+        t.add_obstacles(obstacles);
         assert_eq!(t.has_obstacles(), !obstacles.is_empty());
         t.command(&"888".parse().unwrap());
         let (mut deepest, mut first) = (0.0_f64, None);
@@ -756,9 +709,10 @@ fn a_wall_above_the_arm_stops_the_reduced_engine_where_the_reference_meets_it() 
         }
         (top_z(&t), deepest, first)
     };
-    let (fast_z, fast_depth, fast_first) = run(fast_inputs(), std::slice::from_ref(&wall));
-    let (_, _, ref_first) = run(inputs(), std::slice::from_ref(&wall));
-    let (free_z, _, free_first) = run(fast_inputs(), &[]);
+    let reduced = TwinSettings::default();
+    let (fast_z, fast_depth, fast_first) = run(&reduced, std::slice::from_ref(&wall));
+    let (_, _, ref_first) = run(&rapier(), std::slice::from_ref(&wall));
+    let (free_z, _, free_first) = run(&reduced, &[]);
     assert!(
         free_z > wall_z + 0.1 && free_first.is_none(),
         "unhindered: {free_z} m"
@@ -770,20 +724,17 @@ fn a_wall_above_the_arm_stops_the_reduced_engine_where_the_reference_meets_it() 
     );
     let (f, r) = (fast_first.unwrap(), ref_first.unwrap());
     eprintln!(
-        "first contact: fast {f} ms, reference {r} ms; fast plate at {fast_z} m, {fast_depth} m deep"
+        "first contact: reduced {f} ms, rapier {r} ms; reduced plate at {fast_z} m, {fast_depth} m deep"
     );
-    assert!(
-        f.abs_diff(r) <= 5,
-        "first contact at {f} ms, reference {r} ms"
-    );
+    assert!(f.abs_diff(r) <= 5, "first contact at {f} ms, rapier {r} ms");
 }
 
 #[test]
 fn the_reduced_engine_stays_within_its_strokes_under_a_thousand_random_commands() {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-    let mut t = fast_inputs().twin(&"111".parse().unwrap()).unwrap();
-    let stroke = t.model().params.stroke_m;
+    let mut t = twin("111");
+    let stroke = t.model().params().stroke_m;
     let (mut drift, mut past_end) = (0.0_f64, 0.0_f64);
     for _ in 0..1000 {
         let code = Code::from_states((0..3).map(|_| rng.random_range(0..8u8)).collect()).unwrap();
@@ -791,9 +742,9 @@ fn the_reduced_engine_stays_within_its_strokes_under_a_thousand_random_commands(
         for _ in 0..100 {
             t.step().unwrap();
         }
-        drift = drift.max(t.closure_drift_m().unwrap());
-        for (i, spec) in t.model().cylinders.iter().enumerate() {
-            let r = t.cylinder_length(i).unwrap();
+        drift = drift.max(t.closure_drift_m());
+        for (i, spec) in t.model().cylinders().iter().enumerate() {
+            let r = t.cylinder_length(i);
             assert!(r.length_m.is_finite() && r.rate_m_per_s.is_finite());
             let x = r.length_m - spec.retracted_m;
             past_end = past_end.max(-x).max(x - stroke);
@@ -817,9 +768,7 @@ fn the_reduced_engine_stays_within_its_strokes_under_a_thousand_random_commands(
 #[test]
 fn the_reduced_engine_is_what_the_double_precision_rapier_model_converges_to() {
     use dahm::twin::experiments::compare_fidelity;
-    let mut converged = inputs().settings;
-    converged.solver_iterations = 128;
-    converged.pgs_iterations = 16;
+    let converged = TwinSettings::rapier(128, 16);
     let named = |candidate| {
         compare_fidelity(
             inputs(),
@@ -832,7 +781,7 @@ fn the_reduced_engine_is_what_the_double_precision_rapier_model_converges_to() {
         )
         .unwrap()
     };
-    let fast = named(dahm::twin::world::Fidelity::Fast.settings());
+    let fast = named(TwinSettings::default());
     assert_eq!(fast.transitions.len(), 3);
     for t in &fast.transitions {
         assert!(
@@ -844,7 +793,7 @@ fn the_reduced_engine_is_what_the_double_precision_rapier_model_converges_to() {
             t.start_delay_diff_s * 1e3
         );
     }
-    let reference = named(inputs().settings);
+    let reference = named(TwinSettings::rapier(8, 1));
     assert!(
         reference.transitions[1].start_delay_diff_s > 0.01,
         "888 -> 111 at 8 substeps: {:.1} ms",

@@ -111,39 +111,54 @@ pub fn seconds_in(
     }
 }
 
-/// The twin's fidelity and rapier solver settings (accuracy against speed; `dahm bench
-/// twin` measures both). The flags override the fidelity's own settings.
+/// The twin's engine and its solver settings (`dahm bench twin` measures both engines).
+/// The flags override the engine's own defaults.
 #[derive(Debug, Clone, Default, Args)]
 pub struct TwinSolverArgs {
-    /// reference (rapier, 8 x 1 solver iterations, one relax pass, no warm start: the
-    /// settings of every earlier result) or fast (the same model in reduced coordinates,
-    /// closures exact, hard obstacle contacts, 5-6x the speed; --solver-iterations sets
-    /// its substeps); see docs/twin-fidelity.md [default: reference]
+    /// What integrates the arm: reduced (the default: the cylinder lengths as coordinates,
+    /// closures exact, every impulse problem solved to convergence; the rapier model solved
+    /// to convergence in f64 is within 0.46 points of stroke and 2 ms of it) or rapier
+    /// (rapier3d's impulse-joint world, the cross-check; at its default 32 x 1 solver
+    /// iterations within 2.8 points of stroke and 33 ms of the converged model, medians
+    /// 0.6 points and 7 ms); see docs/twin-fidelity.md [default: reduced]
     #[arg(long)]
-    pub fidelity: Option<crate::twin::world::Fidelity>,
-    /// Solver iterations (rapier substeps) per 1 ms step, 1..256 [default: the fidelity's]
+    pub engine: Option<crate::twin::Engine>,
+    /// Substeps per 1 ms step, 1..256: rapier's solver iterations, or the reduced
+    /// engine's substeps [default: 32 for rapier, 1 for reduced]
     #[arg(long)]
     pub solver_iterations: Option<usize>,
-    /// PGS iterations inside each solver iteration, 1..16 [default: the fidelity's]
+    /// Rapier: PGS iterations inside each solver iteration, 1..16 [default: 1]
     #[arg(long)]
     pub pgs_iterations: Option<usize>,
-    /// Stabilization iterations inside each solver iteration, 0..16 [default: the
-    /// fidelity's]
+    /// Rapier: stabilization iterations inside each solver iteration, 0..16 [default: 1]
     #[arg(long)]
     pub stabilization_iterations: Option<usize>,
-    /// Warm-start the joint impulses from the previous step: true or false [default: the
-    /// fidelity's]
+    /// Rapier: warm-start the joint impulses from the previous step: true or false
+    /// [default: false]
     #[arg(long)]
     pub warmstart_joints: Option<bool>,
 }
 
 impl TwinSolverArgs {
     /// The validated settings, or a one-line error naming the flag.
-    pub fn settings(&self) -> Result<crate::twin::world::TwinSettings, crate::cli::Failure> {
-        let mut s = self
-            .fidelity
-            .unwrap_or(crate::twin::world::Fidelity::Reference)
-            .settings();
+    pub fn settings(&self) -> Result<crate::twin::TwinSettings, crate::cli::Failure> {
+        let engine = self.engine.unwrap_or_default();
+        let mut s = crate::twin::TwinSettings::of(engine);
+        if engine == crate::twin::Engine::Reduced {
+            let rapier_only = [
+                ("--pgs-iterations", self.pgs_iterations.is_some()),
+                (
+                    "--stabilization-iterations",
+                    self.stabilization_iterations.is_some(),
+                ),
+                ("--warmstart-joints", self.warmstart_joints.is_some()),
+            ];
+            if let Some((flag, _)) = rapier_only.iter().find(|(_, given)| *given) {
+                return Err(crate::cli::Failure::bad(format!(
+                    "{flag}: a rapier solver setting; expected --engine rapier with it"
+                )));
+            }
+        }
         s.solver_iterations = self.solver_iterations.unwrap_or(s.solver_iterations);
         s.pgs_iterations = self.pgs_iterations.unwrap_or(s.pgs_iterations);
         s.stabilization_iterations = self
@@ -444,29 +459,29 @@ pub enum BenchCommand {
 pub struct BenchTwinArgs {
     #[command(flatten)]
     pub files: TwinModelArgs,
-    /// Measure a fixed grid of solver settings instead of the flags' one beside the
-    /// reference.
+    /// Measure a fixed grid of rapier solver settings (1 x 1 to 16 x 1) instead of the
+    /// flags' settings, beside the other engine's defaults.
     #[arg(long)]
     pub sweep: bool,
-    /// Random transitions on which the flags' settings are compared with the reference
-    /// fidelity, beside 111 -> 888, 888 -> 111 and 333 -> 666 (0..=1000; 0 with no
-    /// named ones either skips the comparison) [default: 20]
+    /// Random transitions on which the flags' settings are compared with the other
+    /// engine's defaults, beside 111 -> 888, 888 -> 111 and 333 -> 666, 0..=1000
+    /// [default: 20]
     #[arg(long, default_value_t = 20)]
     pub compare: usize,
-    /// Also compare the flags' settings and the reference each with a run of this many
-    /// solver iterations (otherwise the reference's settings), 8..=256, on the same
-    /// transitions: how far each is from the solution both approximate. Past 64, build
-    /// with `--features f64-physics`: rapier3d's f32 world stops converging there.
+    /// Also compare the flags' settings and the other engine's defaults each with the
+    /// rapier engine at this many solver iterations, 8..=256, on the same transitions:
+    /// how far each is from the converged model. Past 64, build with `--features
+    /// f64-physics`: rapier3d's f32 world stops converging there.
     #[arg(long, value_name = "ITERATIONS")]
     pub converged: Option<usize>,
     /// PGS passes per solver iteration of the `--converged` run, 1..=16 (rapier in f64
     /// converges on every compared transition at 256 x 16).
     #[arg(long, value_name = "PASSES", default_value_t = 1)]
     pub converged_pgs: usize,
-    /// Also compare the reference with itself under gravity changed by this many parts
-    /// per million, 1..=10000, on the same transitions: the model's own response to a
-    /// change no measurement could see (1 ppm of g is 3 m of height), the floor below which
-    /// no other setting can be expected to follow the reference.
+    /// Also compare the flags' settings with themselves under gravity changed by this
+    /// many parts per million, 1..=10000, on the same transitions: the model's own
+    /// response to a change no measurement could see (1 ppm of g is 3 m of height), the
+    /// floor under every comparison.
     #[arg(long, value_name = "PPM")]
     pub sensitivity: Option<usize>,
     /// Timed runs per setting, 1..=100 (the fastest counts).

@@ -17,7 +17,7 @@ use crate::telemetry::rerun_log::{self, TwinRecorder};
 use crate::telemetry::{Recorder, TelemetryError};
 use crate::twin::inputs::{InputsError, MissingCalibration, TwinInputs};
 use crate::twin::replay::{AuditStep, CylinderReport, run_transition};
-use crate::twin::world::{Twin, TwinError};
+use crate::twin::{Twin, TwinError, TwinSettings};
 
 /// Why a validated scenario failed while running.
 #[derive(Debug, thiserror::Error)]
@@ -229,7 +229,7 @@ pub fn run(
             let (plans, executed) = plan_all(l, c, rec, &mut |_, _, _| Ok(()))?;
             if s.twin.transition.is_some() || s.twin.execute_plan {
                 let inputs = twin_inputs(l)?;
-                let model = inputs.model()?;
+                let model = inputs.model(&TwinSettings::of(s.twin.engine))?;
                 if let Some(t) = &s.twin.transition {
                     let n = c.module_count();
                     let from = Code::parse_for(&t.from, n)?;
@@ -240,8 +240,8 @@ pub fn run(
                         &mut twin,
                         &from,
                         &to,
-                        inputs.stroke_time_s,
-                        t.duration_s.unwrap_or(2.5 * inputs.stroke_time_s),
+                        inputs.stroke_time_s(),
+                        t.duration_s.unwrap_or(2.5 * inputs.stroke_time_s()),
                         &mut sink,
                     )?;
                     if let Some(dir) = plots_dir {
@@ -260,14 +260,14 @@ pub fn run(
                         .map(|w| !checker.check(&w[0], &w[1]).is_collision())
                         .collect();
                     let mut twin = Twin::new(model.clone(), &sequence[0])?;
-                    twin.add_obstacles(&obstacles::shapes(&l.scenario.obstacles, &checker.grid))?;
+                    twin.add_obstacles(&obstacles::shapes(&l.scenario.obstacles, &checker.grid));
                     let mut sink = TwinRecorder::new(rec, twin.settings().dt_s);
                     sink.time_offset_s = 1000.0;
                     twin_out.audit = Some(crate::twin::replay::audit(
                         &mut twin,
                         &sequence,
                         &grid_free,
-                        5.0 * inputs.stroke_time_s,
+                        5.0 * inputs.stroke_time_s(),
                         &mut sink,
                         &crate::progress::Silent,
                     )?);

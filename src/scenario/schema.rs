@@ -163,6 +163,9 @@ pub struct TwinSection {
     pub transition: Option<TwinTransition>,
     /// Execute the plan in the twin and audit it against the obstacles (default: false).
     pub execute_plan: bool,
+    /// What integrates the arm: "reduced" (default; the converged model) or "rapier"
+    /// (rapier3d at its default 32 x 1 solver iterations).
+    pub engine: crate::twin::Engine,
 }
 
 /// Outputs (defaults: recording recordings/<name>.rrd, JSON out/<name>.json).

@@ -584,14 +584,14 @@ pub struct TwinRecorder<'a> {
     scalars: Vec<(String, Vec<f64>)>,
     layout_sent: bool,
     /// The legs' barrel and rod shapes, read once.
-    shapes: Vec<crate::twin::world::LegShape>,
+    shapes: Vec<crate::twin::LegShape>,
 }
 
 /// The legs as the URDF draws them: each barrel from its base joint along the leg and
 /// each rod back from its top joint, as capsules (grey barrels, steel-blue rods).
 fn leg_capsules(
-    legs: &[crate::twin::world::LegSegment],
-    shapes: &[crate::twin::world::LegShape],
+    legs: &[crate::twin::LegSegment],
+    shapes: &[crate::twin::LegShape],
 ) -> rerun::Capsules3D {
     let (mut lengths, mut radii, mut at, mut rot, mut colors) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -710,14 +710,14 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
         self.time_offset_s = offset_s;
     }
 
-    fn step(&mut self, twin: &crate::twin::world::Twin, ideal_lengths_m: &[f64]) {
+    fn step(&mut self, twin: &crate::twin::Twin, ideal_lengths_m: &[f64]) {
         self.count += 1;
         if !self.rec.is_enabled() || !self.count.is_multiple_of(self.every) {
             return;
         }
         if self.times.is_empty() && !self.layout_sent {
             self.layout_sent = true;
-            let cylinders = &twin.model().cylinders;
+            let cylinders = twin.model().cylinders();
             let _ = self.rec.add_layout(Layout::Twin {
                 prefix: self.prefix.clone(),
                 modules: cylinders.iter().map(|c| c.module + 1).max().unwrap_or(0),
@@ -744,12 +744,11 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
                 }
                 Ok(())
             });
-            self.shapes = twin.model().leg_shapes();
+            self.shapes = twin.model().leg_shapes().to_vec();
         }
-        let t = twin.time_s + self.time_offset_s;
+        let t = twin.time_s() + self.time_offset_s;
         self.times.push(t);
-        // A state whose bodies are gone has nothing to show; its run reports the error.
-        let frames = twin.module_frames().unwrap_or_default();
+        let frames = twin.module_frames();
         for (k, f) in frames.iter().enumerate() {
             if k == self.frames.len() {
                 self.frames.push((Vec::new(), Vec::new()));
@@ -762,14 +761,14 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
         let mut slot = 0;
         for (i, (spec, state)) in twin
             .model()
-            .cylinders
+            .cylinders()
             .iter()
-            .zip(&twin.cylinders)
+            .zip(twin.cylinder_states())
             .enumerate()
         {
             let prefix = self.prefix.clone();
             let base = || format!("{prefix}cylinders/m{}/c{}", spec.module + 1, spec.leg + 1);
-            let len = twin.cylinder_length(i).map_or(f64::NAN, |r| r.length_m);
+            let len = twin.cylinder_length(i).length_m;
             let valve = if state.valve == crate::twin::pneumatic::ValveState::Extend {
                 1.0
             } else {
@@ -803,7 +802,7 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
             );
         }
         if self.times.len() % 5 == 1 {
-            let legs = twin.leg_segments().unwrap_or_default();
+            let legs = twin.leg_segments();
             let prefix = &self.prefix;
             let capsules = leg_capsules(&legs, &self.shapes);
             let _ = self.rec.with(|s| {

@@ -1,7 +1,7 @@
-//! Obstacle contacts of the reduced-coordinate arm: the same arm colliders the rapier
-//! world gives the links (barrels and rods as capsules from their URDF collision
-//! cylinders, plates as discs) against the same fixed cuboids, found by parry's exact
-//! contact query on the link poses the lengths fix.
+//! Obstacle contacts of the arm: the model's one list of arm colliders (barrels and rods
+//! as capsules, plates as discs; the rapier engine builds its colliders from the same
+//! list) against fixed cuboids, found by parry's contact manifolds at the links' poses.
+//! Both engines report contacts from here.
 //!
 //! Why: a plan audit with obstacles needs contacts, and the reduced engine has no collider
 //! pipeline. Each contact becomes one row of the engine's impulse problem: its normal
@@ -9,11 +9,11 @@
 //! closing past zero within the substep, and two friction rows bounded by the friction
 //! coefficient times it (Coulomb's pyramid), as rapier's contact constraints are built.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use parry3d::math::{Pose, Vector};
 use parry3d::shape::{Capsule, Cuboid, Cylinder, Shape};
 
-use super::world::TwinModel;
+use super::model::{ColliderShape, TwinModel};
 use crate::collision::ObstacleShape;
 use crate::collision::exact::pose_f32;
 
@@ -46,7 +46,7 @@ pub struct ContactPoint {
     pub distance_m: f64,
 }
 
-/// An arm collider: link, pose in the link, shape.
+/// An arm collider as a parry shape: link, pose in the link, shape.
 struct ArmCollider {
     link: usize,
     local: Isometry3<f64>,
@@ -75,44 +75,30 @@ fn v64(v: Vector) -> Vector3<f64> {
 }
 
 impl ContactScene {
-    /// The colliders of `model`'s moving links (as the rapier world builds them) and the
-    /// obstacles.
+    /// The model's arm colliders (the list the rapier engine builds its colliders from)
+    /// as parry shapes, and the obstacles.
     pub fn new(model: &TwinModel, obstacles: &[ObstacleShape]) -> Self {
-        let mut arm = Vec::new();
-        for (link, spec) in model.links.iter().enumerate() {
-            if spec.fixed {
-                continue;
-            }
-            for &(origin, radius, length) in &spec.collision {
-                let (local, shape): (Isometry3<f64>, Box<dyn Shape>) =
-                    if spec.name.ends_with("_top") {
-                        // A disc: parry's cylinders stand on y, the plate's axis is z.
-                        (
-                            Isometry3::from_parts(
-                                Translation3::from(origin),
-                                UnitQuaternion::from_euler_angles(
-                                    std::f64::consts::FRAC_PI_2,
-                                    0.0,
-                                    0.0,
-                                ),
-                            ),
-                            Box::new(Cylinder::new(0.5 * length as f32, radius as f32)),
-                        )
-                    } else {
-                        (
-                            Isometry3::from_parts(
-                                Translation3::from(origin),
-                                UnitQuaternion::identity(),
-                            ),
-                            Box::new(Capsule::new_z(
-                                (0.5 * length - radius).max(0.0) as f32,
-                                radius as f32,
-                            )),
-                        )
-                    };
-                arm.push(ArmCollider { link, local, shape });
-            }
-        }
+        let arm = model
+            .colliders()
+            .iter()
+            .map(|c| {
+                let shape: Box<dyn Shape> = match c.shape {
+                    ColliderShape::Disc {
+                        radius_m,
+                        thickness_m,
+                    } => Box::new(Cylinder::new(0.5 * thickness_m as f32, radius_m as f32)),
+                    ColliderShape::Capsule { radius_m, length_m } => Box::new(Capsule::new_z(
+                        (0.5 * length_m - radius_m).max(0.0) as f32,
+                        radius_m as f32,
+                    )),
+                };
+                ArmCollider {
+                    link: c.link,
+                    local: c.local,
+                    shape,
+                }
+            })
+            .collect();
         let obstacles = obstacles
             .iter()
             .map(|o| {

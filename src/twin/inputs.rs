@@ -7,8 +7,10 @@ use std::path::{Path, PathBuf};
 
 use std::sync::Arc;
 
+use super::model::{TwinError, TwinModel};
 use super::pneumatic::{CalibrationFile, FlowSettings, ParamsFileError, PneumaticsFile};
-use super::world::{Twin, TwinError, TwinModel, TwinSettings};
+use super::settings::TwinSettings;
+use super::state::Twin;
 use crate::kinematics::Code;
 use crate::model::{Arm, Model};
 
@@ -53,19 +55,19 @@ pub enum MissingCalibration {
     Fail,
 }
 
-/// The twin's inputs, loaded and validated.
+/// The twin's inputs, loaded and validated (fields private: [`TwinInputs::load`] checks
+/// them against each other once).
 #[derive(Debug, Clone)]
 pub struct TwinInputs {
-    pub model: Model,
-    pub pneumatics: PneumaticsFile,
+    model: Model,
+    pneumatics: PneumaticsFile,
     /// Meter-out settings per cylinder, module-major, leg-minor.
-    pub flows: Vec<FlowSettings>,
+    flows: Vec<FlowSettings>,
     /// The common stroke time of the calibration (1 s when uncalibrated).
-    pub stroke_time_s: f64,
-    pub calibration_path: PathBuf,
+    stroke_time_s: f64,
+    calibration_path: PathBuf,
     /// Iterations the calibration ran; `None` when no calibration file was found.
-    pub calibration_iterations: Option<usize>,
-    pub settings: TwinSettings,
+    calibration_iterations: Option<usize>,
 }
 
 /// Read a calibration file for an arm of `cylinders` cylinders and check it: one positive,
@@ -161,13 +163,14 @@ impl TwinInputs {
             stroke_time_s,
             calibration_path,
             calibration_iterations: iterations,
-            settings: TwinSettings::default(),
         };
         // Everything the simulation needs is checked now, not at the first step.
-        inputs.model().map_err(|source| InputsError::Model {
-            path: model_path.to_owned(),
-            source,
-        })?;
+        inputs
+            .model(&TwinSettings::default())
+            .map_err(|source| InputsError::Model {
+                path: model_path.to_owned(),
+                source,
+            })?;
         Ok(inputs)
     }
 
@@ -176,25 +179,60 @@ impl TwinInputs {
         self.calibration_iterations.is_some()
     }
 
-    /// The immutable twin model (bodies, joints, cylinders, settings): build it once
-    /// and create as many running states from it as needed ([`Twin::new`]).
-    pub fn model(&self) -> Result<Arc<TwinModel>, TwinError> {
-        self.model_with(&self.flows)
+    /// The arm's model (URDF, chain, cylinders).
+    pub fn urdf(&self) -> &Model {
+        &self.model
+    }
+
+    /// The arm's chain kind and modules.
+    pub fn arm(&self) -> &Arm {
+        &self.model.arm
+    }
+
+    /// The pneumatics file's contents.
+    pub fn pneumatics(&self) -> &PneumaticsFile {
+        &self.pneumatics
+    }
+
+    /// Meter-out settings per cylinder, module-major, leg-minor.
+    pub fn flows(&self) -> &[FlowSettings] {
+        &self.flows
+    }
+
+    /// The calibration's common stroke time (1 s when uncalibrated).
+    pub fn stroke_time_s(&self) -> f64 {
+        self.stroke_time_s
+    }
+
+    /// Where the calibration is read from (and `dahm twin calibrate` writes it).
+    pub fn calibration_path(&self) -> &Path {
+        &self.calibration_path
+    }
+
+    /// The immutable twin model (bodies, joints, cylinders) stepping with `settings`:
+    /// build it once and create as many running states from it as needed
+    /// ([`Twin::new`]).
+    pub fn model(&self, settings: &TwinSettings) -> Result<Arc<TwinModel>, TwinError> {
+        self.model_with(&self.flows, settings)
     }
 
     /// The model with other flow settings (calibration runs).
-    pub fn model_with(&self, flows: &[FlowSettings]) -> Result<Arc<TwinModel>, TwinError> {
+    pub fn model_with(
+        &self,
+        flows: &[FlowSettings],
+        settings: &TwinSettings,
+    ) -> Result<Arc<TwinModel>, TwinError> {
         Ok(Arc::new(TwinModel::new(
             &self.model,
             self.pneumatics.cylinder,
             flows,
-            self.settings,
+            *settings,
         )?))
     }
 
     /// One twin assembled in `code` (builds the model; loops should build it once with
     /// [`TwinInputs::model`] and call [`Twin::new`]).
-    pub fn twin(&self, code: &Code) -> Result<Twin, TwinError> {
-        Twin::new(self.model()?, code)
+    pub fn twin(&self, code: &Code, settings: &TwinSettings) -> Result<Twin, TwinError> {
+        Twin::new(self.model(settings)?, code)
     }
 }

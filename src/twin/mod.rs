@@ -1,11 +1,33 @@
-//! The digital twin of the pneumatic prototype: cylinder pneumatics (`pneumatic`) and
-//! the rapier3d world built from the URDF (`world`), runs of it (`replay`) and its input
-//! files (`inputs`).
+//! The digital twin of a pneumatic 3-RPS arm, in the model/data shape of MuJoCo:
+//!
+//! - `settings`: the engine choice and the solver settings, validated once;
+//! - `model`: the immutable [`TwinModel`] (bodies, joints, closures, cylinders, the arm's
+//!   one list of colliders, the link tree) read from the URDF;
+//! - `state`: a running [`Twin`], one state of a model, stepping through the seam in
+//!   `engine` to one of the two engines, `reduced` (the default: the cylinder lengths as
+//!   coordinates, solved to convergence) or `rapier` (rapier3d's impulse-joint world);
+//! - `pneumatic`: the cylinders' ISO 6358 pneumatics and the cylinder law both engines
+//!   load their arms with; `contacts`: arm-obstacle contacts for both engines;
+//! - `inputs` (the files), `replay` (transitions, calibration, plan execution, audits)
+//!   and `experiments` (the studies behind `dahm bench twin` and `dahm twin …`).
+//!
+//! Files import downward only: settings ← model ← contacts ← engine ← {reduced, rapier}
+//! ← state ← replay ← experiments.
 
 pub mod contacts;
+mod engine;
 pub mod experiments;
 pub mod inputs;
+pub mod model;
 pub mod pneumatic;
-pub mod reduced;
+mod rapier;
+mod reduced;
 pub mod replay;
-pub mod world;
+pub mod settings;
+pub mod state;
+
+pub use engine::CylinderReading;
+pub use model::{ArmCollider, ColliderShape, LegShape, TwinCylinder, TwinError, TwinModel};
+pub use rapier::CylinderRig;
+pub use settings::{Engine, RAPIER_PRECISION, SettingsError, SettingsField, TwinSettings};
+pub use state::{FrameError, LegSegment, ObstacleContacts, Twin};

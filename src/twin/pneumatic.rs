@@ -354,6 +354,57 @@ impl CylinderState {
     }
 }
 
+/// How close to a stroke end (m) a piston counts as resting on its end cap.
+pub const AT_STOP_M: f64 = 1e-5;
+
+/// The axial force and the dry friction's bound of a cylinder at `x_m` from its retracted
+/// end: `force_n` (pressure and viscous, + extends) applied as a force, the dry friction
+/// as the bound, except for a piston resting on an end cap that the force presses it
+/// against. There the cap carries the force: in the real cylinder it never reaches the
+/// arm, and the piston leaves the cap only under a load above the force plus the
+/// friction. Either engine's friction (rapier's velocity motor, the reduced engine's
+/// impulse) then gets their sum as its bound. (Applying the force and letting the stroke limit cancel it gives the
+/// same physics, but the solver must then find a reaction of F h every substep, and with
+/// one Gauss-Seidel pass per substep its residual passes into the joints the rod and
+/// barrel share with the plates: that set most of the settled arm's error, 0.21 mm on
+/// average over every 16th code against 0.09 mm now.)
+pub fn axial_load(x_m: f64, stroke_m: f64, force_n: f64, dry_limit_n: f64) -> (f64, f64) {
+    let pressed =
+        (x_m <= AT_STOP_M && force_n < 0.0) || (x_m >= stroke_m - AT_STOP_M && force_n > 0.0);
+    if pressed {
+        (0.0, dry_limit_n + force_n.abs())
+    } else {
+        (force_n, dry_limit_n)
+    }
+}
+
+impl CylinderState {
+    /// Step the chambers over the coming step at piston position `x_m` (from the
+    /// retracted end) and rate, and return what the arm gets for that step: the axial
+    /// force (pressure and viscous, + extends) and the dry friction's bound, as
+    /// [`axial_load`] splits them. Both engines load their cylinders with this.
+    #[allow(clippy::too_many_arguments)]
+    pub fn load_for_step(
+        &mut self,
+        p: &CylinderParams,
+        flow: &FlowSettings,
+        x_m: f64,
+        rate_m_per_s: f64,
+        dt_s: f64,
+        substeps: usize,
+        now_s: f64,
+    ) -> (f64, f64) {
+        self.step_substeps(p, flow, x_m, rate_m_per_s, dt_s, substeps, now_s);
+        let friction = self.seal_friction(p, rate_m_per_s);
+        axial_load(
+            x_m,
+            p.stroke_m,
+            self.pressure_force_n(p) + friction.viscous_n,
+            friction.dry_limit_n,
+        )
+    }
+}
+
 /// A single cylinder pushing a point mass against a constant load: the analytic test bed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PointMassRig {

@@ -23,13 +23,15 @@
 //! Coulomb friction from the chamber pressures; a stop never passed), found by projected
 //! Gauss-Seidel on the 9 x 9 inverse mass matrix until they change by less than 1e-12 N s.
 
-use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Matrix3xX, Translation3, UnitQuaternion, Vector3,
-};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Matrix3xX, Vector3};
+
+use std::sync::Arc;
 
 use super::contacts::{CONTACT_FRICTION, ContactScene, DEPTH_CORRECTION, PREDICTION_M};
-use super::world::{TwinError, TwinModel};
-use crate::kinematics::{Code, KinematicsError, Module};
+use super::engine::{ArmEngine, CylinderReading, Loads};
+use super::model::{Assembly, Rule, TwinError, TwinModel, assemble};
+use crate::collision::ObstacleShape;
+use crate::kinematics::{Code, Module};
 
 /// Central-difference step of the Jacobians, m.
 #[cfg(test)]
@@ -39,96 +41,15 @@ const IMPULSE_TOLERANCE_N_S: f64 = 1e-12;
 /// And after this many sweeps in any case.
 const MAX_SWEEPS: usize = 200;
 
-/// How a tree joint's value follows from the module assemblies.
-#[derive(Debug, Clone, Copy)]
-enum Rule {
-    /// The base revolute of leg i of module k: pi/2 - phi_i.
-    Angle(usize, usize),
-    /// The prismatic of leg i of module k: its length.
-    Length(usize, usize),
-    /// A module's floating top: the chain frame.
-    Top(usize),
-    /// Anything else: held at zero.
-    Zero,
-}
-
-/// One module's closed loop at given lengths.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct Assembly {
-    lengths_m: [f64; 3],
-    phi: [f64; 3],
-    top: Isometry3<f64>,
-}
-
-/// How every link's pose follows from the module assemblies, and the moving links'
-/// inertials: built once with the [`TwinModel`], used to place the rapier world's bodies
-/// and to move the reduced-coordinate arm.
-#[derive(Debug, Clone, Default)]
-pub(super) struct LinkTree {
-    /// Placed joints with their rules, parents before children.
-    rules: Vec<(usize, Rule)>,
-    /// Module of each link (the last module whose lengths move it); None for the base.
-    link_module: Vec<Option<usize>>,
-    /// (link, mass, centre of mass in the link, principal moments), moving links only.
-    inertials: Vec<(usize, f64, Vector3<f64>, Vector3<f64>)>,
-}
-
-impl LinkTree {
-    /// The tree of `model`'s placed joints (its own `tree` is not read).
-    pub(super) fn new(model: &TwinModel) -> Self {
-        let n = model.chain.module_count();
-        let mut rules = Vec::with_capacity(model.placement.len());
-        let mut link_module = vec![None; model.links.len()];
-        for &ji in &model.placement {
-            let j = &model.joints[ji];
-            let rule = if let Some(k) = model.tops.iter().position(|t| *t == j.child) {
-                Rule::Top(k)
-            } else {
-                let mut rule = Rule::Zero;
-                for k in 0..n {
-                    for i in 0..3 {
-                        if j.name == format!("m{}_leg{}_base", k + 1, i + 1) {
-                            rule = Rule::Angle(k, i);
-                        } else if j.name == format!("m{}_leg{}", k + 1, i + 1) {
-                            rule = Rule::Length(k, i);
-                        }
-                    }
-                }
-                rule
-            };
-            link_module[j.child] = match rule {
-                Rule::Angle(k, _) | Rule::Length(k, _) | Rule::Top(k) => Some(k),
-                Rule::Zero => link_module[j.parent],
-            };
-            rules.push((ji, rule));
-        }
-        let inertials = model
-            .links
-            .iter()
-            .enumerate()
-            .filter_map(|(l, spec)| {
-                let (m, com, inertia) = spec.inertial?;
-                link_module[l]?;
-                Some((l, m, com, inertia))
-            })
-            .collect();
-        Self {
-            rules,
-            link_module,
-            inertials,
-        }
-    }
-}
-
 /// The reduced-coordinate state of the arm: lengths and rates, and the last assemblies.
 #[derive(Debug, Clone)]
-pub struct ReducedArm {
+pub(super) struct ReducedArm {
     /// Node-to-node lengths (m) and rates (m/s), module-major, leg-minor.
-    pub q_m: Vec<f64>,
-    pub v_m_per_s: Vec<f64>,
-    /// Each coordinate's stroke `[retracted, extended]`, m: the model's (open it to let
-    /// a piston pass its ends).
-    pub stroke_m: Vec<[f64; 2]>,
+    q_m: Vec<f64>,
+    v_m_per_s: Vec<f64>,
+    /// Each coordinate's stroke `[retracted, extended]`, m: the model's (a test opens it
+    /// to let a piston pass its ends).
+    stroke_m: Vec<[f64; 2]>,
     assemblies: Vec<Assembly>,
     /// World poses of every link at `q_m`.
     poses: Vec<Isometry3<f64>>,
@@ -136,7 +57,7 @@ pub struct ReducedArm {
     /// The last substep's impulse on each coordinate, N s (the next one starts from it).
     impulses_n_s: Vec<f64>,
     /// Obstacles and the arm's colliders, when the twin has obstacles.
-    scene: Option<std::sync::Arc<ContactScene>>,
+    scene: Option<Arc<ContactScene>>,
 }
 
 /// One contact's rows in the impulse problem: the normal and two tangents, each as its
@@ -178,19 +99,19 @@ struct Workspace {
 
 impl ReducedArm {
     /// The arm assembled at `code`, at rest.
-    pub fn new(model: &TwinModel, code: &Code) -> Result<Self, TwinError> {
-        let n = model.chain.module_count();
+    pub(super) fn new(model: &TwinModel, code: &Code) -> Result<Self, TwinError> {
+        let n = model.chain().module_count();
         let mut q = Vec::with_capacity(3 * n);
-        for (k, m) in model.chain.modules.iter().enumerate() {
+        for (k, m) in model.chain().modules.iter().enumerate() {
             q.extend(m.state_lengths_m(code.state(k)));
         }
-        let links = model.links.len();
+        let links = model.link_count();
         let dof = 3 * n;
         let mut arm = Self {
             stroke_m: model
-                .cylinders
+                .cylinders()
                 .iter()
-                .map(|c| [c.retracted_m, c.retracted_m + model.params.stroke_m])
+                .map(|c| [c.retracted_m, c.retracted_m + model.params().stroke_m])
                 .collect(),
             v_m_per_s: vec![0.0; dof],
             assemblies: Vec::with_capacity(n),
@@ -228,27 +149,22 @@ impl ReducedArm {
         [self.q_m[3 * k], self.q_m[3 * k + 1], self.q_m[3 * k + 2]]
     }
 
-    /// World poses of every link at the current lengths.
-    pub fn poses(&self) -> &[Isometry3<f64>] {
-        &self.poses
-    }
-
     /// Advance by `dt_s` in `substeps` equal substeps. `load(i, x_m, rate_m_per_s)` gives
     /// cylinder i's axial force (N, + extends) and its dry friction's bound (N) for the
     /// step at piston position `x_m` from retracted and the rate; both stay constant over
     /// the step, and every piston stays within its stroke.
-    pub fn step(
+    fn advance(
         &mut self,
         model: &TwinModel,
         dt_s: f64,
         substeps: usize,
-        mut load: impl FnMut(usize, f64, f64) -> (f64, f64),
+        load: &mut Loads<'_>,
     ) -> Result<(), TwinError> {
         let mut force_n = std::mem::take(&mut self.work.axial_n);
         let mut friction_n = std::mem::take(&mut self.work.friction_n);
         force_n.clear();
         friction_n.clear();
-        for (i, spec) in model.cylinders.iter().enumerate() {
+        for (i, spec) in model.cylinders().iter().enumerate() {
             let (f, b) = load(i, self.q_m[i] - spec.retracted_m, self.v_m_per_s[i]);
             force_n.push(f);
             friction_n.push(b);
@@ -352,11 +268,6 @@ impl ReducedArm {
         Ok(())
     }
 
-    /// Give the arm obstacles to touch (see [`ContactScene`]).
-    pub fn set_obstacles(&mut self, scene: std::sync::Arc<ContactScene>) {
-        self.scene = Some(scene);
-    }
-
     /// The rows of every contact within the prediction distance at the current poses,
     /// with the Jacobians of this substep and the inverse mass matrix `w`.
     fn contact_rows(&self, h: f64, w: &DMatrix<f64>) -> Vec<ContactRows> {
@@ -403,16 +314,17 @@ impl ReducedArm {
 
     /// Kinetic and potential energy of the arm now, J (the potential from z = 0 under
     /// the model's gravity).
-    pub fn energy_j(&mut self, model: &TwinModel) -> Result<(f64, f64), TwinError> {
+    #[cfg(test)]
+    fn energy_j(&mut self, model: &TwinModel) -> Result<(f64, f64), TwinError> {
         self.dynamics(model, None)?;
         let v = DVector::from_column_slice(&self.v_m_per_s);
         let kinetic = 0.5 * v.dot(&(&self.work.mass * &v));
         let potential = model
-            .tree
+            .tree()
             .inertials
             .iter()
             .map(|&(link, m, com, _)| {
-                m * model.settings.gravity_m_per_s2
+                m * model.settings().gravity_m_per_s2
                     * (self.poses[link] * nalgebra::Point3::from(com)).z
             })
             .sum();
@@ -438,8 +350,8 @@ impl ReducedArm {
             trial[k] = assemble(model, k, l, self.assemblies[k].phi)?;
             model.pose_links(&trial, k, &mut minus);
             trial[k] = self.assemblies[k];
-            for &(link, _, com, _) in &model.tree.inertials {
-                if model.tree.link_module[link].is_none_or(|m| m < k) {
+            for &(link, _, com, _) in &model.tree().inertials {
+                if model.tree().link_module[link].is_none_or(|m| m < k) {
                     continue;
                 }
                 let dp = (plus[link] * nalgebra::Point3::from(com))
@@ -471,8 +383,8 @@ impl ReducedArm {
         for j in work.jw.iter_mut().chain(work.jo.iter_mut()) {
             j.fill(0.0);
         }
-        for &(ji, rule) in &model.tree.rules {
-            let joint = &model.joints[ji];
+        for &(ji, rule) in &model.tree().rules {
+            let joint = &model.joints()[ji];
             let (p, c) = (joint.parent, joint.child);
             let parent = self.poses[p];
             let arm = self.poses[c].translation.vector - parent.translation.vector;
@@ -512,7 +424,7 @@ impl ReducedArm {
             work.jw[c].copy_from(jw);
             work.jo[c].copy_from(jo);
         }
-        for &(link, _, com, _) in &model.tree.inertials {
+        for &(link, _, com, _) in &model.tree().inertials {
             let pose = self.poses[link];
             let arm = pose.rotation * com;
             let (jv, jo, jw) = (&mut work.jv[link], &work.jo[link], &work.jw[link]);
@@ -530,12 +442,12 @@ impl ReducedArm {
         // is the change of the Jacobians since the last substep over its length (the
         // coordinates moved by exactly h q' then).
         let bias = step_s.filter(|_| work.has_previous);
-        let g = Vector3::new(0.0, 0.0, -model.settings.gravity_m_per_s2);
+        let g = Vector3::new(0.0, 0.0, -model.settings().gravity_m_per_s2);
         work.mass.fill(0.0);
         work.force.fill(0.0);
         let v = DVector::from_column_slice(&self.v_m_per_s);
-        for &(link, m, _, principal) in &model.tree.inertials {
-            let cols = 3 * (model.tree.link_module[link].unwrap_or(0) + 1);
+        for &(link, m, _, principal) in &model.tree().inertials {
+            let cols = 3 * (model.tree().link_module[link].unwrap_or(0) + 1);
             let pose = self.poses[link];
             let rot = pose.rotation.to_rotation_matrix();
             let inertia =
@@ -566,7 +478,7 @@ impl ReducedArm {
             f.gemv_tr(1.0, &jw, &ang, 1.0);
         }
         if step_s.is_some() {
-            for &(link, ..) in &model.tree.inertials {
+            for &(link, ..) in &model.tree().inertials {
                 work.previous_jv[link].copy_from(&work.jv[link]);
                 work.previous_jw[link].copy_from(&work.jw[link]);
             }
@@ -635,7 +547,7 @@ struct ModuleRates {
 }
 
 fn module_rates(model: &TwinModel, k: usize, a: &Assembly) -> ModuleRates {
-    let m = &model.chain.modules[k];
+    let m = &model.chain().modules[k];
     let base = m.base_joints();
     let b = m.joints_at(a.lengths_m, a.phi);
     let z = Vector3::z();
@@ -691,75 +603,80 @@ fn predict(a: &Assembly, rates: Option<&ModuleRates>, lengths_m: [f64; 3]) -> [f
     [0, 1, 2].map(|i| a.phi[i] + dphi[i])
 }
 
-impl TwinModel {
-    /// Poses of the links of modules `from..` for `assemblies` (the others are left as
-    /// they are in `out`).
-    pub(super) fn pose_links(
-        &self,
-        assemblies: &[Assembly],
-        from: usize,
-        out: &mut [Isometry3<f64>],
-    ) {
-        for &(ji, rule) in &self.tree.rules {
-            let j = &self.joints[ji];
-            if self.tree.link_module[j.child].is_none_or(|k| k < from) {
-                continue;
-            }
-            let parent = out[j.parent];
-            out[j.child] = match rule {
-                Rule::Top(k) => parent * assemblies[k].top,
-                Rule::Angle(k, i) => {
-                    let angle = std::f64::consts::FRAC_PI_2 - assemblies[k].phi[i];
-                    parent
-                        * j.origin
-                        * UnitQuaternion::from_axis_angle(
-                            &nalgebra::Unit::new_normalize(j.axis),
-                            angle,
-                        )
-                }
-                Rule::Length(k, i) => {
-                    parent * j.origin * Translation3::from(j.axis * assemblies[k].lengths_m[i])
-                }
-                Rule::Zero => parent * j.origin,
-            };
+impl ArmEngine for ReducedArm {
+    fn name(&self) -> &'static str {
+        "reduced"
+    }
+
+    fn poses(&self) -> &[Isometry3<f64>] {
+        &self.poses
+    }
+
+    fn reading(&self, _model: &TwinModel, i: usize) -> CylinderReading {
+        CylinderReading {
+            length_m: self.q_m[i],
+            rate_m_per_s: self.v_m_per_s[i],
         }
     }
-}
 
-/// Module `k` assembled at `lengths_m`, Newton from `phi`.
-pub(super) fn assemble(
-    model: &TwinModel,
-    k: usize,
-    lengths_m: [f64; 3],
-    phi: [f64; 3],
-) -> Result<Assembly, KinematicsError> {
-    let m = &model.chain.modules[k];
-    let phi = m.solve_leg_angles_from(lengths_m, phi)?;
-    let top = crate::kinematics::rps::top_from_joints(m.joints_at(lengths_m, phi));
-    Ok(Assembly {
-        lengths_m,
-        phi,
-        top,
-    })
+    fn step(&mut self, model: &TwinModel, load: &mut Loads<'_>) -> Result<(), TwinError> {
+        let s = model.settings();
+        self.advance(model, s.dt_s, s.solver_iterations, load)
+    }
+
+    fn add_obstacles(
+        &mut self,
+        _model: &TwinModel,
+        scene: &Arc<ContactScene>,
+        _obstacles: &[ObstacleShape],
+    ) {
+        self.scene = Some(Arc::clone(scene));
+    }
+
+    fn boxed_clone(&self) -> Box<dyn ArmEngine> {
+        Box::new(self.clone())
+    }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::super::model::TwinModel;
+    use super::super::settings::TwinSettings;
     use super::{ReducedArm, coordinate_impulse};
+
+    /// The prototype's model with the reduced engine's default settings.
+    fn prototype() -> std::sync::Arc<TwinModel> {
+        super::super::model::prototype(TwinSettings::default())
+    }
+
+    #[test]
+    fn the_unpowered_frictionless_reduced_arm_conserves_energy() {
+        // The arm in 444 with every piston free (no force, no friction, no stops near)
+        // falls under gravity for 40 ms: kinetic energy gained is potential energy lost,
+        // which checks the mass matrix against gravity's generalized forces (the
+        // velocity-product terms are too small at these speeds to show here).
+        let model = prototype();
+        let mut arm = ReducedArm::new(&model, &"444".parse().unwrap()).unwrap();
+        let n = arm.q_m.len();
+        let (k0, p0) = arm.energy_j(&model).unwrap();
+        assert_eq!(k0, 0.0);
+        arm.stroke_m = vec![[0.2, 0.5]; n];
+        for _ in 0..40 {
+            arm.advance(&model, 1e-3, 4, &mut |_, _, _| (0.0, 0.0))
+                .unwrap();
+        }
+        let (k1, p1) = arm.energy_j(&model).unwrap();
+        assert!(p0 - p1 > 1e-3, "fell by {} J", p0 - p1);
+        assert!(
+            ((k1 - k0) / (p0 - p1) - 1.0).abs() < 0.01,
+            "kinetic {k1} J gained for {} J lost",
+            p0 - p1
+        );
+    }
 
     #[test]
     fn the_propagated_jacobians_are_the_finite_differences_of_the_assembly() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let urdf = root.join("models/prototype.urdf");
-        let inputs = crate::twin::inputs::TwinInputs::load(
-            crate::model::load(&urdf).unwrap(),
-            &urdf,
-            None,
-            None,
-            crate::twin::inputs::MissingCalibration::Fail,
-        )
-        .unwrap();
-        let model = inputs.model().unwrap();
+        let model = prototype();
         for (code, offsets) in [("111", 0.0), ("487", 0.0), ("444", 0.013), ("836", -0.021)] {
             let mut arm = ReducedArm::new(&model, &code.parse().unwrap()).unwrap();
             // Away from the stroke ends too: lengths moved by different amounts.
@@ -778,13 +695,13 @@ mod tests {
             let mut an = arm.work.clone();
             arm.jacobians(&model, &mut an);
             let (mut worst, mut largest, mut barrel_turn) = (0.0_f64, 0.0_f64, 0.0_f64);
-            for &(link, ..) in &model.tree.inertials {
-                let cols = 3 * (model.tree.link_module[link].unwrap() + 1);
+            for &(link, ..) in &model.tree().inertials {
+                let cols = 3 * (model.tree().link_module[link].unwrap() + 1);
                 let dv = (fd.jv[link].columns(0, cols) - an.jv[link].columns(0, cols)).amax();
                 let dw = (fd.jw[link].columns(0, cols) - an.jw[link].columns(0, cols)).amax();
                 worst = worst.max(dv).max(dw);
                 largest = largest.max(an.jv[link].amax());
-                if model.links[link].name.ends_with("_barrel") {
+                if model.links()[link].name.ends_with("_barrel") {
                     barrel_turn = barrel_turn.max(an.jw[link].amax());
                 }
             }

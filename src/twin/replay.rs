@@ -7,8 +7,9 @@ use serde::Serialize;
 
 use std::sync::Arc;
 
+use super::model::{TwinError, TwinModel};
 use super::pneumatic::FlowSettings;
-use super::world::{Twin, TwinError, TwinModel};
+use super::state::Twin;
 use crate::kinematics::{Code, Pose as _, actuator_bits};
 use crate::table::markdown_table;
 
@@ -69,9 +70,9 @@ fn ideal(l0: f64, l1: f64, t: f64, stroke_time_s: f64) -> f64 {
 
 /// Node-to-node length of every cylinder at the stroke end `code` commands, m.
 fn commanded_lengths_m(twin: &Twin, code: &Code) -> Vec<f64> {
-    let stroke = twin.model().params.stroke_m;
+    let stroke = twin.model().params().stroke_m;
     twin.model()
-        .cylinders
+        .cylinders()
         .iter()
         .map(|c| {
             c.retracted_m
@@ -85,14 +86,12 @@ fn commanded_lengths_m(twin: &Twin, code: &Code) -> Vec<f64> {
 }
 
 /// Is every cylinder within 2 % of the stroke of its commanded length `ends_m`?
-fn arrived(twin: &Twin, ends_m: &[f64]) -> Result<bool, TwinError> {
-    let tolerance_m = MOTION_THRESHOLD * twin.model().params.stroke_m;
-    for (i, end) in ends_m.iter().enumerate() {
-        if (twin.cylinder_length(i)?.length_m - end).abs() > tolerance_m {
-            return Ok(false);
-        }
-    }
-    Ok(true)
+fn arrived(twin: &Twin, ends_m: &[f64]) -> bool {
+    let tolerance_m = MOTION_THRESHOLD * twin.model().params().stroke_m;
+    ends_m
+        .iter()
+        .enumerate()
+        .all(|(i, end)| (twin.cylinder_length(i).length_m - end).abs() <= tolerance_m)
 }
 
 /// A new state of `model` assembled in `from`, then [`run_transition`] to `to` with
@@ -118,15 +117,15 @@ pub fn run_transition(
     duration_s: f64,
     sink: &mut dyn TwinSink,
 ) -> Result<TransitionRun, TwinError> {
-    let stroke = twin.model().params.stroke_m;
+    let stroke = twin.model().params().stroke_m;
     let ends: Vec<(f64, f64)> = commanded_lengths_m(twin, from)
         .into_iter()
         .zip(commanded_lengths_m(twin, to))
         .collect();
-    let t0 = twin.time_s;
+    let t0 = twin.time_s();
     twin.command(to);
     let steps = (duration_s / twin.settings().dt_s).round() as usize;
-    let n = twin.cylinders.len();
+    let n = twin.model().cylinders().len();
     let mut lengths = vec![Vec::with_capacity(steps); n];
     let mut ideals = vec![Vec::with_capacity(steps); n];
     let mut times = Vec::with_capacity(steps);
@@ -137,7 +136,7 @@ pub fn run_transition(
     let mut arrival = vec![None; n];
     for _ in 0..steps {
         twin.step()?;
-        let t = twin.time_s - t0;
+        let t = twin.time_s() - t0;
         let ideal_now: Vec<f64> = ends
             .iter()
             .map(|(a, b)| ideal(*a, *b, t, stroke_time_s))
@@ -145,7 +144,7 @@ pub fn run_transition(
         sink.step(twin, &ideal_now);
         times.push(t);
         for i in 0..n {
-            let len = twin.cylinder_length(i)?.length_m;
+            let len = twin.cylinder_length(i).length_m;
             let (l0, l1) = ends[i];
             let dev = (len - ideal_now[i]).abs() / stroke;
             max_dev[i] = max_dev[i].max(dev);
@@ -159,16 +158,16 @@ pub fn run_transition(
             lengths[i].push(len);
             ideals[i].push(ideal_now[i]);
         }
-        drift = drift.max(twin.closure_drift_m()?);
+        drift = drift.max(twin.closure_drift_m());
     }
-    let tip = twin.tip_error(to)?;
+    let tip = twin.tip_error(to);
     Ok(TransitionRun {
         from: from.to_string(),
         to: to.to_string(),
         stroke_time_s,
         cylinders: twin
             .model()
-            .cylinders
+            .cylinders()
             .iter()
             .enumerate()
             .map(|(i, c)| CylinderReport {
@@ -206,8 +205,8 @@ pub fn settle(twin: &mut Twin, code: &Code, settle_s: f64) -> Result<StaticFidel
     for _ in 0..(settle_s / twin.settings().dt_s).round() as usize {
         twin.step()?;
     }
-    let fk = twin.model().chain.frames(code);
-    let frames = twin.module_frames()?;
+    let fk = twin.model().chain().frames(code);
+    let frames = twin.module_frames();
     let (mut frame_error_m, mut frame_error_rad) = if frames.len() == fk.len() {
         (0.0_f64, 0.0_f64)
     } else {
@@ -220,7 +219,7 @@ pub fn settle(twin: &mut Twin, code: &Code, settle_s: f64) -> Result<StaticFidel
     Ok(StaticFidelity {
         frame_error_m,
         frame_error_rad,
-        closure_drift_m: twin.closure_drift_m()?,
+        closure_drift_m: twin.closure_drift_m(),
     })
 }
 
@@ -246,7 +245,7 @@ pub fn calibrate(
     iterations: usize,
     progress: &dyn crate::progress::Progress,
 ) -> Result<Calibration, TwinError> {
-    let modules = model.chain.module_count();
+    let modules = model.chain().module_count();
     let retracted = Code::uniform(modules, 0);
     let extended = Code::uniform(modules, 7);
     let mut flows = start.to_vec();
@@ -313,21 +312,16 @@ pub fn execute(
     timeout_s: f64,
     sink: &mut dyn TwinSink,
 ) -> Result<Execution, TwinError> {
-    let t0 = twin.time_s;
+    let t0 = twin.time_s();
     let dt = twin.settings().dt_s;
     let sample_every = (0.01 / dt).round().max(1.0) as usize;
     let hold = (STOPPED_HOLD_S / dt).round() as usize;
     let mut reached = Vec::new();
     let mut traced = Vec::new();
     let mut drift = 0.0_f64;
-    let tip = |t: &Twin| -> Result<Isometry3<f64>, TwinError> {
-        Ok(t.module_frames()?
-            .last()
-            .copied()
-            .unwrap_or_else(Isometry3::identity))
-    };
+    let tip = |t: &Twin| t.tip();
     for cmds in commanded {
-        let mut path = vec![tip(twin)?];
+        let mut path = vec![tip(twin)];
         for code in cmds {
             twin.command(code);
             let ends = commanded_lengths_m(twin, code);
@@ -339,22 +333,22 @@ pub fn execute(
                 k += 1;
                 sink.step(twin, &[]);
                 if k.is_multiple_of(sample_every) {
-                    path.push(tip(twin)?);
-                    drift = drift.max(twin.closure_drift_m()?);
+                    path.push(tip(twin));
+                    drift = drift.max(twin.closure_drift_m());
                 }
-                still = if arrived(twin, &ends)? { still + 1 } else { 0 };
+                still = if arrived(twin, &ends) { still + 1 } else { 0 };
                 if k > min_steps && still >= hold {
                     break;
                 }
             }
         }
-        reached.push(tip(twin)?);
+        reached.push(tip(twin));
         traced.push(path);
     }
     Ok(Execution {
         reached,
         traced,
-        duration_s: twin.time_s - t0,
+        duration_s: twin.time_s() - t0,
         max_closure_drift_m: drift,
     })
 }
@@ -399,7 +393,7 @@ pub fn audit(
                 contact_steps += 1;
                 depth = depth.max(contacts.max_penetration_m);
             }
-            still = if arrived(twin, &ends)? { still + 1 } else { 0 };
+            still = if arrived(twin, &ends) { still + 1 } else { 0 };
             if still >= hold {
                 break;
             }

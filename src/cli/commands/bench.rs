@@ -7,7 +7,6 @@ use crate::cli::Failure;
 use crate::cli::args::{BenchTwinArgs, FigArgs, IkGapArgs, PlannerArgs, Table1Args};
 use crate::planner::experiments::{self as ex, Figure, SetSpec};
 use crate::twin::experiments as twin_ex;
-use crate::twin::world::Fidelity;
 
 fn set_spec(
     planner: &PlannerArgs,
@@ -128,8 +127,9 @@ pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// `dahm bench twin`: real-time factor and static fidelity of the flags' settings
-/// beside the reference fidelity, and the two compared on transitions.
+/// `dahm bench twin`: each engine's cost and static fidelity, the flags' settings
+/// against the other engine and (optionally) both against the converged rapier model,
+/// and the sensitivity floor (`twin::experiments::bench_twin`).
 pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     count_in("--repeats", args.repeats, 1, 100)?;
     count_in("--static-stride", args.static_stride, 1, 1 << 24)?;
@@ -141,94 +141,28 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     if let Some(n) = args.sensitivity {
         count_in("--sensitivity", n, 1, 10_000)?;
     }
-    let inputs = twin_inputs(&args.files)?;
-    let base = inputs.settings;
-    let reference = Fidelity::Reference.settings();
-    let mut settings = if args.sweep {
-        twin_ex::solver_grid(base)
-    } else {
-        vec![base]
+    let (inputs, settings) = twin_inputs(&args.files)?;
+    let spec = twin_ex::BenchTwinSpec {
+        settings,
+        sweep: args.sweep,
+        repeats: args.repeats,
+        static_stride: args.static_stride,
+        compare: args.compare,
+        converged: args.converged.map(|n| (n, args.converged_pgs)),
+        sensitivity_ppm: args.sensitivity,
+        shard: args.shard.unwrap_or(crate::shard::Shard::WHOLE),
     };
-    if !settings.contains(&reference) {
-        settings.push(reference);
-    }
-    let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
-    let rows = {
-        let bar = Bar::new(shard.indices(settings.len()).count(), "bench twin");
-        twin_ex::solver_sweep(
-            &inputs,
-            &settings,
-            args.repeats,
-            args.static_stride,
-            shard,
-            &bar,
-        )
-        .map_err(Failure::run)?
-    };
-    // The three named transitions and the random ones, as compare_fidelity runs them.
-    let compared = shard.indices(3 + args.compare).count();
-    let comparison = if base != reference {
-        let bar = Bar::new(compared, "compare");
-        Some(
-            twin_ex::compare_fidelity(&inputs, base, reference, args.compare, 1, shard, &bar)
-                .map_err(Failure::run)?,
-        )
-    } else {
-        None
-    };
-    let converged = match args.converged {
-        Some(iterations) => {
-            let fine = crate::twin::world::TwinSettings {
-                solver_iterations: iterations,
-                pgs_iterations: args.converged_pgs,
-                ..reference
-            };
-            let bar = Bar::new(2 * compared, "converged");
-            let against = |s| {
-                twin_ex::compare_fidelity(&inputs, s, fine, args.compare, 1, shard, &bar)
-                    .map_err(Failure::run)
-            };
-            Some(twin_ex::ConvergedCheck {
-                solver_iterations: iterations,
-                pgs_iterations: args.converged_pgs,
-                precision: crate::twin::world::RAPIER_PRECISION.to_owned(),
-                flags: against(base)?,
-                reference: against(reference)?,
-            })
-        }
-        None => None,
-    };
-    let sensitivity = match args.sensitivity {
-        Some(ppm) => {
-            let bar = Bar::new(compared, "sensitivity");
-            let perturbed = twin_ex::perturbed_gravity(reference, ppm);
-            Some(twin_ex::SensitivityCheck {
-                gravity_ppm: ppm,
-                comparison: twin_ex::compare_fidelity(
-                    &inputs,
-                    perturbed,
-                    reference,
-                    args.compare,
-                    1,
-                    shard,
-                    &bar,
-                )
-                .map_err(Failure::run)?,
-            })
-        }
-        None => None,
-    };
-    let result = twin_ex::BenchTwin {
-        settings: rows,
-        comparison,
-        converged,
-        sensitivity,
+    let result = {
+        let bar = Bar::new(twin_ex::bench_twin_work(&spec), "bench twin");
+        twin_ex::bench_twin(&inputs, &spec, &bar).map_err(Failure::run)?
     };
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
-        let settings_text = format!(
-            "bench-twin {settings:?} repeats {} static stride {} compare {} converged {:?} sensitivity {:?}",
-            args.repeats, args.static_stride, args.compare, args.converged, args.sensitivity
-        );
+        // Everything the parts must share: the spec but for the shard.
+        let whole = twin_ex::BenchTwinSpec {
+            shard: crate::shard::Shard::WHOLE,
+            ..spec
+        };
+        let settings_text = format!("bench-twin {whole:?}");
         let part = crate::shard::Part::new("bench-twin", settings_text, shard, &result);
         write_json(path, &part)?;
         println!(
@@ -242,69 +176,11 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         );
         return Ok(());
     }
-    let modules = inputs.model.arm.module_count();
-    println!(
+    let modules = inputs.arm().module_count();
+    print!(
         "{}",
-        twin_ex::solver_markdown(
-            &result.settings,
-            modules,
-            base.dt_s,
-            args.repeats,
-            args.static_stride
-        )
+        result.markdown(modules, settings.dt_s, args.repeats, args.static_stride)
     );
-    let speed = |s: &crate::twin::world::TwinSettings| {
-        settings
-            .iter()
-            .position(|x| x == s)
-            .and_then(|i| result.settings.get(i))
-            .map(|r| r.real_time_factor)
-    };
-    if let (Some(fast), Some(slow)) = (speed(&base), speed(&reference))
-        && base != reference
-    {
-        println!(
-            "\nthe flags' settings run {:.2}x the reference fidelity's speed ({fast:.1}x vs {slow:.1}x real time)",
-            fast / slow
-        );
-    }
-    if let Some(c) = &result.comparison {
-        println!(
-            "\nthe flags' settings against the reference, {} transitions of 2.5 stroke times:\n{}",
-            c.transitions.len(),
-            c.markdown()
-        );
-    }
-    if let Some(c) = &result.converged {
-        let line = |name: &str, f: &twin_ex::FidelityComparison| {
-            format!(
-                "| {name} | {:.2} | {:.1} | {:.2} | {:.1} |",
-                f.worst_max_dev_diff * 100.0,
-                f.worst_start_delay_diff_s * 1e3,
-                f.median_max_dev_diff * 100.0,
-                f.median_start_delay_diff_s * 1e3
-            )
-        };
-        println!(
-            "\nagainst {} x {} solver iterations of rapier in {} (the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) |\n|---|---|---|---|---|\n{}\n{}",
-            c.solver_iterations,
-            c.pgs_iterations,
-            c.precision,
-            line("the flags'", &c.flags),
-            line("reference", &c.reference)
-        );
-    }
-    if let Some(c) = &result.sensitivity {
-        let f = &c.comparison;
-        println!(
-            "\nthe reference against itself with gravity {} ppm higher (the same transitions): worst {:.2} points of stroke and {:.1} ms, medians {:.2} points and {:.1} ms",
-            c.gravity_ppm,
-            f.worst_max_dev_diff * 100.0,
-            f.worst_start_delay_diff_s * 1e3,
-            f.median_max_dev_diff * 100.0,
-            f.median_start_delay_diff_s * 1e3
-        );
-    }
     if let Some(path) = &args.json {
         write_json(path, &result)?;
         eprintln!("results: {}", path.display());

@@ -57,7 +57,7 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     rerun_log::log_scene(&rec, &checker.grid, &checker.obstacles, &shapes).map_err(Failure::run)?;
     rerun_log::log_plan(&rec, chain, &checker, &plan, "demo").map_err(Failure::run)?;
     // The twin's 333 -> 666 with the calibrated valves (paper Fig. 13), under prototype/.
-    let inputs = twin_inputs(&TwinModelArgs {
+    let (inputs, settings) = twin_inputs(&TwinModelArgs {
         model: shipped_model("prototype.urdf"),
         pneumatics: None,
         calibration: None,
@@ -67,16 +67,16 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
         "333".parse().map_err(Failure::bad)?,
         "666".parse().map_err(Failure::bad)?,
     );
-    let mut twin = inputs.twin(&from).map_err(Failure::run)?;
+    let mut twin = inputs.twin(&from, &settings).map_err(Failure::run)?;
     let run = {
         let mut sink = rerun_log::TwinRecorder::new(&rec, twin.settings().dt_s);
         sink.prefix = "prototype/".into();
-        let duration_s = 2.5 * inputs.stroke_time_s;
+        let duration_s = 2.5 * inputs.stroke_time_s();
         run_transition(
             &mut twin,
             &from,
             &to,
-            inputs.stroke_time_s,
+            inputs.stroke_time_s(),
             duration_s,
             &mut sink,
         )
@@ -84,7 +84,7 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     };
     println!(
         "\nTwin of the prototype, 333 -> 666 with the valves calibrated on 111 -> 888 (stroke time {} s):",
-        inputs.stroke_time_s
+        inputs.stroke_time_s()
     );
     println!("  module cylinder  max dev   start delay s");
     for c in &run.cylinders {

@@ -20,6 +20,7 @@ use crate::collision::{CheckMode, GridChecker, ObstacleField, SetupError};
 use crate::kinematics::{Chain, Module};
 use crate::model::{Arm, Model};
 use crate::planner::experiments::{Figure, Progress};
+use crate::twin::TwinSettings;
 use crate::twin::inputs::{MissingCalibration, TwinInputs};
 
 pub fn dispatch(cli: Cli) -> Result<(), Failure> {
@@ -204,10 +205,12 @@ impl Drop for Bar {
 }
 
 /// The twin's inputs named on the command line (uncalibrated defaults when the
-/// calibration file does not exist) with the solver settings of the flags.
+/// calibration file does not exist) and the engine and solver settings of the flags.
 /// A `--calibration` named on the command line must exist; only the default path may
 /// be missing (the uncalibrated defaults are then used).
-pub(crate) fn twin_inputs(files: &super::args::TwinModelArgs) -> Result<TwinInputs, Failure> {
+pub(crate) fn twin_inputs(
+    files: &super::args::TwinModelArgs,
+) -> Result<(TwinInputs, TwinSettings), Failure> {
     let missing = if files.calibration.is_some() {
         MissingCalibration::Fail
     } else {
@@ -221,9 +224,10 @@ pub(crate) fn twin_inputs(files: &super::args::TwinModelArgs) -> Result<TwinInpu
 pub(crate) fn twin_inputs_with(
     files: &super::args::TwinModelArgs,
     missing: MissingCalibration,
-) -> Result<TwinInputs, Failure> {
+) -> Result<(TwinInputs, TwinSettings), Failure> {
+    let settings = files.solver.settings()?;
     let model = load_model(&files.model)?;
-    let mut inputs = TwinInputs::load(
+    let inputs = TwinInputs::load(
         model,
         &files.model,
         files.pneumatics.as_deref(),
@@ -231,6 +235,5 @@ pub(crate) fn twin_inputs_with(
         missing,
     )
     .map_err(Failure::bad)?;
-    inputs.settings = files.solver.settings()?;
-    Ok(inputs)
+    Ok((inputs, settings))
 }

@@ -10,23 +10,23 @@ use crate::cli::args::{
 };
 use crate::collision::{CheckMode, obstacles};
 use crate::telemetry::rerun_log::{TwinRecorder, log_scene};
+use crate::twin::Twin;
 use crate::twin::experiments::{self as ex, TraceSpec};
 use crate::twin::inputs::MissingCalibration;
 use crate::twin::replay::{self, TransitionRun, audit_markdown, run_transition};
-use crate::twin::world::Twin;
 
 pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
     seconds_in("--stroke-time-s", args.stroke_time_s, 0.05, 30.0)?;
     count_in("--iterations", args.iterations, 1, 100)?;
-    let inputs = twin_inputs_with(&args.files, MissingCalibration::UseDefaults)?;
-    let model = inputs.model().map_err(Failure::run)?;
-    let start = vec![inputs.pneumatics.default_flow; model.cylinders.len()];
+    let (inputs, settings) = twin_inputs_with(&args.files, MissingCalibration::UseDefaults)?;
+    let model = inputs.model(&settings).map_err(Failure::run)?;
+    let start = vec![inputs.pneumatics().default_flow; model.cylinders().len()];
     let cal = {
         let bar = Bar::new(args.iterations + 1, "calibrate");
         replay::calibrate(&model, &start, args.stroke_time_s, args.iterations, &bar)
             .map_err(Failure::run)?
     };
-    let out = args.output.as_ref().unwrap_or(&inputs.calibration_path);
+    let out = args.output.as_deref().unwrap_or(inputs.calibration_path());
     let text = cal.file_text(&args.files.model).map_err(Failure::run)?;
     write_atomic(out, text.as_bytes())?;
     if args.json {
@@ -43,10 +43,10 @@ pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
 }
 
 pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
-    let inputs = twin_inputs(&args.files)?;
-    let from = parse_code(&inputs.model.arm, "--from", &args.from)?;
-    let to = parse_code(&inputs.model.arm, "--to", &args.to)?;
-    let duration = args.duration_s.unwrap_or(2.5 * inputs.stroke_time_s);
+    let (inputs, settings) = twin_inputs(&args.files)?;
+    let from = parse_code(inputs.arm(), "--from", &args.from)?;
+    let to = parse_code(inputs.arm(), "--to", &args.to)?;
+    let duration = args.duration_s.unwrap_or(2.5 * inputs.stroke_time_s());
     // At least ten steps of the 1 ms world.
     seconds_in("--duration-s", duration, 0.01, 600.0)?;
     if let Some(k) = args.ensemble {
@@ -55,10 +55,10 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     if !inputs.calibrated() {
         eprintln!(
             "note: {} not found; using the uncalibrated default flow settings",
-            inputs.calibration_path.display()
+            inputs.calibration_path().display()
         );
     }
-    let mut twin = inputs.twin(&from).map_err(Failure::run)?;
+    let mut twin = inputs.twin(&from, &settings).map_err(Failure::run)?;
     let rec = open_recorder(&args.record, &format!("recordings/twin_{from}_{to}.rrd"))?;
     // A disabled recorder's sink records nothing.
     let run: TransitionRun = {
@@ -67,7 +67,7 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
             &mut twin,
             &from,
             &to,
-            inputs.stroke_time_s,
+            inputs.stroke_time_s(),
             duration,
             &mut sink,
         )
@@ -77,7 +77,7 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         Some(k) => {
             let bar = Bar::new(k - 1, "ensemble");
             Some(
-                ex::transition_ensemble(&inputs, &run, &from, &to, duration, k, &bar)
+                ex::transition_ensemble(&inputs, &settings, &run, &from, &to, duration, k, &bar)
                     .map_err(Failure::run)?,
             )
         }
@@ -89,6 +89,7 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     }
     if args.json {
         let mut j = run.json(args.series);
+        j["settings"] = settings.json();
         if let Some(e) = &ensemble {
             j["ensemble"] = serde_json::to_value(e).map_err(Failure::run)?;
         }
@@ -106,15 +107,15 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
 }
 
 pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
-    let inputs = twin_inputs(&args.files)?;
+    let (inputs, settings) = twin_inputs(&args.files)?;
     seconds_in("--settle-s", args.settle_s, 0.0, 60.0)?;
-    let model = inputs.model().map_err(Failure::run)?;
+    let model = inputs.model(&settings).map_err(Failure::run)?;
     let stride = if args.all { 1 } else { 16 };
     let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
     let total = shard
         .indices(
             8usize
-                .pow(model.chain.module_count() as u32)
+                .pow(model.chain().module_count() as u32)
                 .div_ceil(stride),
         )
         .count();
@@ -130,9 +131,9 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
         let settings = format!(
             "model {}, pneumatics {:?}, flows {:?}, settings {:?}, stride {stride}, settle {} s",
             args.files.model.display(),
-            inputs.pneumatics,
-            inputs.flows,
-            inputs.settings,
+            inputs.pneumatics(),
+            inputs.flows(),
+            settings,
             args.settle_s
         );
         let part = crate::shard::Part::new("twin-static", settings, shard, &sweep);
@@ -162,9 +163,9 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
 }
 
 pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
-    let inputs = twin_inputs(&args.files)?;
-    let from = parse_code(&inputs.model.arm, "--from", &args.from)?;
-    let to = parse_code(&inputs.model.arm, "--to", &args.to)?;
+    let (inputs, settings) = twin_inputs(&args.files)?;
+    let from = parse_code(inputs.arm(), "--from", &args.from)?;
+    let to = parse_code(inputs.arm(), "--to", &args.to)?;
     if args.precision_frames.is_empty() {
         return Err(Failure::bad(
             "--precision-frames: expected numbers, e.g. 2,3,5",
@@ -180,10 +181,11 @@ pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
         &format!("recordings/twin_trace_{from}_{to}.rrd"),
     )?;
     let rows = {
-        let mut sink = TwinRecorder::new(&rec, inputs.settings.dt_s);
+        let mut sink = TwinRecorder::new(&rec, settings.dt_s);
         let bar = Bar::new(args.precision_frames.len(), "twin trace");
         ex::trace(
             &inputs,
+            &settings,
             &from,
             &to,
             &args.precision_frames,
@@ -213,9 +215,9 @@ pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
 }
 
 pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
-    let inputs = twin_inputs(&args.files)?;
+    let (inputs, settings) = twin_inputs(&args.files)?;
     let field = parse_obstacles(&args.obstacles)?;
-    let arm = &inputs.model.arm;
+    let arm = inputs.arm();
     let sequence =
         crate::planner::plan_file::read_sequence(&args.plan, arm.module_count(), arm.name())
             .map_err(Failure::bad)?;
@@ -233,14 +235,14 @@ pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
         .map(|w| !checker.check(&w[0], &w[1]).is_collision())
         .collect();
     let shapes = obstacles::shapes(&field, &checker.grid);
-    let mut twin =
-        Twin::new(inputs.model().map_err(Failure::run)?, &sequence[0]).map_err(Failure::run)?;
-    twin.add_obstacles(&shapes).map_err(Failure::bad)?;
+    let mut twin = Twin::new(inputs.model(&settings).map_err(Failure::run)?, &sequence[0])
+        .map_err(Failure::run)?;
+    twin.add_obstacles(&shapes);
     let rec = open_recorder(&args.record, "recordings/twin_audit.rrd")?;
     log_scene(&rec, &checker.grid, &checker.obstacles, &shapes).map_err(Failure::run)?;
     let steps = {
         let mut sink = TwinRecorder::new(&rec, twin.settings().dt_s);
-        let timeout_s = 5.0 * inputs.stroke_time_s;
+        let timeout_s = 5.0 * inputs.stroke_time_s();
         let bar = Bar::new(sequence.len().saturating_sub(1), "twin audit");
         replay::audit(&mut twin, &sequence, &grid_free, timeout_s, &mut sink, &bar)
             .map_err(Failure::run)?

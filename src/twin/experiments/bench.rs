@@ -1,0 +1,678 @@
+//! The study behind `dahm bench twin`: each engine's cost (real-time factor on one
+//! thread, CPU time) and static fidelity, the flags' settings against the other engine on
+//! the compared transitions, both against the rapier model solved to convergence, and
+//! the flags' settings against themselves under a tiny change of gravity (the floor
+//! under every comparison). The CLI only parses the flags into a [`BenchTwinSpec`],
+//! calls [`bench_twin`] and prints [`BenchTwin::markdown`].
+
+use std::sync::Arc;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::static_sweep;
+use crate::kinematics::Code;
+use crate::table::markdown_table;
+use crate::twin::inputs::TwinInputs;
+use crate::twin::replay::{NoSink, TransitionRun, run_from_rest, run_transition};
+use crate::twin::{Engine, RAPIER_PRECISION, Twin, TwinError, TwinModel, TwinSettings};
+
+fn legacy_engine() -> Engine {
+    Engine::Rapier
+}
+
+/// One solver setting's measured cost and accuracy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SolverRow {
+    /// The setting's position in the measured list.
+    pub index: usize,
+    /// What integrated the arm (rows written before the reduced engine are rapier's).
+    #[serde(default = "legacy_engine")]
+    pub engine: Engine,
+    pub solver_iterations: usize,
+    pub pgs_iterations: usize,
+    pub warmstart_joints: bool,
+    pub stabilization_iterations: usize,
+    /// Least thread CPU time of a 2.5 s 333 -> 666 run, ms (the field keeps its name).
+    pub cpu_ms: f64,
+    pub real_time_factor: f64,
+    pub us_per_step: f64,
+    pub static_codes: usize,
+    pub worst_frame_error_m: f64,
+    pub worst_frame_error_rad: f64,
+    pub worst_closure_drift_m: f64,
+    /// 333 -> 666, module 1 cylinder 2 (the paper's worst cylinder).
+    pub m1c2_max_dev: f64,
+    pub m1c2_start_delay_s: Option<f64>,
+}
+
+/// The rapier settings `dahm bench twin --sweep` measures: (solver iterations, PGS
+/// iterations, warm-started joints, relax iterations), from 1 x 1 to 16 x 1.
+pub fn solver_grid(base: TwinSettings) -> Vec<TwinSettings> {
+    [
+        (1, 1, false, 1),
+        (2, 1, false, 1),
+        (4, 1, false, 1),
+        (8, 1, false, 1),
+        (16, 1, false, 1),
+        (2, 4, false, 1),
+        (4, 2, true, 0),
+        (4, 3, true, 0),
+        (5, 2, true, 0),
+        (6, 1, true, 0),
+        (8, 1, true, 1),
+    ]
+    .into_iter()
+    .map(|(it, pgs, ws, relax)| TwinSettings {
+        solver_iterations: it,
+        pgs_iterations: pgs,
+        warmstart_joints: ws,
+        stabilization_iterations: relax,
+        engine: Engine::Rapier,
+        ..base
+    })
+    .collect()
+}
+
+/// What `dahm bench twin` writes: the measured settings (the flags', and the other
+/// engine's defaults beside them), the flags' settings against the other engine on the
+/// compared transitions, both against the converged rapier model, and the flags'
+/// settings against themselves under a tiny change of gravity. A shard's part holds its
+/// settings rows and transitions; `merge` joins the parts into the unsharded result
+/// (timings are each shard's machine's).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchTwin {
+    pub settings: Vec<SolverRow>,
+    /// The rows (by `index`) of the flags' settings and of the other engine's defaults.
+    #[serde(default)]
+    pub flags_row: Option<usize>,
+    #[serde(default)]
+    pub other_row: Option<usize>,
+    /// The other engine's defaults as they ran.
+    #[serde(default)]
+    pub other: Option<serde_json::Value>,
+    /// The flags' settings against the other engine's defaults.
+    pub comparison: Option<FidelityComparison>,
+    /// Both the flags' settings and the other engine against the rapier model run with
+    /// many more solver iterations (`--converged N`): how far each is from the solution
+    /// both approximate.
+    #[serde(default)]
+    pub converged: Option<ConvergedCheck>,
+    /// The flags' settings against themselves under gravity changed by a few parts per
+    /// million (`--sensitivity PPM`): how far a negligible change of the model moves its
+    /// results.
+    #[serde(default)]
+    pub sensitivity: Option<SensitivityCheck>,
+}
+
+/// The flags' settings against themselves with gravity scaled by 1 + `gravity_ppm` / 10^6.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SensitivityCheck {
+    pub gravity_ppm: usize,
+    pub comparison: FidelityComparison,
+}
+
+/// `settings` with gravity scaled by 1 + `ppm` / 10^6.
+pub fn perturbed_gravity(settings: TwinSettings, ppm: usize) -> TwinSettings {
+    TwinSettings {
+        gravity_m_per_s2: settings.gravity_m_per_s2 * (1.0 + ppm as f64 * 1e-6),
+        ..settings
+    }
+}
+
+fn one() -> usize {
+    1
+}
+
+fn f32_name() -> String {
+    "f32".to_owned()
+}
+
+/// The flags' settings and the other engine's defaults, each against a converged run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConvergedCheck {
+    /// Solver iterations and PGS passes of the converged rapier run (otherwise the rapier
+    /// engine's defaults).
+    pub solver_iterations: usize,
+    #[serde(default = "one")]
+    pub pgs_iterations: usize,
+    /// The rapier world's floating-point type in the build that ran it: f32 or f64.
+    #[serde(default = "f32_name")]
+    pub precision: String,
+    pub flags: FidelityComparison,
+    /// The other engine's defaults (results written before the reduced engine was the
+    /// default call it the reference).
+    #[serde(alias = "reference")]
+    pub other: FidelityComparison,
+}
+
+impl BenchTwin {
+    /// The parts of every shard joined in index order.
+    pub fn merge(parts: Vec<BenchTwin>) -> Self {
+        let mut settings = Vec::new();
+        let mut transitions = Vec::new();
+        let mut compared = false;
+        type Converged = (
+            usize,
+            usize,
+            String,
+            Vec<TransitionDelta>,
+            Vec<TransitionDelta>,
+        );
+        let mut converged: Option<Converged> = None;
+        let mut sensitivity: Option<(usize, Vec<TransitionDelta>)> = None;
+        let (mut flags_row, mut other_row, mut other) = (None, None, None);
+        for p in parts {
+            flags_row = flags_row.or(p.flags_row);
+            other_row = other_row.or(p.other_row);
+            other = other.or(p.other);
+            settings.extend(p.settings);
+            if let Some(c) = p.comparison {
+                compared = true;
+                transitions.extend(c.transitions);
+            }
+            if let Some(c) = p.sensitivity {
+                sensitivity
+                    .get_or_insert_with(|| (c.gravity_ppm, vec![]))
+                    .1
+                    .extend(c.comparison.transitions);
+            }
+            if let Some(c) = p.converged {
+                let entry = converged.get_or_insert_with(|| {
+                    (
+                        c.solver_iterations,
+                        c.pgs_iterations,
+                        c.precision,
+                        vec![],
+                        vec![],
+                    )
+                });
+                entry.3.extend(c.flags.transitions);
+                entry.4.extend(c.other.transitions);
+            }
+        }
+        settings.sort_by_key(|r| r.index);
+        BenchTwin {
+            settings,
+            flags_row,
+            other_row,
+            other,
+            comparison: compared.then(|| FidelityComparison::from_transitions(transitions)),
+            converged: converged.map(
+                |(solver_iterations, pgs_iterations, precision, flags, other)| ConvergedCheck {
+                    solver_iterations,
+                    pgs_iterations,
+                    precision,
+                    flags: FidelityComparison::from_transitions(flags),
+                    other: FidelityComparison::from_transitions(other),
+                },
+            ),
+            sensitivity: sensitivity.map(|(gravity_ppm, t)| SensitivityCheck {
+                gravity_ppm,
+                comparison: FidelityComparison::from_transitions(t),
+            }),
+        }
+    }
+}
+
+/// Simulated seconds of 33...3 -> 66...6 each timed run covers.
+pub const BENCH_DURATION_S: f64 = 2.5;
+
+/// Real-time factor (fastest of `repeats` runs of [`BENCH_DURATION_S`] of 333 -> 666)
+/// and static fidelity over every `static_stride`-th code, for each of `settings` that
+/// `shard` includes (timings are of the machine that runs the shard).
+pub fn solver_sweep(
+    inputs: &TwinInputs,
+    settings: &[TwinSettings],
+    repeats: usize,
+    static_stride: usize,
+    shard: crate::shard::Shard,
+    progress: &dyn crate::planner::experiments::Progress,
+) -> Result<Vec<SolverRow>, TwinError> {
+    let n = inputs.arm().module_count();
+    let (from, to) = (Code::uniform(n, 2), Code::uniform(n, 5));
+    let mut rows = Vec::new();
+    for index in shard.indices(settings.len()) {
+        let s = settings[index];
+        let model = inputs.model(&s)?;
+        let mut cpu = f64::INFINITY;
+        let mut run = None;
+        for _ in 0..repeats.max(1) {
+            let mut twin = Twin::new(Arc::clone(&model), &from)?;
+            let t0 = cpu_time::ThreadTime::now();
+            let r = run_transition(
+                &mut twin,
+                &from,
+                &to,
+                inputs.stroke_time_s(),
+                BENCH_DURATION_S,
+                &mut NoSink,
+            )?;
+            cpu = cpu.min(t0.elapsed().as_secs_f64());
+            run = Some(r);
+        }
+        let Some(run) = run else { continue };
+        let m1c2 = run
+            .cylinders
+            .iter()
+            .find(|c| c.module == 1 && c.cylinder == 2)
+            .copied();
+        let sweep = static_sweep(
+            &model,
+            static_stride,
+            0.5,
+            crate::shard::Shard::WHOLE,
+            &crate::planner::experiments::Silent,
+        )?;
+        rows.push(SolverRow {
+            index,
+            engine: s.engine,
+            solver_iterations: s.solver_iterations,
+            pgs_iterations: s.pgs_iterations,
+            warmstart_joints: s.warmstart_joints,
+            stabilization_iterations: s.stabilization_iterations,
+            cpu_ms: cpu * 1e3,
+            real_time_factor: BENCH_DURATION_S / cpu,
+            us_per_step: cpu / (BENCH_DURATION_S / s.dt_s) * 1e6,
+            static_codes: sweep.codes,
+            worst_frame_error_m: sweep.worst.frame_error_m,
+            worst_frame_error_rad: sweep.worst.frame_error_rad,
+            worst_closure_drift_m: sweep.worst.closure_drift_m,
+            m1c2_max_dev: m1c2.map_or(f64::NAN, |c| c.max_dev),
+            m1c2_start_delay_s: m1c2.and_then(|c| c.start_delay_s),
+        });
+        progress.tick();
+    }
+    Ok(rows)
+}
+
+/// The solver table as printed by `dahm bench twin`.
+pub fn solver_markdown(
+    rows: &[SolverRow],
+    modules: usize,
+    dt_s: f64,
+    repeats: usize,
+    stride: usize,
+) -> String {
+    let (from, to) = (Code::uniform(modules, 2), Code::uniform(modules, 5));
+    let rows = rows.iter().map(|r| {
+        let rapier = r.engine == Engine::Rapier;
+        let solver = |text: String| if rapier { text } else { "-".to_owned() };
+        vec![
+            r.engine.name().to_owned(),
+            r.solver_iterations.to_string(),
+            solver(r.pgs_iterations.to_string()),
+            solver(if r.warmstart_joints { "yes" } else { "no" }.to_owned()),
+            solver(r.stabilization_iterations.to_string()),
+            format!("{:.1}", r.cpu_ms),
+            format!("{:.1}", r.real_time_factor),
+            format!("{:.1}", r.us_per_step),
+            format!("{:.3}", r.worst_frame_error_m * 1e3),
+            format!("{:.3}", r.worst_frame_error_rad.to_degrees()),
+            format!("{:.3}", r.worst_closure_drift_m * 1e3),
+            format!("{:.1} %", r.m1c2_max_dev * 100.0),
+            r.m1c2_start_delay_s
+                .map_or("-".to_owned(), |s| format!("{s:.3}")),
+        ]
+    });
+    format!(
+        "Twin at {} Hz on one thread: {BENCH_DURATION_S} s of {from} -> {to} (least CPU time of {repeats}), static fidelity over every {stride}th code after 0.5 s\n{}",
+        (1.0 / dt_s).round(),
+        markdown_table(
+            &[
+                "engine",
+                "substeps",
+                "PGS",
+                "warm-start joints",
+                "relax",
+                "CPU ms per 2.5 s",
+                "RTF",
+                "µs/step",
+                "worst frame error mm",
+                "deg",
+                "closure drift mm",
+                "m1c2 max dev",
+                "m1c2 start s",
+            ],
+            rows
+        )
+    )
+}
+
+/// One transition run at two settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TransitionDelta {
+    /// The transition's position in the compared list (the three named ones first).
+    pub index: usize,
+    pub from: String,
+    pub to: String,
+    /// Largest |candidate - reference| over the cylinders: max deviation from the
+    /// constant-speed line (fraction of stroke) and start delay (s; a cylinder that
+    /// moves in one and not the other counts as infinitely far).
+    pub max_dev_diff: f64,
+    pub start_delay_diff_s: f64,
+}
+
+/// Candidate settings against reference settings (any two: engines, solver passes,
+/// precisions) on the paper's three transitions and `random` random ones.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FidelityComparison {
+    pub transitions: Vec<TransitionDelta>,
+    pub worst_max_dev_diff: f64,
+    pub worst_start_delay_diff_s: f64,
+    /// Medians over the transitions (a transition that starts near a stuck balance can
+    /// bifurcate; the median says how close the rest are).
+    pub median_max_dev_diff: f64,
+    pub median_start_delay_diff_s: f64,
+}
+
+/// Run 111 -> 888, 888 -> 111, 333 -> 666 (as uniform codes of the arm's length) and
+/// `random` transitions between codes drawn with `seed`, each for 2.5 calibrated stroke
+/// times at `candidate` and at `reference`, one twin per run on the current rayon pool
+/// (the result does not depend on the thread count); only the transitions `shard`
+/// includes.
+pub fn compare_fidelity(
+    inputs: &TwinInputs,
+    candidate: TwinSettings,
+    reference: TwinSettings,
+    random: usize,
+    seed: u64,
+    shard: crate::shard::Shard,
+    progress: &dyn crate::planner::experiments::Progress,
+) -> Result<FidelityComparison, TwinError> {
+    use rand::{Rng, SeedableRng};
+    let n = inputs.arm().module_count();
+    let mut pairs = vec![
+        (Code::uniform(n, 0), Code::uniform(n, 7)),
+        (Code::uniform(n, 7), Code::uniform(n, 0)),
+        (Code::uniform(n, 2), Code::uniform(n, 5)),
+    ];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut draw = || Code::from_states((0..n).map(|_| rng.random_range(0..8u8)).collect());
+    while pairs.len() < 3 + random {
+        if let (Some(a), Some(b)) = (draw(), draw())
+            && a != b
+        {
+            pairs.push((a, b));
+        }
+    }
+    let models = [inputs.model(&candidate)?, inputs.model(&reference)?];
+    let duration = 2.5 * inputs.stroke_time_s();
+    let pairs: Vec<(usize, (Code, Code))> = pairs
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| shard.includes(*i))
+        .collect();
+    let runs: Vec<(usize, [TransitionRun; 2])> = pairs
+        .par_iter()
+        .map(|(index, (from, to))| {
+            let run = |m: &Arc<TwinModel>| {
+                run_from_rest(Arc::clone(m), from, to, inputs.stroke_time_s(), duration)
+            };
+            let both = [run(&models[0])?, run(&models[1])?];
+            progress.tick();
+            Ok((*index, both))
+        })
+        .collect::<Result<_, TwinError>>()?;
+    let transitions: Vec<TransitionDelta> = runs
+        .iter()
+        .map(|(index, [c, r])| {
+            let mut d = TransitionDelta {
+                index: *index,
+                from: c.from.clone(),
+                to: c.to.clone(),
+                max_dev_diff: 0.0,
+                start_delay_diff_s: 0.0,
+            };
+            for (a, b) in c.cylinders.iter().zip(&r.cylinders) {
+                d.max_dev_diff = d.max_dev_diff.max((a.max_dev - b.max_dev).abs());
+                let start = match (a.start_delay_s, b.start_delay_s) {
+                    (Some(x), Some(y)) => (x - y).abs(),
+                    (None, None) => 0.0,
+                    _ => f64::INFINITY,
+                };
+                d.start_delay_diff_s = d.start_delay_diff_s.max(start);
+            }
+            d
+        })
+        .collect();
+    Ok(FidelityComparison::from_transitions(transitions))
+}
+
+impl FidelityComparison {
+    /// The comparison these transitions make (in index order), with the worst of each.
+    pub fn from_transitions(mut transitions: Vec<TransitionDelta>) -> Self {
+        transitions.sort_by_key(|t| t.index);
+        let median = |pick: fn(&TransitionDelta) -> f64| {
+            let mut v: Vec<f64> = transitions.iter().map(pick).collect();
+            v.sort_by(f64::total_cmp);
+            match v.len() {
+                0 => 0.0,
+                n if n % 2 == 1 => v[n / 2],
+                n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+            }
+        };
+        FidelityComparison {
+            median_max_dev_diff: median(|t| t.max_dev_diff),
+            median_start_delay_diff_s: median(|t| t.start_delay_diff_s),
+            worst_max_dev_diff: transitions
+                .iter()
+                .map(|t| t.max_dev_diff)
+                .fold(0.0, f64::max),
+            worst_start_delay_diff_s: transitions
+                .iter()
+                .map(|t| t.start_delay_diff_s)
+                .fold(0.0, f64::max),
+            transitions,
+        }
+    }
+
+    /// One row per transition, then the worst.
+    pub fn markdown(&self) -> String {
+        let mut rows: Vec<Vec<String>> = self
+            .transitions
+            .iter()
+            .map(|t| {
+                vec![
+                    format!("{} -> {}", t.from, t.to),
+                    format!("{:.2}", t.max_dev_diff * 100.0),
+                    format!("{:.1}", t.start_delay_diff_s * 1e3),
+                ]
+            })
+            .collect();
+        rows.push(vec![
+            "worst".into(),
+            format!("{:.2}", self.worst_max_dev_diff * 100.0),
+            format!("{:.1}", self.worst_start_delay_diff_s * 1e3),
+        ]);
+        rows.push(vec![
+            "median".into(),
+            format!("{:.2}", self.median_max_dev_diff * 100.0),
+            format!("{:.1}", self.median_start_delay_diff_s * 1e3),
+        ]);
+        markdown_table(
+            &[
+                "transition",
+                "max dev difference (% of stroke)",
+                "start delay difference (ms)",
+            ],
+            rows,
+        )
+    }
+}
+
+/// What `dahm bench twin` is asked to measure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BenchTwinSpec {
+    /// The settings under test (the flags'; by default the reduced engine's).
+    pub settings: TwinSettings,
+    /// Measure the rapier solver grid ([`solver_grid`]) instead of the flags' settings.
+    pub sweep: bool,
+    /// Timed runs per setting (the least CPU time counts).
+    pub repeats: usize,
+    /// Static fidelity over every k-th code.
+    pub static_stride: usize,
+    /// Random transitions compared beside the three named ones.
+    pub compare: usize,
+    /// The converged rapier run: solver iterations and PGS passes.
+    pub converged: Option<(usize, usize)>,
+    /// Gravity raised by this many parts per million for the sensitivity check.
+    pub sensitivity_ppm: Option<usize>,
+    pub shard: crate::shard::Shard,
+}
+
+/// The other engine's default settings: rapier's beside the reduced engine, and the
+/// reduced engine's beside rapier.
+pub fn other_engine(settings: &TwinSettings) -> TwinSettings {
+    match settings.engine {
+        Engine::Reduced => TwinSettings::of(Engine::Rapier),
+        Engine::Rapier => TwinSettings::of(Engine::Reduced),
+    }
+}
+
+/// Units of work [`bench_twin`] reports to its progress: settings measured, then each
+/// comparison's transitions.
+pub fn bench_twin_work(spec: &BenchTwinSpec) -> usize {
+    let settings = if spec.sweep {
+        solver_grid(spec.settings).len() + 1
+    } else {
+        2
+    };
+    let compared = spec.shard.indices(3 + spec.compare).count();
+    spec.shard.indices(settings).count()
+        + compared
+            * (1 + 2 * usize::from(spec.converged.is_some())
+                + usize::from(spec.sensitivity_ppm.is_some()))
+}
+
+/// Run the study `spec` names on `inputs` (one twin per run; timings on one thread).
+pub fn bench_twin(
+    inputs: &TwinInputs,
+    spec: &BenchTwinSpec,
+    progress: &dyn crate::progress::Progress,
+) -> Result<BenchTwin, TwinError> {
+    let base = spec.settings;
+    let other = other_engine(&base);
+    let mut settings = if spec.sweep {
+        solver_grid(base)
+    } else {
+        vec![base]
+    };
+    if !settings.contains(&other) {
+        settings.push(other);
+    }
+    let flags_row = settings.iter().position(|s| *s == base);
+    let other_row = settings.iter().position(|s| *s == other);
+    let shard = spec.shard;
+    progress.stage("settings");
+    let rows = solver_sweep(
+        inputs,
+        &settings,
+        spec.repeats,
+        spec.static_stride,
+        shard,
+        progress,
+    )?;
+    progress.stage("engines");
+    let comparison = compare_fidelity(inputs, base, other, spec.compare, 1, shard, progress)?;
+    let converged = match spec.converged {
+        Some((iterations, pgs)) => {
+            progress.stage("converged");
+            let fine = TwinSettings::rapier(iterations, pgs);
+            let against = |s| compare_fidelity(inputs, s, fine, spec.compare, 1, shard, progress);
+            Some(ConvergedCheck {
+                solver_iterations: iterations,
+                pgs_iterations: pgs,
+                precision: RAPIER_PRECISION.to_owned(),
+                flags: against(base)?,
+                other: against(other)?,
+            })
+        }
+        None => None,
+    };
+    let sensitivity = match spec.sensitivity_ppm {
+        Some(ppm) => {
+            progress.stage("sensitivity");
+            let perturbed = perturbed_gravity(base, ppm);
+            Some(SensitivityCheck {
+                gravity_ppm: ppm,
+                comparison: compare_fidelity(
+                    inputs,
+                    perturbed,
+                    base,
+                    spec.compare,
+                    1,
+                    shard,
+                    progress,
+                )?,
+            })
+        }
+        None => None,
+    };
+    Ok(BenchTwin {
+        settings: rows,
+        flags_row,
+        other_row,
+        other: Some(other.json()),
+        comparison: Some(comparison),
+        converged,
+        sensitivity,
+    })
+}
+
+impl BenchTwin {
+    /// The report `dahm bench twin` prints: the settings table, the speed ratio of the
+    /// flags' settings to the other engine, and each comparison.
+    pub fn markdown(&self, modules: usize, dt_s: f64, repeats: usize, stride: usize) -> String {
+        let mut out = solver_markdown(&self.settings, modules, dt_s, repeats, stride);
+        let row = |i: Option<usize>| i.and_then(|i| self.settings.iter().find(|r| r.index == i));
+        if let (Some(a), Some(b)) = (row(self.flags_row), row(self.other_row)) {
+            out += &format!(
+                "\nthe flags' settings ({} engine) run {:.2}x the speed of the {} engine's defaults ({:.1}x vs {:.1}x real time, CPU time on one thread)\n",
+                a.engine,
+                a.real_time_factor / b.real_time_factor,
+                b.engine,
+                a.real_time_factor,
+                b.real_time_factor
+            );
+        }
+        if let Some(c) = &self.comparison {
+            out += &format!(
+                "\nthe flags' settings against the other engine's defaults, {} transitions of 2.5 stroke times:\n{}\n",
+                c.transitions.len(),
+                c.markdown()
+            );
+        }
+        if let Some(c) = &self.converged {
+            let line = |name: &str, f: &FidelityComparison| {
+                format!(
+                    "| {name} | {:.2} | {:.1} | {:.2} | {:.1} |",
+                    f.worst_max_dev_diff * 100.0,
+                    f.worst_start_delay_diff_s * 1e3,
+                    f.median_max_dev_diff * 100.0,
+                    f.median_start_delay_diff_s * 1e3
+                )
+            };
+            out += &format!(
+                "\nagainst {} x {} solver iterations of rapier in {} (the converged model; the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) |\n|---|---|---|---|---|\n{}\n{}\n",
+                c.solver_iterations,
+                c.pgs_iterations,
+                c.precision,
+                line("the flags'", &c.flags),
+                line("the other engine's defaults", &c.other)
+            );
+        }
+        if let Some(c) = &self.sensitivity {
+            let f = &c.comparison;
+            out += &format!(
+                "\nthe flags' settings against themselves with gravity {} ppm higher (the same transitions): worst {:.2} points of stroke and {:.1} ms, medians {:.2} points and {:.1} ms\n",
+                c.gravity_ppm,
+                f.worst_max_dev_diff * 100.0,
+                f.worst_start_delay_diff_s * 1e3,
+                f.median_max_dev_diff * 100.0,
+                f.median_start_delay_diff_s * 1e3
+            );
+        }
+        out
+    }
+}
