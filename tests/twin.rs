@@ -800,3 +800,57 @@ fn the_reduced_engine_is_what_the_double_precision_rapier_model_converges_to() {
         reference.transitions[1].start_delay_diff_s * 1e3
     );
 }
+
+/// The campaign's families with `runs` transitions each (generated arms of 1, 6 and 20
+/// modules for `duration_s`), drawn with `seed`.
+fn campaign(
+    runs: usize,
+    duration_s: f64,
+    seed: u64,
+) -> Vec<dahm::twin::experiments::FamilyOutcome> {
+    let i = inputs();
+    dahm::twin::experiments::robustness_campaign(
+        (i.urdf(), &i.pneumatics().cylinder, i.flows()),
+        &i.pneumatics().default_flow,
+        &[1, 6, 20],
+        runs,
+        duration_s,
+        seed,
+        &dahm::progress::Silent,
+    )
+    .unwrap()
+}
+
+#[test]
+fn the_reduced_engine_fails_on_no_run_where_the_rapier_engine_succeeds() {
+    // A sample of the campaign (docs/twin-fidelity.md has the full one): the prototype
+    // with and without random boxes (slabs around the base among them) and arms scaled
+    // from the prototype with legs from 0.05 to 2 m.
+    let rows = campaign(3, 0.3, 7);
+    assert_eq!(rows.len(), 5);
+    for r in &rows {
+        assert_eq!(r.runs, 3);
+        assert_eq!(r.reduced_only_failed, 0, "{r:?}");
+    }
+}
+
+/// The whole campaign (`DAHM_CAMPAIGN_RUNS` transitions per family, default 200):
+/// `cargo test --release --test integration -- --ignored robustness_campaign --nocapture`.
+#[test]
+#[ignore = "minutes: run by hand for docs/twin-fidelity.md"]
+fn robustness_campaign() {
+    let runs = std::env::var("DAHM_CAMPAIGN_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(200);
+    let rows = campaign(runs, 1.0, 1);
+    println!("{}", dahm::twin::experiments::robustness_markdown(&rows));
+    for r in &rows {
+        for e in &r.examples {
+            println!("  {}: {e}", r.family);
+        }
+    }
+    for r in &rows {
+        assert_eq!(r.reduced_only_failed, 0, "{r:?}");
+    }
+}

@@ -1,7 +1,8 @@
 //! The spatial 3-RPS module (spec "Spatial 3-RPS module"): revolute joints A_i on the
 //! base triangle (axes tangent to its circle), prismatic legs, spherical joints B_i on a
 //! moving triangle of circumradius b. The closure is solved by Newton on the three leg
-//! angles to a distance residual below 1e-12 m.
+//! angles to a distance residual below 1e-13 m (or 1e-14 of the triangle's side on a
+//! large arm), and accepted below 1e-12 m (or 1e-11 of the side).
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -125,7 +126,7 @@ impl RpsModule {
                 jac[(row, i)] = 2.0 * d.dot(&db[i]);
                 jac[(row, j)] = -2.0 * d.dot(&db[j]);
             }
-            if residual_m < CLOSURE_TOLERANCE_M {
+            if residual_m < CLOSURE_TOLERANCE_M.max(1e-14 * side) {
                 break;
             }
             let Some(step) = jac.lu().solve(&f) else {
@@ -136,8 +137,9 @@ impl RpsModule {
                 phi[i] -= step[i].clamp(-0.5, 0.5);
             }
         }
-        if residual_m >= CLOSURE_TOLERANCE_M.max(1e-12)
-            || phi.iter().any(|p| !(*p > 0.0 && *p < PI))
+        // Accepted at 1e-12 m, or 1e-11 of the triangle's side on an arm of metres
+        // (where 1e-12 m is a few last places of the joints' coordinates).
+        if residual_m >= (1e-12_f64).max(1e-11 * side) || phi.iter().any(|p| !(*p > 0.0 && *p < PI))
         {
             return Err(KinematicsError::NotConverged {
                 kind: Self::KIND,

@@ -32,8 +32,10 @@ pub(super) trait ArmEngine: std::fmt::Debug + Send {
     fn poses(&self) -> &[Isometry3<f64>];
     /// Cylinder `i`'s length and rate now (model order).
     fn reading(&self, model: &TwinModel, i: usize) -> CylinderReading;
-    /// Advance one step of the model's `dt_s` with the loads `load` gives.
-    fn step(&mut self, model: &TwinModel, load: &mut Loads<'_>) -> Result<(), TwinError>;
+    /// Advance by `dt_s` (the model's step, or a part of it: `TwinModel::coupling_substeps`)
+    /// with the loads `load` gives, held over it.
+    fn step(&mut self, model: &TwinModel, dt_s: f64, load: &mut Loads<'_>)
+    -> Result<(), TwinError>;
     /// Let the arm's colliders touch `obstacles` (`scene` holds both as parry shapes).
     fn add_obstacles(
         &mut self,

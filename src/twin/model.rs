@@ -40,7 +40,7 @@ pub enum TwinError {
     MassMatrix(Vec<f64>),
     /// A step gave a state that is not finite or leaves the arm's strokes: the
     /// simulation diverged and stops there.
-    #[error("the {engine} engine diverged at {time_s} s: {cause}")]
+    #[error("the {engine} engine diverged at {time_s:.3} s: {cause}")]
     Diverged {
         engine: &'static str,
         time_s: f64,
@@ -140,7 +140,16 @@ pub struct TwinModel {
     leg_shapes: Vec<LegShape>,
     /// How each link's pose follows from the modules' assemblies.
     tree: LinkTree,
+    /// Engine steps per rigid-body step with the loads held (see
+    /// [`TwinModel::coupling_substeps`]).
+    coupling_substeps: usize,
 }
+
+/// The largest swing (rad) of the stiffest pneumatic spring per engine step with the
+/// loads held (`TwinModel::coupling_substeps`): 0.28 on the prototype.
+pub const COUPLING_PHASE_RAD: f64 = 0.5;
+/// At most this many engine steps per rigid-body step.
+pub const MAX_COUPLING_SUBSTEPS: usize = 64;
 
 /// A leg's barrel and rod: (radius, length) of each, m.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -343,8 +352,10 @@ impl TwinModel {
             leg_shapes,
             plate_shapes,
             tree: LinkTree::default(),
+            coupling_substeps: 1,
         };
         model.tree = LinkTree::new(&model, &placement);
+        model.coupling_substeps = model.coupling_estimate();
         Ok(model)
     }
 
@@ -407,6 +418,39 @@ impl TwinModel {
     /// The index of the link called `name`.
     pub fn link_index(&self, name: &str) -> Option<usize> {
         self.links.iter().position(|l| l.name == name)
+    }
+
+    /// Engine steps per rigid-body step: each cylinder's force is computed at the start of
+    /// an engine step and held over it, which is stable while the stiffest pneumatic
+    /// spring (both chambers at supply and dead volume) on the lightest module's share of
+    /// mass swings by less than [`COUPLING_PHASE_RAD`] per step. The prototype takes 1 ms
+    /// in one step; a small arm (light links, stiff air) in several.
+    pub fn coupling_substeps(&self) -> usize {
+        self.coupling_substeps
+    }
+
+    fn coupling_estimate(&self) -> usize {
+        let p = &self.params;
+        let n = self.chain.module_count();
+        let stiffness_n_per_m = p.polytropic_index
+            * p.supply_pa()
+            * (p.cap_area_m2().powi(2) / p.dead_volume_cap_m3
+                + p.annulus_area_m2().powi(2) / p.dead_volume_rod_m3);
+        // The last module's moving links, shared by its three cylinders.
+        let mass_kg: f64 = self
+            .tree
+            .inertials
+            .iter()
+            .filter(|(l, ..)| self.tree.link_module[*l] == Some(n.saturating_sub(1)))
+            .map(|(_, m, ..)| m)
+            .sum::<f64>()
+            / 3.0;
+        let phase = (stiffness_n_per_m / mass_kg).sqrt() * self.settings.dt_s;
+        if phase.is_finite() {
+            ((phase / COUPLING_PHASE_RAD).ceil() as usize).clamp(1, MAX_COUPLING_SUBSTEPS)
+        } else {
+            MAX_COUPLING_SUBSTEPS
+        }
     }
 
     pub(super) fn links(&self) -> &[LinkSpec] {

@@ -216,8 +216,14 @@ impl ArmEngine for RapierArm {
 
     /// The loads at the current poses, then one world step under the pressure and
     /// viscous forces with each cylinder's dry friction bounding its axial motor.
-    fn step(&mut self, model: &TwinModel, load: &mut Loads<'_>) -> Result<(), TwinError> {
+    fn step(
+        &mut self,
+        model: &TwinModel,
+        dt_s: f64,
+        load: &mut Loads<'_>,
+    ) -> Result<(), TwinError> {
         let arm = self;
+        arm.world.integration_parameters.dt = dt_s as Real;
         for h in &arm.bodies {
             if let Some(b) = arm.world.bodies.get_mut(*h) {
                 b.reset_forces(false);
@@ -538,7 +544,7 @@ mod tests {
             .remove_joints_attached_to_rigid_body(handle);
         let z0 = arm.poses()[top].translation.vector.z;
         for _ in 0..300 {
-            arm.step(&model, &mut |_, _, _| (0.0, 0.0)).unwrap();
+            arm.step(&model, 1e-3, &mut |_, _, _| (0.0, 0.0)).unwrap();
         }
         let (dt, g) = (0.3, 9.81);
         let drop = z0 - arm.poses()[top].translation.vector.z;

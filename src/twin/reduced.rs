@@ -38,8 +38,26 @@ use crate::kinematics::{Code, Module};
 const JACOBIAN_STEP_M: f64 = 1e-6;
 /// The impulse solve stops when no impulse changed by more than this, N s.
 const IMPULSE_TOLERANCE_N_S: f64 = 1e-12;
+/// Or when no impulse changed by more than this fraction of the largest one.
+const RELATIVE_TOLERANCE: f64 = 1e-13;
 /// And after this many sweeps in any case.
 const MAX_SWEEPS: usize = 200;
+/// A penetrated contact is pushed out no faster than this, m/s (rapier caps its
+/// corrective speed too): an obstacle around a link pushes it out over many steps
+/// instead of flinging the arm.
+const MAX_PUSH_OUT_M_PER_S: f64 = 0.1;
+/// A penetration deeper than this (m) is not pushed out, only kept from deepening: the
+/// arm meets obstacles within a substep's motion (2 mm is looked ahead), so a deeper one
+/// was there from the start.
+const DEEP_PENETRATION_M: f64 = 1e-3;
+/// A contact whose effective inverse mass along its normal is below this fraction of
+/// the largest coordinate's is not pushed out either (it would take the coordinates
+/// racing to move it).
+const HARD_TO_MOVE: f64 = 1e-3;
+/// A contact row whose effective inverse mass is below this fraction of the largest
+/// coordinate's is dropped: the coordinates cannot move that point along the normal (a
+/// barrel's hinge inside an obstacle), and its impulse would be unbounded.
+const IMMOVABLE_CONTACT: f64 = 1e-9;
 
 /// The reduced-coordinate state of the arm: lengths and rates, and the last assemblies.
 #[derive(Debug, Clone)]
@@ -247,9 +265,29 @@ impl ReducedArm {
                     change = change.max(push(&mut v, &row.wg[t + 1], lt, new));
                 }
             }
-            if change <= IMPULSE_TOLERANCE_N_S {
+            // Converged to the tolerance, or to the last places of the impulses (an arm
+            // of tonnes carries impulses of kN s, whose 1e-12 is below their precision).
+            let largest = lambda.iter().fold(0.0_f64, |m, l| m.max(l.abs()));
+            if change <= IMPULSE_TOLERANCE_N_S.max(RELATIVE_TOLERANCE * largest) {
                 break;
             }
+        }
+        // The stroke ends hold whatever the contacts ask: where an obstacle presses a
+        // piston past an end cap (an obstacle around a link that cannot move, say), the
+        // cap wins and the penetration stays, reported as a contact. Without contacts the
+        // sweeps already meet the ends to their tolerance.
+        if !rows.is_empty() {
+            for (i, vi) in v.iter_mut().enumerate() {
+                let [lo, hi] = self.stroke_m[i];
+                *vi = vi.clamp((lo - self.q_m[i]) / h, (hi - self.q_m[i]) / h);
+            }
+        }
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(TwinError::Diverged {
+                engine: "reduced",
+                time_s: f64::NAN,
+                cause: format!("coordinate {i}'s rate is not finite"),
+            });
         }
         self.impulses_n_s = lambda;
         for (q, v) in self.q_m.iter_mut().zip(&v) {
@@ -260,7 +298,12 @@ impl ReducedArm {
         for k in 0..n {
             let l = self.lengths(k);
             let start = predict(&self.assemblies[k], self.work.rates.get(k), l);
-            self.assemblies[k] = assemble(model, k, l, start)?;
+            // Newton from the prediction, else from the last angles, else from the
+            // vertical legs every configuration is assembled from.
+            let last = self.assemblies[k].phi;
+            self.assemblies[k] = assemble(model, k, l, start)
+                .or_else(|_| assemble(model, k, l, last))
+                .or_else(|_| assemble(model, k, l, [std::f64::consts::FRAC_PI_2; 3]))?;
         }
         let mut poses = std::mem::take(&mut self.poses);
         model.pose_links(&self.assemblies, 0, &mut poses);
@@ -277,9 +320,10 @@ impl ReducedArm {
         let mut points = Vec::new();
         scene.contacts(&self.poses, PREDICTION_M, &mut points);
         let dof = self.q_m.len();
+        let floor = IMMOVABLE_CONTACT * (0..dof).fold(0.0_f64, |m, i| m.max(w[(i, i)]));
         points
             .iter()
-            .map(|p| {
+            .filter_map(|p| {
                 // The contact point's velocity Jacobian, 3 x dof: v_o + w x r.
                 let r = p.point_m - self.poses[p.link].translation.vector;
                 let mut jp = self.work.jo[p.link].clone();
@@ -296,18 +340,25 @@ impl ReducedArm {
                 let g = [n, t1, t2]
                     .map(|d| DVector::from_iterator(dof, (0..dof).map(|c| d.dot(&jp.column(c)))));
                 let wg = [0, 1, 2].map(|i| w * &g[i]);
-                let k = [0, 1, 2].map(|i| g[i].dot(&wg[i]).max(1e-12));
+                let k = [0, 1, 2].map(|i| g[i].dot(&wg[i]).max(floor));
+                // A gap closes within the substep at most; a shallow penetration is pushed
+                // out at a fraction of its depth per substep (at most MAX_PUSH_OUT); a deep
+                // one (an obstacle placed over a link), or one at a point the coordinates
+                // can hardly move along the normal, is only kept from deepening.
+                let hard_to_move = k[0] < HARD_TO_MOVE * floor / IMMOVABLE_CONTACT;
                 let bound_m_per_s = if p.distance_m > 0.0 {
                     p.distance_m / h
+                } else if p.distance_m > -DEEP_PENETRATION_M && !hard_to_move {
+                    (DEPTH_CORRECTION * p.distance_m / h).max(-MAX_PUSH_OUT_M_PER_S)
                 } else {
-                    DEPTH_CORRECTION * p.distance_m / h
+                    0.0
                 };
-                ContactRows {
+                (k[0] > floor).then_some(ContactRows {
                     g,
                     wg,
                     k,
                     bound_m_per_s,
-                }
+                })
             })
             .collect()
     }
@@ -619,9 +670,13 @@ impl ArmEngine for ReducedArm {
         }
     }
 
-    fn step(&mut self, model: &TwinModel, load: &mut Loads<'_>) -> Result<(), TwinError> {
-        let s = model.settings();
-        self.advance(model, s.dt_s, s.solver_iterations, load)
+    fn step(
+        &mut self,
+        model: &TwinModel,
+        dt_s: f64,
+        load: &mut Loads<'_>,
+    ) -> Result<(), TwinError> {
+        self.advance(model, dt_s, model.settings().solver_iterations, load)
     }
 
     fn add_obstacles(

@@ -21,6 +21,10 @@ use super::reduced::ReducedArm;
 use super::settings::Engine;
 use crate::kinematics::{Code, Pose as _, actuator_bits};
 
+/// A chamber pressure above this multiple of the supply (absolute) means the
+/// pneumatic step has diverged: the supply and the cushions' compression stay far below.
+pub const PRESSURE_LIMIT: f64 = 20.0;
+
 /// A running twin: one state of a [`TwinModel`].
 pub struct Twin {
     model: Arc<TwinModel>,
@@ -149,31 +153,75 @@ impl Twin {
 
     /// Advance one rigid-body step: the chambers over the step at the current piston
     /// positions, then the arm under the pressure and viscous forces with each
-    /// cylinder's dry friction bounding its motion. A step whose result is not finite is
-    /// refused as [`TwinError::Diverged`], and the state is not advanced.
+    /// cylinder's dry friction bounding its motion. A step whose result is not finite, or
+    /// leaves a chamber beyond [`PRESSURE_LIMIT`] times the supply, ends the run with
+    /// [`TwinError::Diverged`] naming the cause (the state is then not to be stepped on).
     pub fn step(&mut self) -> Result<(), TwinError> {
         let model = Arc::clone(&self.model);
         let settings = *model.settings();
-        let (dt, sub) = (settings.dt_s, settings.pneumatic_substeps);
+        // The loads are held over each engine step: a light, stiff arm (a small one)
+        // takes the millisecond in parts (1 for the prototype).
+        let parts = model.coupling_substeps();
+        let (dt, sub) = (
+            settings.dt_s / parts as f64,
+            settings.pneumatic_substeps.div_ceil(parts),
+        );
         let p = *model.params();
-        let (cylinders, time_s) = (&mut self.cylinders, self.time_s);
-        self.engine.step(&model, &mut |i, x, rate| {
-            let flow = &model.cylinders()[i].flow;
-            cylinders[i].load_for_step(&p, flow, x, rate, dt, sub, time_s)
-        })?;
+        let engine = self.engine.name();
+        for _ in 0..parts {
+            let (cylinders, time_s) = (&mut self.cylinders, self.time_s);
+            let diverged = |cause: String| TwinError::Diverged {
+                engine,
+                time_s: time_s + dt,
+                cause,
+            };
+            self.engine
+                .step(&model, dt, &mut |i, x, rate| {
+                    let flow = &model.cylinders()[i].flow;
+                    cylinders[i].load_for_step(&p, flow, x, rate, dt, sub, time_s)
+                })
+                .map_err(|e| match e {
+                    TwinError::Diverged { cause, .. } => diverged(cause),
+                    e => e,
+                })?;
+            self.check(dt)?;
+            self.time_s += dt;
+        }
+        Ok(())
+    }
+
+    /// Refuse a state that has diverged over the last `dt_s`.
+    fn check(&self, dt_s: f64) -> Result<(), TwinError> {
+        let model = &self.model;
+        let p = model.params();
+        let diverged = |cause: String| TwinError::Diverged {
+            engine: self.engine.name(),
+            time_s: self.time_s + dt_s,
+            cause,
+        };
+        // A chamber beyond any pressure the supply and the cushions can make: the
+        // pneumatic step is unstable for these parameters (a dead volume far too small
+        // for the bore, say), and nothing after it would mean anything.
+        let limit_pa = PRESSURE_LIMIT * p.supply_pa();
+        for (spec, c) in model.cylinders().iter().zip(&self.cylinders) {
+            for (chamber, pa) in [("cap", c.p_cap_pa), ("rod", c.p_rod_pa)] {
+                if !(pa.is_finite() && pa > 0.0 && pa <= limit_pa) {
+                    return Err(diverged(format!(
+                        "cylinder m{}c{}'s {chamber} chamber at {pa:.3e} Pa, beyond {PRESSURE_LIMIT} x the supply: the pneumatic step is unstable with these cylinder parameters (raise the dead volumes or pneumatic_substeps)",
+                        spec.module + 1,
+                        spec.leg + 1
+                    )));
+                }
+            }
+        }
         if let Some(link) = self
             .engine
             .poses()
             .iter()
             .position(|pose| !pose.translation.vector.iter().all(|v| v.is_finite()))
         {
-            return Err(TwinError::Diverged {
-                engine: self.engine.name(),
-                time_s: self.time_s + dt,
-                cause: format!("link {link}'s position is not finite"),
-            });
+            return Err(diverged(format!("link {link}'s position is not finite")));
         }
-        self.time_s += dt;
         Ok(())
     }
 

@@ -6,8 +6,10 @@
 //! a serialisable result; the CLI prints and writes it.
 
 mod bench;
+mod robustness;
 
 pub use bench::*;
+pub use robustness::*;
 
 use std::sync::Arc;
 
