@@ -730,6 +730,16 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
                     format!("{prefix}world"),
                     &rerun::ViewCoordinates::RIGHT_HAND_Z_UP(),
                 )?;
+                // The engine and its settings, as a recording property.
+                s.send_property(
+                    format!("{prefix}twin_settings"),
+                    &rerun::TextDocument::new(format!(
+                        "dahm {}: {}\n{}",
+                        env!("CARGO_PKG_VERSION"),
+                        twin.settings().describe(),
+                        twin.settings().json()
+                    )),
+                )?;
                 for (k, plate) in twin.model().plate_shapes().iter().enumerate() {
                     if let Some((radius, thickness)) = plate {
                         s.log_static(

@@ -478,18 +478,23 @@ impl Calibration {
         })
     }
 
-    /// The calibration file's text for the model at `model_path`.
-    pub fn file_text(&self, model_path: &std::path::Path) -> Result<String, toml::ser::Error> {
+    /// The calibration file's text for the model at `model_path`, run with `settings`.
+    pub fn file_text(
+        &self,
+        model_path: &std::path::Path,
+        settings: &super::TwinSettings,
+    ) -> Result<String, toml::ser::Error> {
         let file = super::pneumatic::CalibrationFile {
             stroke_time_s: self.stroke_time_s,
             iterations: self.iterations,
             flow: self.flows.clone(),
         };
         Ok(format!(
-            "# Meter-out settings of {} written by `dahm twin calibrate --stroke-time-s {}` ({} iterations).\n# One [[flow]] per cylinder, module-major, leg-minor; conductances in m^3/(s Pa).\n{}",
+            "# Meter-out settings of {} written by `dahm twin calibrate --stroke-time-s {}` ({} iterations, {}).\n# One [[flow]] per cylinder, module-major, leg-minor; conductances in m^3/(s Pa).\n{}",
             model_path.display(),
             self.stroke_time_s,
             self.iterations,
+            settings.describe(),
             toml::to_string(&file)?
         ))
     }

@@ -27,7 +27,9 @@ pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
             .map_err(Failure::run)?
     };
     let out = args.output.as_deref().unwrap_or(inputs.calibration_path());
-    let text = cal.file_text(&args.files.model).map_err(Failure::run)?;
+    let text = cal
+        .file_text(&args.files.model, &settings)
+        .map_err(Failure::run)?;
     write_atomic(out, text.as_bytes())?;
     if args.json {
         print_json(&cal.json())?;

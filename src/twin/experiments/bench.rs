@@ -380,8 +380,22 @@ pub fn compare_fidelity(
     shard: crate::shard::Shard,
     progress: &dyn crate::planner::experiments::Progress,
 ) -> Result<FidelityComparison, TwinError> {
+    let mut c = compare_several(
+        inputs,
+        &[candidate],
+        reference,
+        random,
+        seed,
+        shard,
+        progress,
+    )?;
+    Ok(c.remove(0))
+}
+
+/// The compared transitions of an n-module arm: the three named ones, then `random`
+/// drawn with `seed`.
+pub fn compared_transitions(n: usize, random: usize, seed: u64) -> Vec<(Code, Code)> {
     use rand::{Rng, SeedableRng};
-    let n = inputs.arm().module_count();
     let mut pairs = vec![
         (Code::uniform(n, 0), Code::uniform(n, 7)),
         (Code::uniform(n, 7), Code::uniform(n, 0)),
@@ -396,47 +410,77 @@ pub fn compare_fidelity(
             pairs.push((a, b));
         }
     }
-    let models = [inputs.model(&candidate)?, inputs.model(&reference)?];
+    pairs
+}
+
+/// [`compare_fidelity`] for several candidates against one reference, which runs once
+/// per transition (a converged reference costs hundreds of times a candidate).
+pub fn compare_several(
+    inputs: &TwinInputs,
+    candidates: &[TwinSettings],
+    reference: TwinSettings,
+    random: usize,
+    seed: u64,
+    shard: crate::shard::Shard,
+    progress: &dyn crate::planner::experiments::Progress,
+) -> Result<Vec<FidelityComparison>, TwinError> {
+    let pairs = compared_transitions(inputs.arm().module_count(), random, seed);
+    let reference_model = inputs.model(&reference)?;
+    let models = candidates
+        .iter()
+        .map(|c| inputs.model(c))
+        .collect::<Result<Vec<_>, _>>()?;
     let duration = 2.5 * inputs.stroke_time_s();
     let pairs: Vec<(usize, (Code, Code))> = pairs
         .into_iter()
         .enumerate()
         .filter(|(i, _)| shard.includes(*i))
         .collect();
-    let runs: Vec<(usize, [TransitionRun; 2])> = pairs
+    type Runs = (usize, TransitionRun, Vec<TransitionRun>);
+    let runs: Vec<Runs> = pairs
         .par_iter()
         .map(|(index, (from, to))| {
             let run = |m: &Arc<TwinModel>| {
                 run_from_rest(Arc::clone(m), from, to, inputs.stroke_time_s(), duration)
             };
-            let both = [run(&models[0])?, run(&models[1])?];
-            progress.tick();
-            Ok((*index, both))
+            let r = run(&reference_model)?;
+            let c = models.iter().map(run).collect::<Result<Vec<_>, _>>()?;
+            for _ in 0..candidates.len() {
+                progress.tick();
+            }
+            Ok((*index, r, c))
         })
         .collect::<Result<_, TwinError>>()?;
-    let transitions: Vec<TransitionDelta> = runs
-        .iter()
-        .map(|(index, [c, r])| {
-            let mut d = TransitionDelta {
-                index: *index,
-                from: c.from.clone(),
-                to: c.to.clone(),
-                max_dev_diff: 0.0,
-                start_delay_diff_s: 0.0,
-            };
-            for (a, b) in c.cylinders.iter().zip(&r.cylinders) {
-                d.max_dev_diff = d.max_dev_diff.max((a.max_dev - b.max_dev).abs());
-                let start = match (a.start_delay_s, b.start_delay_s) {
-                    (Some(x), Some(y)) => (x - y).abs(),
-                    (None, None) => 0.0,
-                    _ => f64::INFINITY,
-                };
-                d.start_delay_diff_s = d.start_delay_diff_s.max(start);
-            }
-            d
+    Ok((0..candidates.len())
+        .map(|k| {
+            FidelityComparison::from_transitions(
+                runs.iter()
+                    .map(|(index, r, c)| delta(*index, &c[k], r))
+                    .collect(),
+            )
         })
-        .collect();
-    Ok(FidelityComparison::from_transitions(transitions))
+        .collect())
+}
+
+/// The largest per-cylinder differences of candidate run `c` from reference run `r`.
+fn delta(index: usize, c: &TransitionRun, r: &TransitionRun) -> TransitionDelta {
+    let mut d = TransitionDelta {
+        index,
+        from: c.from.clone(),
+        to: c.to.clone(),
+        max_dev_diff: 0.0,
+        start_delay_diff_s: 0.0,
+    };
+    for (a, b) in c.cylinders.iter().zip(&r.cylinders) {
+        d.max_dev_diff = d.max_dev_diff.max((a.max_dev - b.max_dev).abs());
+        let start = match (a.start_delay_s, b.start_delay_s) {
+            (Some(x), Some(y)) => (x - y).abs(),
+            (None, None) => 0.0,
+            _ => f64::INFINITY,
+        };
+        d.start_delay_diff_s = d.start_delay_diff_s.max(start);
+    }
+    d
 }
 
 impl FidelityComparison {
