@@ -108,6 +108,8 @@ struct Workspace {
     /// Scratch Jacobians, 3 x N.
     tmp_w: Matrix3xX<f64>,
     tmp_o: Matrix3xX<f64>,
+    /// Scratch: I J_w column by column.
+    tmp_iw: Vec<Vector3<f64>>,
     mass: DMatrix<f64>,
     force: DVector<f64>,
     /// This step's axial forces and friction bounds per coordinate, N.
@@ -144,6 +146,7 @@ impl ReducedArm {
                 has_previous: false,
                 tmp_w: Matrix3xX::zeros(dof),
                 tmp_o: Matrix3xX::zeros(dof),
+                tmp_iw: Vec::with_capacity(dof),
                 mass: DMatrix::zeros(dof, dof),
                 force: DVector::zeros(dof),
                 axial_n: Vec::with_capacity(dof),
@@ -223,9 +226,11 @@ impl ReducedArm {
         // Warm start from the last substep's impulses.
         let mut lambda = std::mem::take(&mut self.impulses_n_s);
         lambda.resize(dof, 0.0);
+        // W is symmetric and column-major: column i is a contiguous slice.
+        let columns: Vec<&[f64]> = w.as_slice().chunks_exact(dof).collect();
         for i in 0..dof {
-            for (j, vj) in v.iter_mut().enumerate() {
-                *vj += w[(j, i)] * lambda[i];
+            for (vj, wji) in v.iter_mut().zip(columns[i]) {
+                *vj += wji * lambda[i];
             }
         }
         let rows = self.contact_rows(h, &w);
@@ -233,7 +238,7 @@ impl ReducedArm {
         for _ in 0..MAX_SWEEPS {
             let mut change = 0.0_f64;
             for i in 0..dof {
-                let wii = w[(i, i)];
+                let wii = columns[i][i];
                 let others = v[i] - wii * lambda[i];
                 let [lo, hi] = self.stroke_m[i];
                 let new = coordinate_impulse(
@@ -245,8 +250,8 @@ impl ReducedArm {
                 let d = new - lambda[i];
                 if d != 0.0 {
                     lambda[i] = new;
-                    for (j, vj) in v.iter_mut().enumerate() {
-                        *vj += w[(j, i)] * d;
+                    for (vj, wji) in v.iter_mut().zip(columns[i]) {
+                        *vj += wji * d;
                     }
                     change = change.max(d.abs());
                 }
@@ -327,7 +332,7 @@ impl ReducedArm {
                 // The contact point's velocity Jacobian, 3 x dof: v_o + w x r.
                 let r = p.point_m - self.poses[p.link].translation.vector;
                 let mut jp = self.work.jo[p.link].clone();
-                sub_cross(&mut jp, &r, &self.work.jw[p.link]);
+                sub_cross(jp.as_mut_slice(), &r, self.work.jw[p.link].as_slice());
                 let n = p.normal;
                 let t1 = n
                     .cross(&if n.x.abs() < 0.9 {
@@ -431,18 +436,26 @@ impl ReducedArm {
                 .map(|(k, a)| module_rates(model, k, a)),
         );
         let rates = &work.rates;
-        for j in work.jw.iter_mut().chain(work.jo.iter_mut()) {
-            j.fill(0.0);
-        }
-        for &(ji, rule) in &model.tree().rules {
+        // (No clearing: each link's used columns are written whole below, the others
+        // are zero from the start.)
+        let tree = model.tree();
+        // A link of module k moves with the first 3 (k + 1) coordinates only: the other
+        // columns of its Jacobians stay zero and are never touched.
+        let used = |link: usize| tree.link_module[link].map_or(0, |k| 9 * (k + 1));
+        for &(ji, rule) in &tree.rules {
             let joint = &model.joints()[ji];
             let (p, c) = (joint.parent, joint.child);
             let parent = self.poses[p];
             let arm = self.poses[c].translation.vector - parent.translation.vector;
+            let n = used(c);
             let (jw, jo) = (&mut work.tmp_w, &mut work.tmp_o);
-            jw.copy_from(&work.jw[p]);
-            jo.copy_from(&work.jo[p]);
-            sub_cross(jo, &arm, &work.jw[p]);
+            jw.as_mut_slice()[..n].copy_from_slice(&work.jw[p].as_slice()[..n]);
+            jo.as_mut_slice()[..n].copy_from_slice(&work.jo[p].as_slice()[..n]);
+            sub_cross(
+                &mut jo.as_mut_slice()[..n],
+                &arm,
+                &work.jw[p].as_slice()[..n],
+            );
             match rule {
                 Rule::Top(k) => {
                     let r = parent.rotation.to_rotation_matrix();
@@ -472,15 +485,16 @@ impl ReducedArm {
                 }
                 Rule::Zero => {}
             }
-            work.jw[c].copy_from(jw);
-            work.jo[c].copy_from(jo);
+            work.jw[c].as_mut_slice()[..n].copy_from_slice(&jw.as_slice()[..n]);
+            work.jo[c].as_mut_slice()[..n].copy_from_slice(&jo.as_slice()[..n]);
         }
-        for &(link, _, com, _) in &model.tree().inertials {
+        for &(link, _, com, _) in &tree.inertials {
             let pose = self.poses[link];
             let arm = pose.rotation * com;
+            let n = used(link);
             let (jv, jo, jw) = (&mut work.jv[link], &work.jo[link], &work.jw[link]);
-            jv.copy_from(jo);
-            sub_cross(jv, &arm, jw);
+            jv.as_mut_slice()[..n].copy_from_slice(&jo.as_slice()[..n]);
+            sub_cross(&mut jv.as_mut_slice()[..n], &arm, &jw.as_slice()[..n]);
         }
     }
 
@@ -494,44 +508,68 @@ impl ReducedArm {
         // coordinates moved by exactly h q' then).
         let bias = step_s.filter(|_| work.has_previous);
         let g = Vector3::new(0.0, 0.0, -model.settings().gravity_m_per_s2);
-        work.mass.fill(0.0);
-        work.force.fill(0.0);
-        let v = DVector::from_column_slice(&self.v_m_per_s);
+        let dof = self.q_m.len();
+        work.mass.as_mut_slice().fill(0.0);
+        work.force.as_mut_slice().fill(0.0);
+        // Column c of a 3 x N column-major Jacobian.
+        let col = |s: &[f64], c: usize| Vector3::new(s[3 * c], s[3 * c + 1], s[3 * c + 2]);
+        let v = &self.v_m_per_s;
+        let mut iw = std::mem::take(&mut work.tmp_iw);
         for &(link, m, _, principal) in &model.tree().inertials {
             let cols = 3 * (model.tree().link_module[link].unwrap_or(0) + 1);
             let pose = self.poses[link];
             let rot = pose.rotation.to_rotation_matrix();
             let inertia =
                 rot.matrix() * Matrix3::from_diagonal(&principal) * rot.matrix().transpose();
-            let jv = work.jv[link].columns(0, cols);
-            let jw = work.jw[link].columns(0, cols);
-            let mut iw = work.tmp_w.columns_mut(0, cols);
-            iw.gemm(1.0, &inertia, &jw, 0.0);
-            let mut block = work.mass.view_mut((0, 0), (cols, cols));
-            block.gemm_tr(m, &jv, &jv, 1.0);
-            block.gemm_tr(1.0, &jw, &iw, 1.0);
+            let jv = &work.jv[link].as_slice()[..3 * cols];
+            let jw = &work.jw[link].as_slice()[..3 * cols];
+            iw.clear();
+            iw.extend((0..cols).map(|c| inertia * col(jw, c)));
+            // The lower triangle of m Jv^T Jv + Jw^T I Jw (mirrored below).
+            let mass = work.mass.as_mut_slice();
+            for b in 0..cols {
+                let (vb, ib) = (col(jv, b), iw[b]);
+                for a in b..cols {
+                    mass[b * dof + a] += m * col(jv, a).dot(&vb) + col(jw, a).dot(&ib);
+                }
+            }
             let mut lin = g * m;
             let mut ang = Vector3::zeros();
             if let Some(h) = bias {
-                let v = v.rows(0, cols);
-                let mut a_b = Vector3::zeros();
-                a_b.gemv(1.0 / h, &jv, &v, 0.0);
-                a_b.gemv(-1.0 / h, &work.previous_jv[link].columns(0, cols), &v, 1.0);
-                let mut omega = Vector3::zeros();
-                omega.gemv(1.0, &jw, &v, 0.0);
-                let mut alpha_b = omega / h;
-                alpha_b.gemv(-1.0 / h, &work.previous_jw[link].columns(0, cols), &v, 1.0);
-                lin -= a_b * m;
-                ang -= inertia * alpha_b + omega.cross(&(inertia * omega));
+                let (pjv, pjw) = (
+                    work.previous_jv[link].as_slice(),
+                    work.previous_jw[link].as_slice(),
+                );
+                let (mut a_b, mut omega, mut alpha_b) =
+                    (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
+                for c in 0..cols {
+                    a_b += (col(jv, c) - col(pjv, c)) * v[c];
+                    omega += col(jw, c) * v[c];
+                    alpha_b += (col(jw, c) - col(pjw, c)) * v[c];
+                }
+                lin -= a_b * (m / h);
+                ang -= inertia * (alpha_b / h) + omega.cross(&(inertia * omega));
             }
-            let mut f = work.force.rows_mut(0, cols);
-            f.gemv_tr(1.0, &jv, &lin, 1.0);
-            f.gemv_tr(1.0, &jw, &ang, 1.0);
+            let force = work.force.as_mut_slice();
+            for (c, f) in force.iter_mut().enumerate().take(cols) {
+                *f += col(jv, c).dot(&lin) + col(jw, c).dot(&ang);
+            }
+        }
+        work.tmp_iw = iw;
+        let mass = work.mass.as_mut_slice();
+        for b in 0..dof {
+            for a in b + 1..dof {
+                mass[a * dof + b] = mass[b * dof + a];
+            }
         }
         if step_s.is_some() {
             for &(link, ..) in &model.tree().inertials {
-                work.previous_jv[link].copy_from(&work.jv[link]);
-                work.previous_jw[link].copy_from(&work.jw[link]);
+                work.previous_jv[link]
+                    .as_mut_slice()
+                    .copy_from_slice(work.jv[link].as_slice());
+                work.previous_jw[link]
+                    .as_mut_slice()
+                    .copy_from_slice(work.jw[link].as_slice());
             }
             work.has_previous = true;
         }
@@ -580,10 +618,13 @@ fn coordinate_impulse(others: f64, w: f64, friction: f64, [to_lo, to_hi]: [f64; 
 
 /// `out -= [r]x j`, column by column: the velocity a point at `r` from a frame's origin
 /// gains from the frame's turning, `v = v_o + w x r = v_o - r x w`.
-fn sub_cross(out: &mut Matrix3xX<f64>, r: &Vector3<f64>, j: &Matrix3xX<f64>) {
-    for (mut o, w) in out.column_iter_mut().zip(j.column_iter()) {
-        let w = Vector3::new(w[0], w[1], w[2]);
-        o -= r.cross(&w);
+/// (Both as column-major 3 x N slices.)
+fn sub_cross(out: &mut [f64], r: &Vector3<f64>, j: &[f64]) {
+    for (o, w) in out.chunks_exact_mut(3).zip(j.chunks_exact(3)) {
+        let c = r.cross(&Vector3::new(w[0], w[1], w[2]));
+        o[0] -= c[0];
+        o[1] -= c[1];
+        o[2] -= c[2];
     }
 }
 
