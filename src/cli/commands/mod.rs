@@ -8,20 +8,17 @@ mod merge;
 mod model;
 mod plan;
 mod scenario;
+mod shared;
 mod twin;
+mod twin_plan;
 
-use std::path::{Path, PathBuf};
+pub(crate) use shared::*;
 
 use super::Failure;
 use super::args::{
     BenchCommand, CheckCommand, Cli, Command, ModelCommand, ScenarioCommand, TwinCommand,
 };
-use crate::collision::{CheckMode, GridChecker, ObstacleField, SetupError};
-use crate::kinematics::{Chain, Module};
-use crate::model::{Arm, Model};
-use crate::planner::experiments::{Figure, Progress};
-use crate::twin::TwinSettings;
-use crate::twin::inputs::{MissingCalibration, TwinInputs};
+use crate::planner::experiments::Figure;
 
 pub fn dispatch(cli: Cli) -> Result<(), Failure> {
     match cli.command {
@@ -42,198 +39,11 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Twin(TwinCommand::Calibrate(args))) => twin::calibrate(&args),
         Some(Command::Twin(TwinCommand::Transition(args))) => twin::transition(&args),
         Some(Command::Twin(TwinCommand::Static(args))) => twin::static_fidelity(&args),
-        Some(Command::Twin(TwinCommand::Trace(args))) => twin::trace(&args),
-        Some(Command::Twin(TwinCommand::Audit(args))) => twin::audit(&args),
+        Some(Command::Twin(TwinCommand::Trace(args))) => twin_plan::trace(&args),
+        Some(Command::Twin(TwinCommand::Audit(args))) => twin_plan::audit(&args),
         Some(Command::Scenario(ScenarioCommand::Schema)) => scenario::schema(),
         Some(Command::Scenario(ScenarioCommand::Check { file })) => scenario::check(&file),
         Some(Command::Run(args)) => scenario::run(&args),
         Some(Command::Merge(args)) => merge::run(&args),
     }
-}
-
-/// Load a model; a bad file is bad input.
-pub(crate) fn load_model(path: &Path) -> Result<Model, Failure> {
-    crate::model::load(path).map_err(Failure::bad)
-}
-
-/// Parse a code for an arm; a bad code is bad input naming the flag.
-pub(crate) fn parse_code(
-    arm: &Arm,
-    flag: &str,
-    text: &str,
-) -> Result<crate::kinematics::Code, Failure> {
-    crate::kinematics::Code::parse_for(text, arm.module_count())
-        .map_err(|e| Failure::bad(format!("{flag}: {e} ({})", arm.name())))
-}
-
-/// Write a file through a temporary sibling; failing is a failure of the run.
-pub(crate) fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), Failure> {
-    crate::telemetry::files::write_atomic(path, contents).map_err(Failure::run)
-}
-
-/// Print `value` as pretty JSON on stdout.
-pub(crate) fn print_json(value: &impl serde::Serialize) -> Result<(), Failure> {
-    println!(
-        "{}",
-        serde_json::to_string_pretty(value).map_err(Failure::run)?
-    );
-    Ok(())
-}
-
-/// Write `value` as pretty JSON to `path` through a temporary sibling.
-pub(crate) fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), Failure> {
-    crate::telemetry::files::write_json(path, value).map_err(Failure::run)
-}
-
-/// A model file shipped with dahm: relative to the working directory when present,
-/// else to the source tree (so the demo also runs from elsewhere).
-pub(crate) fn shipped_model(name: &str) -> PathBuf {
-    let local = Path::new("models").join(name);
-    if local.exists() {
-        local
-    } else {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("models")
-            .join(name)
-    }
-}
-
-/// `crosses`, `none` or a box-list file.
-pub(crate) fn parse_obstacles(text: &str) -> Result<crate::collision::ObstacleField, Failure> {
-    match text {
-        "crosses" => Ok(crate::collision::ObstacleField::paper_crosses()),
-        "none" => Ok(crate::collision::ObstacleField::None),
-        path if !Path::new(path).exists() => Err(Failure::bad(format!(
-            "--obstacles: expected crosses, none or a TOML box list file, found {path:?} (no such file)"
-        ))),
-        path => crate::collision::obstacles::read_box_file(Path::new(path))
-            .map_err(|e| Failure::bad(format!("--obstacles: {e}"))),
-    }
-}
-
-/// Open the run's recorder; failing to open one is a failure of the run.
-pub(crate) fn open_recorder(
-    args: &super::args::RecordArgs,
-    default_file: &str,
-) -> Result<crate::telemetry::Recorder, Failure> {
-    crate::telemetry::Recorder::open("dahm", &args.options(default_file)).map_err(Failure::run)
-}
-
-/// Flush the recorder and say where the recording went.
-pub(crate) fn finish_recorder(rec: crate::telemetry::Recorder) -> Result<Option<PathBuf>, Failure> {
-    rec.finish().map_err(Failure::run)
-}
-
-/// A grid checker on the chain's case space with `cells` per axis (default: 4 x modules);
-/// a bad cell count or obstacle field is bad input naming its flag (and the box file,
-/// `obstacles` being what `--obstacles` said).
-pub(crate) fn grid_checker<M: Module + PartialEq>(
-    chain: &Chain<M>,
-    (obstacles, field): (&str, &ObstacleField),
-    mode: CheckMode,
-    cells: Option<usize>,
-) -> Result<GridChecker<M::Pose>, Failure> {
-    GridChecker::for_field(chain, field, mode, cells).map_err(|e| match e {
-        SetupError::Grid(e) => Failure::bad(format!("--cells: {e}")),
-        SetupError::Obstacles(e) => obstacles_failure(obstacles, e),
-        SetupError::Kinematics(e) => Failure::run(e),
-    })
-}
-
-/// An obstacle field that does not fit the arm, as bad input naming `--obstacles` and,
-/// for a box list, its file.
-pub(crate) fn obstacles_failure(
-    obstacles: &str,
-    e: crate::collision::obstacles::ObstacleError,
-) -> Failure {
-    match obstacles {
-        "crosses" | "none" => Failure::bad(format!("--obstacles: {e}")),
-        file => Failure::bad(format!("--obstacles: {file}: {e}")),
-    }
-}
-
-/// A worker pool of `threads` (default: all cores; at most 256).
-pub(crate) fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool, Failure> {
-    let mut b = rayon::ThreadPoolBuilder::new();
-    if let Some(t) = threads {
-        b = b.num_threads(count_in("--threads", t, 1, 256)?);
-    }
-    b.build().map_err(Failure::run)
-}
-
-/// `value` within `lo..=hi`, or bad input naming `flag` and the bounds.
-pub(crate) fn count_in(flag: &str, value: usize, lo: usize, hi: usize) -> Result<usize, Failure> {
-    if (lo..=hi).contains(&value) {
-        Ok(value)
-    } else {
-        Err(Failure::bad(format!(
-            "{flag}: expected {lo}..={hi}, found {value}"
-        )))
-    }
-}
-
-/// A progress bar on stderr (hidden when stderr is not a terminal).
-#[derive(Debug)]
-pub(crate) struct Bar(indicatif::ProgressBar);
-
-impl Bar {
-    pub(crate) fn new(total: usize, label: &str) -> Self {
-        let bar = indicatif::ProgressBar::new(total as u64);
-        if let Ok(style) =
-            indicatif::ProgressStyle::with_template("{msg:>14} [{bar:30}] {pos}/{len} {elapsed}")
-        {
-            bar.set_style(style.progress_chars("=> "));
-        }
-        bar.set_message(label.to_owned());
-        Self(bar)
-    }
-}
-
-impl Progress for Bar {
-    fn stage(&self, label: &str) {
-        self.0.set_message(label.to_owned());
-    }
-    fn tick(&self) {
-        self.0.inc(1);
-    }
-}
-
-impl Drop for Bar {
-    fn drop(&mut self) {
-        self.0.finish_and_clear();
-    }
-}
-
-/// The twin's inputs named on the command line (uncalibrated defaults when the
-/// calibration file does not exist) and the engine and solver settings of the flags.
-/// A `--calibration` named on the command line must exist; only the default path may
-/// be missing (the uncalibrated defaults are then used).
-pub(crate) fn twin_inputs(
-    files: &super::args::TwinModelArgs,
-) -> Result<(TwinInputs, TwinSettings), Failure> {
-    let missing = if files.calibration.is_some() {
-        MissingCalibration::Fail
-    } else {
-        MissingCalibration::UseDefaults
-    };
-    twin_inputs_with(files, missing)
-}
-
-/// The inputs with `missing` deciding what a missing calibration file means (`dahm twin
-/// calibrate` writes the file it names, so it may not exist yet).
-pub(crate) fn twin_inputs_with(
-    files: &super::args::TwinModelArgs,
-    missing: MissingCalibration,
-) -> Result<(TwinInputs, TwinSettings), Failure> {
-    let settings = files.solver.settings()?;
-    let model = load_model(&files.model)?;
-    let inputs = TwinInputs::load(
-        model,
-        &files.model,
-        files.pneumatics.as_deref(),
-        files.calibration.as_deref(),
-        missing,
-    )
-    .map_err(Failure::bad)?;
-    Ok((inputs, settings))
 }

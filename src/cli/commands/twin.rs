@@ -1,19 +1,15 @@
-//! `dahm twin calibrate|transition|static|trace|audit`: the pneumatic prototype's twin
-//! (library code in `twin`), printed, plotted and recorded.
+//! `dahm twin calibrate|transition|static`: the pneumatic arm's twin (library code in
+//! `twin`), printed, plotted and recorded. Plans in the twin: `twin_plan`.
 
-use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse_obstacles, pool};
+use super::{Bar, finish_recorder, open_recorder, parse_code, pool};
 use super::{count_in, print_json, twin_inputs, twin_inputs_with, write_atomic, write_json};
 use crate::cli::Failure;
 use crate::cli::args::seconds_in;
-use crate::cli::args::{
-    TwinAuditArgs, TwinCalibrateArgs, TwinStaticArgs, TwinTraceArgs, TwinTransitionArgs,
-};
-use crate::collision::{CheckMode, obstacles};
-use crate::telemetry::rerun_log::{TwinRecorder, log_scene};
-use crate::twin::Twin;
-use crate::twin::experiments::{self as ex, TraceSpec};
+use crate::cli::args::{TwinCalibrateArgs, TwinStaticArgs, TwinTransitionArgs};
+use crate::telemetry::rerun_log::TwinRecorder;
+use crate::twin::experiments as ex;
 use crate::twin::inputs::MissingCalibration;
-use crate::twin::replay::{self, TransitionRun, audit_markdown, run_transition};
+use crate::twin::replay::{self, TransitionRun, run_transition};
 
 pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
     seconds_in("--stroke-time-s", args.stroke_time_s, 0.05, 30.0)?;
@@ -160,102 +156,6 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     if let Some(path) = &args.json {
         write_json(path, &sweep)?;
         println!("results: {}", path.display());
-    }
-    Ok(())
-}
-
-pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
-    let (inputs, settings) = twin_inputs(&args.files)?;
-    let from = parse_code(inputs.arm(), "--from", &args.from)?;
-    let to = parse_code(inputs.arm(), "--to", &args.to)?;
-    if args.precision_frames.is_empty() {
-        return Err(Failure::bad(
-            "--precision-frames: expected numbers, e.g. 2,3,5",
-        ));
-    }
-    let spec = TraceSpec {
-        ramp: args.ramp,
-        epsilon_m: args.epsilon,
-        seed: args.seed,
-    };
-    let rec = open_recorder(
-        &args.record,
-        &format!("recordings/twin_trace_{from}_{to}.rrd"),
-    )?;
-    let rows = {
-        let mut sink = TwinRecorder::new(&rec, settings.dt_s);
-        let bar = Bar::new(args.precision_frames.len(), "twin trace");
-        ex::trace(
-            &inputs,
-            &settings,
-            &from,
-            &to,
-            &args.precision_frames,
-            &spec,
-            &mut sink,
-            &bar,
-        )
-        .map_err(|e| match e {
-            ex::ExperimentError::Options(o) => Failure::bad(o.with_name(o.field.flag())),
-            ex::ExperimentError::NotSpatial => Failure::bad(e),
-            e => Failure::run(e),
-        })?
-    };
-    if let Some(path) = &args.plot {
-        crate::telemetry::plot::plot_trace_errors(path, &rows).map_err(Failure::run)?;
-        eprintln!("plot: {}", path.display());
-    }
-    if args.json {
-        print_json(&rows)?;
-    } else {
-        println!("{}", ex::trace_markdown(&from, &to, &spec, &rows));
-    }
-    if let Some(path) = finish_recorder(rec)? {
-        eprintln!("recording: {}", path.display());
-    }
-    Ok(())
-}
-
-pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
-    let (inputs, settings) = twin_inputs(&args.files)?;
-    let field = parse_obstacles(&args.obstacles)?;
-    let arm = inputs.arm();
-    let sequence =
-        crate::planner::plan_file::read_sequence(&args.plan, arm.module_count(), arm.name())
-            .map_err(Failure::bad)?;
-    let crate::model::Arm::Spatial(chain) = arm else {
-        return Err(Failure::bad("the twin needs a 3-RPS arm"));
-    };
-    let checker = grid_checker(
-        chain,
-        (&args.obstacles, &field),
-        CheckMode::Paper,
-        args.cells,
-    )?;
-    let grid_free: Vec<bool> = sequence
-        .windows(2)
-        .map(|w| !checker.check(&w[0], &w[1]).is_collision())
-        .collect();
-    let shapes = obstacles::shapes(&field, &checker.grid);
-    let mut twin = Twin::new(inputs.model(&settings).map_err(Failure::run)?, &sequence[0])
-        .map_err(Failure::run)?;
-    twin.add_obstacles(&shapes);
-    let rec = open_recorder(&args.record, "recordings/twin_audit.rrd")?;
-    log_scene(&rec, &checker.grid, &checker.obstacles, &shapes).map_err(Failure::run)?;
-    let steps = {
-        let mut sink = TwinRecorder::new(&rec, twin.settings().dt_s);
-        let timeout_s = 5.0 * inputs.stroke_time_s();
-        let bar = Bar::new(sequence.len().saturating_sub(1), "twin audit");
-        replay::audit(&mut twin, &sequence, &grid_free, timeout_s, &mut sink, &bar)
-            .map_err(Failure::run)?
-    };
-    if args.json {
-        print_json(&steps)?;
-    } else {
-        println!("{}", audit_markdown(&steps));
-    }
-    if let Some(path) = finish_recorder(rec)? {
-        eprintln!("recording: {}", path.display());
     }
     Ok(())
 }
