@@ -911,3 +911,131 @@ fn an_ensemble_shows_how_far_each_figure_moves_under_ppm_changes_of_gravity() {
     ) * 1e3;
     assert!(spread_ms >= 1.0, "{rapier}");
 }
+
+#[test]
+fn outputs_never_destroy_what_they_point_at() {
+    use std::os::unix::fs::FileTypeExt as _;
+    let dir = std::env::temp_dir().join(format!("dahm-outputs-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let static_json =
+        |path: &std::path::Path| dahm(&["twin", "static", "--json", path.to_str().unwrap()]);
+    // /dev/null stays the device.
+    let out = static_json(std::path::Path::new("/dev/null"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let null = std::fs::metadata("/dev/null").unwrap();
+    assert!(null.file_type().is_char_device(), "/dev/null was replaced");
+    // A FIFO gets the bytes and stays a FIFO.
+    let fifo = dir.join("results.fifo");
+    let made = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read(&fifo).unwrap())
+    };
+    let out = static_json(&fifo);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = reader.join().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+    assert_eq!(v["codes"], 32, "every 16th of 512");
+    assert!(
+        std::fs::symlink_metadata(&fifo)
+            .unwrap()
+            .file_type()
+            .is_fifo()
+    );
+    // A symlink still points at its target, which holds the new results.
+    let target = dir.join("target.json");
+    std::fs::write(&target, "{}").unwrap();
+    let link = dir.join("link.json");
+    std::os::unix::fs::symlink("target.json", &link).unwrap();
+    let out = static_json(&link);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
+    assert_eq!(
+        std::fs::read_link(&link).unwrap(),
+        std::path::Path::new("target.json")
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&target).unwrap()).unwrap();
+    assert_eq!(v["codes"], 32);
+    // A directory is refused before any work, naming the flag.
+    let folder = dir.join("folder.json");
+    std::fs::create_dir_all(&folder).unwrap();
+    assert_bad_input(
+        &static_json(&folder),
+        "a folder as --json",
+        &["--json", "is a directory"],
+    );
+    // No temporary left behind anywhere.
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_closed_stdout_ends_the_command_quietly() {
+    use std::io::Read as _;
+    // `dahm fk … | head -c 10`: the reader goes away after 10 bytes.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dahm"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "twin",
+            "transition",
+            "--from",
+            "333",
+            "--to",
+            "666",
+            "--json",
+            "--series",
+            "--no-record",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut head = [0u8; 10];
+    child.stdout.take().unwrap().read_exact(&mut head).unwrap();
+    // (The pipe's read end is dropped here.)
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(err.is_empty(), "{err}");
+    // A full device is a one-line error.
+    let full = Command::new(env!("CARGO_BIN_EXE_dahm"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "fk",
+            "--model",
+            "models/rps20.urdf",
+            "--config",
+            "88888888888888888888",
+        ])
+        .stdout(std::fs::File::create("/dev/full").unwrap())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&full.stderr);
+    assert_eq!(full.status.code(), Some(1), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("stdout") && !err.contains("panicked"), "{err}");
+}

@@ -12,12 +12,52 @@ use clap::{CommandFactory, FromArgMatches};
 
 pub use args::Cli;
 
-/// A command's failure: bad input (exit 2) or a failed run (exit 1).
+/// A command's failure: bad input (exit 2) or a failed run (exit 1); a closed stdout
+/// (the reader went away, as `| head` does) ends the command quietly with 0.
 #[derive(Debug)]
 pub enum Failure {
     BadInput(String),
     Run(String),
+    ClosedOutput,
 }
+
+/// Write to stdout, a closed pipe becoming [`Failure::ClosedOutput`] and any other failure
+/// (a full device) a failed run: what `outln!` and `out!` expand to.
+pub(crate) fn stdout(args: std::fmt::Arguments<'_>, newline: bool) -> Result<(), Failure> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    let written = out
+        .write_fmt(args)
+        .and_then(|()| {
+            if newline {
+                out.write_all(b"\n")
+            } else {
+                Ok(())
+            }
+        })
+        .and_then(|()| out.flush());
+    match written {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(Failure::ClosedOutput),
+        Err(e) => Err(Failure::run(format!("stdout: cannot write: {e}"))),
+    }
+}
+
+/// `println!` that returns the write's failure to the command (`?` inside).
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::cli::stdout(format_args!($($arg)*), true)?
+    };
+}
+
+/// `print!` that returns the write's failure to the command (`?` inside).
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::cli::stdout(format_args!($($arg)*), false)?
+    };
+}
+
+pub(crate) use {out, outln};
 
 impl Failure {
     pub fn bad(message: impl std::fmt::Display) -> Self {
@@ -56,6 +96,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
             eprintln!("error: {}", one_line(&msg));
             ExitCode::from(2)
         }
+        Err(Failure::ClosedOutput) => ExitCode::SUCCESS,
         Err(Failure::Run(msg)) => {
             eprintln!("error: {}", one_line(&msg));
             ExitCode::from(1)

@@ -1,8 +1,11 @@
-//! Output files written so that a reader never sees half of one: every JSON, SVG,
-//! calibration and recording goes to a temporary sibling first and is renamed into
-//! place when complete. Temporaries of writes in progress are registered, so that an
-//! interrupted run (SIGINT, SIGTERM) removes them on its way out, and output paths can be
-//! checked before the work that fills them starts.
+//! Output files written so that a reader never sees half of one and nothing an output
+//! path points at is destroyed: a regular file (or a new path) is written to a temporary
+//! sibling and renamed into place when complete; a symlink is followed and its target
+//! replaced that way (the link stays); a character device, FIFO or socket (`/dev/null`, a
+//! pipe) is written directly, never renamed over; a directory is refused. Temporaries of
+//! writes in progress are registered, so that an interrupted run (INT, TERM, HUP, QUIT,
+//! USR1, USR2) removes them on its way out, and output paths are checked before the work
+//! that fills them starts.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -40,9 +43,57 @@ pub fn remove_temporaries_on_interrupt() {
     });
 }
 
-/// Check before any work that `path` can be written: its folder is created and a
-/// temporary sibling can be created there (and is removed again).
+/// Where a write to `path` goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Target {
+    /// A regular file or a new path (a symlink's target, resolved): written through a
+    /// temporary sibling and renamed into place.
+    Replace(PathBuf),
+    /// A character device, FIFO or socket: written in place.
+    Direct(PathBuf),
+}
+
+/// Where a write to `path` goes: symlinks followed (a dangling one to the path it names),
+/// a directory refused.
+pub fn target(path: &Path) -> Result<Target, WriteError> {
+    let mut resolved = path.to_owned();
+    // At most 40 links, as the kernel follows.
+    for _ in 0..40 {
+        match std::fs::symlink_metadata(&resolved) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let link = std::fs::read_link(&resolved).map_err(|source| WriteError::Write {
+                    path: path.to_owned(),
+                    source,
+                })?;
+                resolved = match resolved.parent() {
+                    Some(dir) if link.is_relative() => dir.join(link),
+                    _ => link,
+                };
+            }
+            Ok(m) if m.is_dir() => {
+                return Err(WriteError::IsDirectory {
+                    path: path.to_owned(),
+                });
+            }
+            Ok(m) if m.is_file() => return Ok(Target::Replace(resolved)),
+            Ok(_) => return Ok(Target::Direct(resolved)),
+            Err(_) => return Ok(Target::Replace(resolved)),
+        }
+    }
+    Err(WriteError::Write {
+        path: path.to_owned(),
+        source: std::io::Error::other("too many levels of symbolic links"),
+    })
+}
+
+/// Check before any work that `path` can be written: not a directory; for a file, its
+/// folder is created and a temporary sibling can be created there (and is removed
+/// again); a device or FIFO is taken as it is (opening a FIFO would wait for a reader).
 pub fn check_writable(path: &Path) -> Result<(), WriteError> {
+    let Target::Replace(path) = target(path)? else {
+        return Ok(());
+    };
+    let path = path.as_path();
     create_parent(path)?;
     let tmp = temp_sibling(path);
     let probe = std::fs::File::create(&tmp);
@@ -76,6 +127,8 @@ pub enum WriteError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error("{}: is a directory; expected a file to write", path.display())]
+    IsDirectory { path: PathBuf },
     #[error("{}: cannot rename into place: {source}", path.display())]
     Rename {
         path: PathBuf,
@@ -101,6 +154,16 @@ pub fn temp_sibling(path: &Path) -> PathBuf {
     tmp
 }
 
+/// A temporary file for a write to `path`, registered like [`temp_sibling`]: beside the
+/// file (a symlink's target) it will replace, or in the system's temporary folder for a
+/// device or FIFO.
+pub fn temp_for(path: &Path) -> Result<PathBuf, WriteError> {
+    Ok(match target(path)? {
+        Target::Replace(resolved) => temp_sibling(&resolved),
+        Target::Direct(_) => temp_sibling(&std::env::temp_dir().join("dahm-output")),
+    })
+}
+
 /// Create the folder `path` goes into.
 pub fn create_parent(path: &Path) -> Result<(), WriteError> {
     match path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -112,23 +175,52 @@ pub fn create_parent(path: &Path) -> Result<(), WriteError> {
     }
 }
 
-/// Move a complete temporary file into place (removing it if that fails).
+/// Move a complete temporary file into place (removing it if that fails): renamed over
+/// a regular file or a symlink's target, copied into a device or FIFO.
 pub fn rename_into_place(tmp: &Path, path: &Path) -> Result<(), WriteError> {
-    let renamed = std::fs::rename(tmp, path).map_err(|source| {
-        let _ = std::fs::remove_file(tmp);
-        WriteError::Rename {
-            path: path.to_owned(),
-            source,
+    let placed = match target(path) {
+        Ok(Target::Replace(resolved)) => {
+            std::fs::rename(tmp, &resolved).map_err(|source| WriteError::Rename {
+                path: path.to_owned(),
+                source,
+            })
         }
-    });
+        Ok(Target::Direct(resolved)) => std::fs::read(tmp)
+            .and_then(|bytes| write_direct(&resolved, &bytes))
+            .map_err(|source| WriteError::Write {
+                path: path.to_owned(),
+                source,
+            }),
+        Err(e) => Err(e),
+    };
+    let _ = std::fs::remove_file(tmp);
     settle_temporary(tmp);
-    renamed
+    placed
 }
 
-/// Write `contents` to `path` through a temporary sibling.
+/// Write `contents` into a device or FIFO as it is.
+fn write_direct(path: &Path, contents: &[u8]) -> std::io::Result<()> {
+    use std::io::Write as _;
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)?
+        .write_all(contents)
+}
+
+/// Write `contents` to `path`: through a temporary sibling for a file, directly into a
+/// device or FIFO.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), WriteError> {
-    create_parent(path)?;
-    let tmp = temp_sibling(path);
+    let resolved = match target(path)? {
+        Target::Direct(device) => {
+            return write_direct(&device, contents).map_err(|source| WriteError::Write {
+                path: path.to_owned(),
+                source,
+            });
+        }
+        Target::Replace(resolved) => resolved,
+    };
+    create_parent(&resolved)?;
+    let tmp = temp_sibling(&resolved);
     std::fs::write(&tmp, contents).map_err(|source| {
         let _ = std::fs::remove_file(&tmp);
         settle_temporary(&tmp);

@@ -40,7 +40,7 @@ fn write_svg(
     paint: impl FnOnce(&Area<'_>) -> Result<(), DrawFailure>,
 ) -> Result<(), PlotError> {
     super::files::create_parent(path)?;
-    let tmp = super::files::temp_sibling(path);
+    let tmp = super::files::temp_for(path)?;
     {
         let root = SVGBackend::new(&tmp, size).into_drawing_area();
         paint(&root)

@@ -227,7 +227,10 @@ impl Recorder {
                 message: e.to_string(),
             })?;
         }
-        let tmp = super::files::temp_sibling(path);
+        let tmp = super::files::temp_for(path).map_err(|e| TelemetryError::File {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
         let stream = builder.save(&tmp).map_err(rr)?;
         Ok(Self {
             stream: Some(stream),
@@ -245,9 +248,7 @@ impl Recorder {
         drop(stream);
         match self.file.take() {
             Some((tmp, path)) => {
-                let renamed = std::fs::rename(&tmp, &path);
-                super::files::settle_temporary(&tmp);
-                renamed.map_err(|e| TelemetryError::File {
+                super::files::rename_into_place(&tmp, &path).map_err(|e| TelemetryError::File {
                     path: path.display().to_string(),
                     message: format!("cannot move the finished recording into place: {e}"),
                 })?;

@@ -5,6 +5,7 @@
 use super::{Bar, count_in, pool, twin_inputs, write_json};
 use crate::cli::Failure;
 use crate::cli::args::{BenchTwinArgs, FigArgs, IkGapArgs, PlannerArgs, Table1Args};
+use crate::cli::{out, outln};
 use crate::planner::experiments::{self as ex, Figure, SetSpec};
 use crate::twin::experiments as twin_ex;
 
@@ -53,17 +54,17 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
         let part = crate::shard::Part::new("table1", spec.settings_text(), shard, &table);
         write_json(path, &part)?;
-        println!(
+        outln!(
             "shard {shard}: {} problems per case; part: {}",
             shard.indices(args.problems).count(),
             path.display()
         );
         return Ok(());
     }
-    println!("{}", table.markdown());
+    outln!("{}", table.markdown());
     if let Some(path) = &args.json {
         write_json(path, &table)?;
-        println!("results: {}", path.display());
+        outln!("results: {}", path.display());
     }
     Ok(())
 }
@@ -81,11 +82,11 @@ pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
         let part = crate::shard::Part::new(fig.stem(), spec.settings_text(), shard, &sets);
         write_json(path, &part)?;
-        println!("shard {shard} of {}; part: {}", fig.stem(), path.display());
+        outln!("shard {shard} of {}; part: {}", fig.stem(), path.display());
         return Ok(());
     }
     let points: Vec<ex::FigPoint> = sets.iter().map(ex::FigSet::point).collect();
-    println!("{}", ex::figure_markdown(fig, problems, &points));
+    outln!("{}", ex::figure_markdown(fig, problems, &points));
     let json = args.out.join(format!("{}.json", fig.stem()));
     write_json(&json, &points)?;
     let svg = args.out.join(format!("{}.svg", fig.stem()));
@@ -95,7 +96,7 @@ pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
     );
     crate::telemetry::plot::plot_figure(&svg, &points, fig.x_name(), &title)
         .map_err(Failure::run)?;
-    println!("outputs: {}, {}", json.display(), svg.display());
+    outln!("outputs: {}, {}", json.display(), svg.display());
     Ok(())
 }
 
@@ -111,7 +112,7 @@ pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
         let settings = ex::ik_gap_settings_text(args.targets, args.seed, args.ik);
         let part = crate::shard::Part::new("ik-gap", settings, shard, &samples);
         write_json(path, &part)?;
-        println!(
+        outln!(
             "shard {shard}: {} targets per arm; part: {}",
             shard.indices(args.targets).count(),
             path.display()
@@ -119,10 +120,10 @@ pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
         return Ok(());
     }
     let rows: Vec<_> = samples.iter().map(|s| s.summary()).collect();
-    println!("{}", ex::ik_gap_markdown(args.targets, args.seed, &rows));
+    outln!("{}", ex::ik_gap_markdown(args.targets, args.seed, &rows));
     if let Some(path) = &args.json {
         write_json(path, &rows)?;
-        println!("results: {}", path.display());
+        outln!("results: {}", path.display());
     }
     Ok(())
 }
@@ -165,7 +166,7 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         let settings_text = format!("bench-twin {whole:?}");
         let part = crate::shard::Part::new("bench-twin", settings_text, shard, &result);
         write_json(path, &part)?;
-        println!(
+        outln!(
             "shard {shard}: {} settings, {} transitions; part: {}",
             result.settings.len(),
             result
@@ -177,7 +178,7 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         return Ok(());
     }
     let modules = inputs.arm().module_count();
-    print!(
+    out!(
         "{}",
         result.markdown(modules, settings.dt_s, args.repeats, args.static_stride)
     );

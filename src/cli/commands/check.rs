@@ -4,6 +4,7 @@ use super::print_json;
 use super::{load_model, parse_obstacles};
 use crate::cli::Failure;
 use crate::cli::args::CheckCollisionArgs;
+use crate::cli::outln;
 use crate::collision::cross_check::{CrossCheckError, CrossCheckOptions, cross_check};
 use crate::model::Arm;
 
@@ -47,7 +48,7 @@ pub fn collision(args: &CheckCollisionArgs) -> Result<(), Failure> {
     if args.json {
         print_json(&report)?;
     } else {
-        println!("{}", report.markdown());
+        outln!("{}", report.markdown());
     }
     Ok(())
 }

@@ -7,6 +7,7 @@ use super::{finish_recorder, grid_checker, load_model, open_recorder, shipped_mo
 use super::{twin_inputs, write_json};
 use crate::cli::Failure;
 use crate::cli::args::{DemoArgs, TwinModelArgs, TwinSolverArgs};
+use crate::cli::outln;
 use crate::collision::{CheckMode, ObstacleField, obstacles};
 use crate::kinematics::Code;
 use crate::model::{Arm, FkReport};
@@ -20,7 +21,7 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     for text in ["333", "666"] {
         let code = Code::parse_for(text, model.arm.module_count()).map_err(Failure::bad)?;
         let r = FkReport::new(&model.arm, &code);
-        println!("{}", r.table());
+        outln!("{}", r.table());
         reports.push(r);
     }
     let fk_path = args.out.join("prototype_fk.json");
@@ -38,7 +39,7 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     let opts = PlannerOptions::default();
     let mut plan = plan(chain, &checker, &problem, &opts, Method::Rfc, 1);
     evaluate(chain, &mut plan, &opts).map_err(Failure::run)?;
-    println!(
+    outln!(
         "\n2D plan among crosses (random real problem 1, target = end-frame of {goal}): {:?}, {} commanded configurations, error I {:.5}, error II {:.5}",
         plan.status,
         plan.sequence.len() - 1,
@@ -46,7 +47,7 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
         plan.errors.error2.distance
     );
     for (k, c) in plan.sequence.iter().enumerate() {
-        println!("  {k:>2}  {c}");
+        outln!("  {k:>2}  {c}");
     }
     let svg = args.out.join("plan_2d_crosses.svg");
     let title = "RFC, 20-module VGT among crosses";
@@ -82,14 +83,14 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
         )
         .map_err(Failure::run)?
     };
-    println!(
+    outln!(
         "\nTwin of the prototype, 333 -> 666 with the valves calibrated on 111 -> 888 (stroke time {} s):",
         inputs.stroke_time_s()
     );
-    println!("  module cylinder  max dev   start delay s");
+    outln!("  module cylinder  max dev   start delay s");
     for c in &run.cylinders {
         let start = c.start_delay_s.unwrap_or(f64::NAN);
-        println!(
+        outln!(
             "  {:>6} {:>8}  {:>6.1}%   {start:>6.3}",
             c.module,
             c.cylinder,
@@ -99,20 +100,20 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     let fig13 = args.out.join("twin_333_666.svg");
     plot::plot_cylinders(&fig13, &run).map_err(Failure::run)?;
     let recording = finish_recorder(rec)?;
-    println!(
+    outln!(
         "\noutputs:\n  {}\n  {}\n  {}",
         fk_path.display(),
         svg.display(),
         fig13.display()
     );
     match recording {
-        Some(path) => println!(
+        Some(path) => outln!(
             "  {}  (open it with: rerun {})",
             path.display(),
             path.display()
         ),
-        None => println!("  (no recording file: --spawn/--connect/--no-record)"),
+        None => outln!("  (no recording file: --spawn/--connect/--no-record)"),
     }
-    println!("The rerun viewer ships in `pip install rerun-sdk==0.36.3`.");
+    outln!("The rerun viewer ships in `pip install rerun-sdk==0.36.3`.");
     Ok(())
 }

@@ -3,6 +3,7 @@
 use super::{load_model, parse_code, print_json};
 use crate::cli::Failure;
 use crate::cli::args::FkArgs;
+use crate::cli::outln;
 use crate::model::FkReport;
 
 pub fn run(args: &FkArgs) -> Result<(), Failure> {
@@ -12,7 +13,7 @@ pub fn run(args: &FkArgs) -> Result<(), Failure> {
     if args.json {
         print_json(&r)?;
     } else {
-        println!("{}", r.table());
+        outln!("{}", r.table());
     }
     Ok(())
 }

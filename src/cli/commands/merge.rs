@@ -1,6 +1,7 @@
 //! `dahm merge PARTS… --json OUT`: the parts of a sharded study (see `crate::shard`)
 //! back into the result the unsharded run writes.
 
+use crate::cli::outln;
 use serde_json::Value;
 
 use super::write_json;
@@ -70,7 +71,7 @@ pub fn run(args: &MergeArgs) -> Result<(), Failure> {
             )));
         }
     }
-    println!(
+    outln!(
         "merged {} parts of {kind} ({} shards): {}",
         headers.len(),
         headers[0].1.shard.count,

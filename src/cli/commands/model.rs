@@ -1,5 +1,6 @@
 //! `dahm model generate` and `dahm model check`.
 
+use crate::cli::{out, outln};
 use std::path::Path;
 
 use super::{load_model, write_atomic};
@@ -106,12 +107,12 @@ pub fn generate(a: &GenerateArgs) -> Result<(), Failure> {
             write_atomic(path, text.as_bytes())?;
             eprintln!("wrote {}", path.display());
         }
-        None => print!("{text}"),
+        None => out!("{text}"),
     }
     Ok(())
 }
 
 pub fn check(file: &Path) -> Result<(), Failure> {
-    println!("{}", load_model(file)?.summary());
+    outln!("{}", load_model(file)?.summary());
     Ok(())
 }

@@ -1,5 +1,6 @@
 //! `dahm plan`: one motion plan, printed as a table or JSON, and recorded.
 
+use crate::cli::outln;
 use serde::Serialize;
 
 use super::{grid_checker, load_model, parse_code, parse_obstacles, print_json};
@@ -79,7 +80,7 @@ fn report<P: Pose>(
             seconds,
         });
     }
-    println!(
+    outln!(
         "{name}: {:?} plan, status {:?}, {} commanded configurations, {} collision checks, {:.3} ms",
         args.method,
         plan.status,
@@ -87,6 +88,6 @@ fn report<P: Pose>(
         plan.collision_checks,
         seconds * 1e3
     );
-    println!("{}", plan.markdown());
+    outln!("{}", plan.markdown());
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! `dahm scenario schema|check` and `dahm run`.
 
 use super::{print_json, write_json};
+use crate::cli::outln;
 use std::path::Path;
 
 use super::{finish_recorder, open_recorder};
@@ -15,7 +16,7 @@ pub fn schema() -> Result<(), Failure> {
 
 pub fn check(file: &Path) -> Result<(), Failure> {
     let l = sc::load(file).map_err(Failure::bad)?;
-    println!(
+    outln!(
         "{}: ok ({}, {} modules)",
         file.display(),
         l.model.arm.name(),
@@ -32,7 +33,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         .map(|p| sc::load(p).map_err(Failure::bad))
         .collect::<Result<_, _>>()?;
     let mut failures = Vec::new();
-    println!("{}", sc::run::RESULT_TABLE_HEADER);
+    outln!("{}", sc::run::RESULT_TABLE_HEADER);
     for l in &loaded {
         let s = &l.scenario;
         eprintln!("running {} ...", s.name);
@@ -50,7 +51,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         if s.outputs.json {
             write_json(&args.out.join(format!("{}.json", s.name)), &result)?;
         }
-        println!("{}", result.rows());
+        outln!("{}", result.rows());
         if let Some(path) = recording {
             eprintln!("  recording: {}", path.display());
         }

@@ -1,6 +1,7 @@
 //! What the commands share: loading and parsing inputs into library types (one-line
 //! errors naming the flag), outputs, recorders, worker pools and progress bars.
 
+use crate::cli::outln;
 use std::path::{Path, PathBuf};
 
 use super::super::Failure;
@@ -33,7 +34,7 @@ pub(crate) fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), Failure> 
 
 /// Print `value` as pretty JSON on stdout.
 pub(crate) fn print_json(value: &impl serde::Serialize) -> Result<(), Failure> {
-    println!(
+    outln!(
         "{}",
         serde_json::to_string_pretty(value).map_err(Failure::run)?
     );

@@ -6,6 +6,7 @@ use super::{count_in, print_json, twin_inputs, twin_inputs_with, write_atomic, w
 use crate::cli::Failure;
 use crate::cli::args::seconds_in;
 use crate::cli::args::{TwinCalibrateArgs, TwinStaticArgs, TwinTransitionArgs};
+use crate::cli::outln;
 use crate::telemetry::rerun_log::TwinRecorder;
 use crate::twin::experiments as ex;
 use crate::twin::inputs::MissingCalibration;
@@ -30,7 +31,7 @@ pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
     if args.json {
         print_json(&cal.json())?;
     } else {
-        println!(
+        outln!(
             "{}\n{}",
             cal.extension.markdown(),
             cal.retraction.markdown()
@@ -93,9 +94,9 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         }
         print_json(&j)?;
     } else {
-        println!("{}", run.markdown());
+        outln!("{}", run.markdown());
         if let Some(e) = &ensemble {
-            println!("\n{}", e.markdown());
+            outln!("\n{}", e.markdown());
         }
     }
     if let Some(path) = finish_recorder(rec)? {
@@ -136,14 +137,14 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
         );
         let part = crate::shard::Part::new("twin-static", settings, shard, &sweep);
         write_json(path, &part)?;
-        println!(
+        outln!(
             "shard {shard}: {} codes settled; part: {}",
             sweep.codes,
             path.display()
         );
         return Ok(());
     }
-    println!(
+    outln!(
         "{} configurations settled for {} s each: worst module-frame error {:.3} mm (at {}), {:.3} deg; worst closure drift {:.3} mm; {:.1} s wall",
         sweep.codes,
         args.settle_s,
@@ -155,7 +156,7 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     );
     if let Some(path) = &args.json {
         write_json(path, &sweep)?;
-        println!("results: {}", path.display());
+        outln!("results: {}", path.display());
     }
     Ok(())
 }

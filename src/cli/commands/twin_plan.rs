@@ -5,6 +5,7 @@ use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse
 use super::{print_json, twin_inputs};
 use crate::cli::Failure;
 use crate::cli::args::{TwinAuditArgs, TwinTraceArgs};
+use crate::cli::outln;
 use crate::collision::{CheckMode, obstacles};
 use crate::telemetry::rerun_log::{TwinRecorder, log_scene};
 use crate::twin::Twin;
@@ -55,7 +56,7 @@ pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
     if args.json {
         print_json(&rows)?;
     } else {
-        println!("{}", ex::trace_markdown(&from, &to, &spec, &rows));
+        outln!("{}", ex::trace_markdown(&from, &to, &spec, &rows));
     }
     if let Some(path) = finish_recorder(rec)? {
         eprintln!("recording: {}", path.display());
@@ -99,7 +100,7 @@ pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
     if args.json {
         print_json(&steps)?;
     } else {
-        println!("{}", audit_markdown(&steps));
+        outln!("{}", audit_markdown(&steps));
     }
     if let Some(path) = finish_recorder(rec)? {
         eprintln!("recording: {}", path.display());
