@@ -405,14 +405,25 @@ fn an_interrupted_run_leaves_earlier_outputs_intact_and_no_temporaries() {
         "--save",
         rrd.to_str().unwrap(),
     ];
-    let status = interrupt(&twin, "-TERM", started(&dir));
-    assert_eq!(status.code(), Some(130));
-    assert_eq!(std::fs::read(&rrd).unwrap(), b"an earlier recording");
-    assert!(
-        temporaries_in(&dir).is_empty(),
-        "{:?}",
-        temporaries_in(&dir)
-    );
+    // Every signal that ends a run: INT, TERM and HUP exit 130, QUIT, USR1 and USR2 with
+    // 128 + the signal.
+    for (signal, code) in [
+        ("-TERM", 130),
+        ("-INT", 130),
+        ("-HUP", 130),
+        ("-QUIT", 131),
+        ("-USR1", 138),
+        ("-USR2", 140),
+    ] {
+        let status = interrupt(&twin, signal, started(&dir));
+        assert_eq!(status.code(), Some(code), "{signal}");
+        assert_eq!(std::fs::read(&rrd).unwrap(), b"an earlier recording");
+        assert!(
+            temporaries_in(&dir).is_empty(),
+            "{signal}: {:?}",
+            temporaries_in(&dir)
+        );
+    }
     let status = interrupt(&twin, "-KILL", started(&dir));
     assert_eq!(status.code(), None);
     assert_eq!(std::fs::read(&rrd).unwrap(), b"an earlier recording");
@@ -1038,4 +1049,24 @@ fn a_closed_stdout_ends_the_command_quietly() {
     assert_eq!(full.status.code(), Some(1), "{err}");
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(err.contains("stdout") && !err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn names_written_into_xml_are_escaped() {
+    let path = std::env::temp_dir().join(format!("dahm-escaped-{}.urdf", std::process::id()));
+    let name = "<a&\"b'>";
+    dahm_ok(&[
+        "model",
+        "generate",
+        "rps",
+        "--modules",
+        "2",
+        "--name",
+        name,
+        "-o",
+        path.to_str().unwrap(),
+    ]);
+    let out = dahm_ok(&["model", "check", path.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("{name} (2 rps modules)")));
+    let _ = std::fs::remove_file(&path);
 }

@@ -194,13 +194,29 @@ fn write_float(joints: &mut String, base_link: &str, top: &str, origin: [f64; 3]
 }
 
 /// The URDF text of a model.
+/// `text` as an XML attribute value: `&`, `<`, `>`, `"` and `'` as entities.
+fn xml_escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
 pub fn urdf_text(spec: &ModelSpec) -> String {
     let mut out = String::new();
     let mut joints = String::new();
     let mut closures = String::new();
     let (name, modules) = match spec {
         ModelSpec::Vgt { name, modules, .. } | ModelSpec::Rps { name, modules, .. } => {
-            (name, *modules)
+            (xml_escape(name), *modules)
         }
     };
     let _ = writeln!(

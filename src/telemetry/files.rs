@@ -34,13 +34,25 @@ pub fn remove_live_temporaries() -> usize {
         .count()
 }
 
-/// On SIGINT or SIGTERM: remove the temporaries of unfinished writes and exit with 130,
-/// leaving every output already in place untouched. Installed once by the command line.
+/// On SIGINT, SIGTERM or SIGHUP (exit 130), SIGQUIT, SIGUSR1 or SIGUSR2 (exit 128 + the
+/// signal): remove the temporaries of unfinished writes and exit, leaving every output
+/// already in place untouched. (SIGPIPE is ignored, as Rust programs start: a closed
+/// stdout is an error of the write, which ends the command quietly.) Installed once by the
+/// command line.
 pub fn remove_temporaries_on_interrupt() {
     let _ = ctrlc::set_handler(|| {
         remove_live_temporaries();
         std::process::exit(130);
     });
+    use signal_hook::consts::{SIGQUIT, SIGUSR1, SIGUSR2};
+    if let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGQUIT, SIGUSR1, SIGUSR2]) {
+        std::thread::spawn(move || {
+            if let Some(signal) = signals.forever().next() {
+                remove_live_temporaries();
+                std::process::exit(128 + signal);
+            }
+        });
+    }
 }
 
 /// Where a write to `path` goes.
