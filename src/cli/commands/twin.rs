@@ -111,13 +111,8 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     let model = inputs.model(&settings).map_err(Failure::run)?;
     let stride = if args.all { 1 } else { 16 };
     let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
-    let total = shard
-        .indices(
-            8usize
-                .pow(model.chain().module_count() as u32)
-                .div_ceil(stride),
-        )
-        .count();
+    let set = ex::CodeSet::new(model.chain().module_count(), stride);
+    let total = shard.indices(set.len()).count();
     let t0 = std::time::Instant::now();
     let sweep = {
         let bar = Bar::new(total, "twin static");
@@ -145,8 +140,9 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
         return Ok(());
     }
     outln!(
-        "{} configurations settled for {} s each: worst module-frame error {:.3} mm (at {}), {:.3} deg; worst closure drift {:.3} mm; {:.1} s wall",
+        "{} configurations settled ({}) for {} s each: worst module-frame error {:.3} mm (at {}), {:.3} deg; worst closure drift {:.3} mm; {:.1} s wall",
         sweep.codes,
+        sweep.population,
         args.settle_s,
         sweep.worst.frame_error_m * 1e3,
         sweep.worst_code,

@@ -41,17 +41,105 @@ pub enum ExperimentError {
     NotSpatial,
 }
 
-/// Every `stride`-th of the 8^n codes of an n-module arm, in code order.
+/// The most codes a sweep settles: above it, codes are drawn at random instead of by
+/// stride (the prototype's 512 are all settled; a 20-module arm has 8^20 = 1.2e18).
+pub const MAX_SWEEP_CODES: usize = 4096;
+
+/// Seed of the random draw when a sweep samples its codes.
+pub const SWEEP_SEED: u64 = 1;
+
+/// The codes a sweep settles: every `stride`-th of the 8^n in code order, or, when that
+/// is more than [`MAX_SWEEP_CODES`], that many drawn at random with [`SWEEP_SEED`]
+/// (sorted into code order). The count never overflows: 8^n is counted in u128 and
+/// said as "8^n" beyond it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CodeSet {
+    modules: usize,
+    stride: usize,
+    /// The total 8^n, when it fits a u128.
+    total: Option<u128>,
+    sampled: bool,
+}
+
+impl CodeSet {
+    pub fn new(modules: usize, stride: usize) -> Self {
+        let stride = stride.max(1);
+        let total = u32::try_from(modules)
+            .ok()
+            .and_then(|n| 8u128.checked_pow(n));
+        let strided = total.map(|t| t.div_ceil(stride as u128));
+        Self {
+            modules,
+            stride,
+            total,
+            sampled: strided.is_none_or(|c| c > MAX_SWEEP_CODES as u128),
+        }
+    }
+
+    /// How many codes the set holds.
+    pub fn len(&self) -> usize {
+        match (self.sampled, self.total) {
+            (false, Some(t)) => t.div_ceil(self.stride as u128) as usize,
+            _ => MAX_SWEEP_CODES,
+        }
+    }
+
+    /// Never empty: every arm has at least one code.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Were the codes drawn at random?
+    pub fn sampled(&self) -> bool {
+        self.sampled
+    }
+
+    /// The codes, in code order.
+    pub fn codes(&self) -> Vec<Code> {
+        let n = self.modules;
+        if !self.sampled {
+            return (0..self.len())
+                .filter_map(|i| {
+                    let index = i * self.stride;
+                    Code::from_states(
+                        (0..n)
+                            .map(|k| ((index >> (3 * (n - 1 - k))) & 7) as u8)
+                            .collect(),
+                    )
+                })
+                .collect();
+        }
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(SWEEP_SEED);
+        let mut codes: Vec<Code> = (0..MAX_SWEEP_CODES)
+            .filter_map(|_| Code::from_states((0..n).map(|_| rng.random_range(0..8u8)).collect()))
+            .collect();
+        codes.sort_by_key(|c| c.to_string());
+        codes.dedup();
+        codes
+    }
+
+    /// What the set is, in words (printed and written with the results).
+    pub fn describe(&self) -> String {
+        let total = match self.total {
+            Some(t) if t < 1 << 24 => t.to_string(),
+            Some(t) => format!("8^{} = {:.2e}", self.modules, t as f64),
+            None => format!("8^{}", self.modules),
+        };
+        match (self.sampled, self.stride) {
+            (true, _) => format!(
+                "{MAX_SWEEP_CODES} codes drawn at random (seed {SWEEP_SEED}) of the {total}, more than {MAX_SWEEP_CODES} to sweep"
+            ),
+            (false, 1) => format!("all {total} codes"),
+            (false, k) => format!("every {k}th of the {total} codes"),
+        }
+    }
+}
+
+/// Every `stride`-th of the 8^n codes of an n-module arm, in code order, or a random
+/// sample of them ([`CodeSet`]).
 pub fn sampled_codes(n: usize, stride: usize) -> impl Iterator<Item = Code> {
-    (0..8usize.pow(n as u32))
-        .step_by(stride.max(1))
-        .filter_map(move |index| {
-            Code::from_states(
-                (0..n)
-                    .map(|k| ((index >> (3 * (n - 1 - k))) & 7) as u8)
-                    .collect(),
-            )
-        })
+    CodeSet::new(n, stride).codes().into_iter()
 }
 
 /// One code settled.
@@ -70,6 +158,9 @@ pub struct StaticSweep {
     /// The code with the worst frame distance (the first in code order).
     pub worst_code: String,
     pub codes: usize,
+    /// Which codes were settled, in words (a stride, or a random sample of a large arm's).
+    #[serde(default)]
+    pub population: String,
     /// Every code settled, in code order.
     pub settled: Vec<SettledCode>,
 }
@@ -77,7 +168,7 @@ pub struct StaticSweep {
 impl StaticSweep {
     /// The sweep of `settled` codes: sorted into code order, the worst taken in that
     /// order (so a merge of shards equals the unsharded sweep).
-    pub fn from_settled(mut settled: Vec<SettledCode>) -> Self {
+    pub fn from_settled(mut settled: Vec<SettledCode>, population: String) -> Self {
         settled.sort_by(|a, b| (a.code.len(), &a.code).cmp(&(b.code.len(), &b.code)));
         let mut worst = StaticFidelity {
             frame_error_m: 0.0,
@@ -98,13 +189,21 @@ impl StaticSweep {
             worst,
             worst_code,
             codes: settled.len(),
+            population,
             settled,
         }
     }
 
     /// One sweep from the sweeps of every shard.
     pub fn merge(parts: Vec<StaticSweep>) -> Self {
-        Self::from_settled(parts.into_iter().flat_map(|p| p.settled).collect())
+        let population = parts
+            .first()
+            .map(|p| p.population.clone())
+            .unwrap_or_default();
+        Self::from_settled(
+            parts.into_iter().flat_map(|p| p.settled).collect(),
+            population,
+        )
     }
 }
 
@@ -119,7 +218,10 @@ pub fn static_sweep(
     shard: crate::shard::Shard,
     progress: &dyn crate::planner::experiments::Progress,
 ) -> Result<StaticSweep, TwinError> {
-    let codes: Vec<Code> = sampled_codes(model.chain().module_count(), stride)
+    let set = CodeSet::new(model.chain().module_count(), stride);
+    let codes: Vec<Code> = set
+        .codes()
+        .into_iter()
         .enumerate()
         .filter(|(i, _)| shard.includes(*i))
         .map(|(_, c)| c)
@@ -136,7 +238,7 @@ pub fn static_sweep(
             })
         })
         .collect::<Result<_, TwinError>>()?;
-    Ok(StaticSweep::from_settled(settled))
+    Ok(StaticSweep::from_settled(settled, set.describe()))
 }
 
 /// How a line is traced: the planner's ramp, allowable error (m, position only) and seed.
@@ -375,5 +477,37 @@ impl TransitionEnsemble {
                 rows
             )
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{CodeSet, MAX_SWEEP_CODES};
+
+    #[test]
+    fn code_sets_never_overflow_and_sample_large_arms() {
+        // The prototype: every 16th of 512, in code order; all 512 with stride 1.
+        let p = CodeSet::new(3, 16);
+        assert!(!p.sampled());
+        assert_eq!(p.len(), 32);
+        let codes = p.codes();
+        assert_eq!(
+            (codes[0].to_string(), codes[1].to_string()),
+            ("111".into(), "131".into())
+        );
+        assert_eq!(p.describe(), "every 16th of the 512 codes");
+        assert_eq!(CodeSet::new(3, 1).codes().len(), 512);
+        // 22, 32 and 200 modules: 8^n past u64 (and, at 200, past u128) is sampled, not
+        // enumerated or wrapped to zero.
+        for n in [22usize, 32, 200] {
+            let s = CodeSet::new(n, 16);
+            assert!(s.sampled(), "{n}");
+            let codes = s.codes();
+            assert!(codes.len() > MAX_SWEEP_CODES - 5 && codes.len() <= MAX_SWEEP_CODES);
+            assert!(codes.iter().all(|c| c.to_string().len() == n));
+            assert!(s.describe().contains("drawn at random"), "{}", s.describe());
+        }
+        assert!(CodeSet::new(200, 1).describe().contains("8^200"));
+        assert!(CodeSet::new(22, 1).describe().contains("8^22 = 7.38e19"));
     }
 }
