@@ -121,6 +121,14 @@ pub enum MergeError {
         other: String,
         shard: Shard,
     },
+    #[error(
+        "{file}: written by dahm {found}; this is dahm {expected}, which merges only its own parts"
+    )]
+    Version {
+        file: String,
+        found: String,
+        expected: String,
+    },
     #[error("shard {missing} of {count} is missing (parts given: {given})")]
     Missing {
         missing: String,
@@ -135,6 +143,18 @@ pub fn check_parts(headers: &[(String, PartHeader)]) -> Result<(), MergeError> {
     let Some((first_file, first)) = headers.first() else {
         return Err(MergeError::Empty);
     };
+    // Bounded as --shard is, before anything is allocated for it.
+    for (file, h) in headers {
+        if h.shard.count == 0 || h.shard.count > MAX_SHARDS || h.shard.index >= h.shard.count {
+            return Err(MergeError::File {
+                file: file.clone(),
+                message: format!(
+                    "dahm_part.shard: expected K/N with 0 <= K < N <= {MAX_SHARDS}, found {}/{}",
+                    h.shard.index, h.shard.count
+                ),
+            });
+        }
+    }
     let mut seen: Vec<Option<&str>> = vec![None; first.shard.count];
     for (file, h) in headers {
         let mismatch = |what, expected: &str, found: &str| MergeError::Mismatch {
@@ -148,11 +168,11 @@ pub fn check_parts(headers: &[(String, PartHeader)]) -> Result<(), MergeError> {
             return Err(mismatch("the study", &first.kind, &h.kind));
         }
         if h.version != env!("CARGO_PKG_VERSION") {
-            return Err(mismatch(
-                "the dahm version",
-                env!("CARGO_PKG_VERSION"),
-                &h.version,
-            ));
+            return Err(MergeError::Version {
+                file: file.clone(),
+                found: h.version.chars().take(40).collect(),
+                expected: env!("CARGO_PKG_VERSION").to_owned(),
+            });
         }
         if h.settings != first.settings {
             return Err(MergeError::Settings {
@@ -182,15 +202,24 @@ pub fn check_parts(headers: &[(String, PartHeader)]) -> Result<(), MergeError> {
         }
         *slot = Some(file);
     }
-    let missing: Vec<String> = seen
+    let missing: Vec<usize> = seen
         .iter()
         .enumerate()
         .filter(|(_, s)| s.is_none())
-        .map(|(i, _)| format!("{i}/{}", first.shard.count))
+        .map(|(i, _)| i)
         .collect();
     if !missing.is_empty() {
+        // The first few, so that the message stays one short line.
+        let mut named: Vec<String> = missing
+            .iter()
+            .take(5)
+            .map(|i| format!("{i}/{}", first.shard.count))
+            .collect();
+        if missing.len() > 5 {
+            named.push(format!("and {} more", missing.len() - 5));
+        }
         return Err(MergeError::Missing {
-            missing: missing.join(", "),
+            missing: named.join(", "),
             count: first.shard.count,
             given: headers.len(),
         });

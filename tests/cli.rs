@@ -1070,3 +1070,59 @@ fn names_written_into_xml_are_escaped() {
     assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("{name} (2 rps modules)")));
     let _ = std::fs::remove_file(&path);
 }
+
+#[test]
+fn merge_refuses_parts_it_cannot_trust_in_one_short_line() {
+    let dir = std::env::temp_dir().join(format!("dahm-merge-bounds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = |n: &str| dir.join(n).to_str().unwrap().to_owned();
+    dahm_ok(&["twin", "static", "--shard", "0/2", "--json", &p("p0.json")]);
+    let part: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("p0.json")).unwrap()).unwrap();
+    let variant = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = part.clone();
+        edit(&mut v);
+        std::fs::write(p(name), serde_json::to_string(&v).unwrap()).unwrap();
+        p(name)
+    };
+    let cases: Vec<(String, &str)> = vec![
+        (
+            variant("huge.json", &|v| {
+                v["dahm_part"]["shard"]["count"] = (1u64 << 62).into()
+            }),
+            "dahm_part.shard",
+        ),
+        (
+            variant("many.json", &|v| {
+                v["dahm_part"]["shard"]["count"] = 10_000_000.into()
+            }),
+            "dahm_part.shard",
+        ),
+        (
+            variant("old.json", &|v| v["dahm_part"]["version"] = "0.0.9".into()),
+            "written by dahm 0.0.9",
+        ),
+        (
+            variant("unsharded.json", &|v| *v = v["result"].clone()),
+            "no dahm_part header",
+        ),
+    ];
+    for (file, needle) in &cases {
+        let out = dahm(&["merge", file, "--json", &p("out.json")]);
+        assert_bad_input(&out, file, &[file.as_str(), needle]);
+        assert!(
+            out.stderr.len() < 300,
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // One part of a hundred thousand: the missing ones are counted, not listed.
+    let lone = variant("lone.json", &|v| {
+        v["dahm_part"]["shard"]["count"] = 100_000.into()
+    });
+    let out = dahm(&["merge", &lone, "--json", &p("out.json")]);
+    assert_bad_input(&out, "99 999 missing", &["is missing", "and 99994 more"]);
+    assert!(out.stderr.len() < 300);
+    assert!(!dir.join("out.json").exists(), "nothing written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -12,6 +12,9 @@ use crate::planner::experiments::{FigSet, Table1};
 use crate::shard::{MergeError, Part, PartHeader, check_parts};
 use crate::twin::experiments::{BenchTwin, StaticSweep};
 
+/// The largest part file `dahm merge` reads.
+pub const MAX_PART_BYTES: u64 = 256 << 20;
+
 pub fn run(args: &MergeArgs) -> Result<(), Failure> {
     let bad = |file: &std::path::Path, message: String| {
         Failure::bad(MergeError::File {
@@ -21,13 +24,31 @@ pub fn run(args: &MergeArgs) -> Result<(), Failure> {
     };
     let mut parts: Vec<(String, PartHeader, Value)> = Vec::new();
     for path in &args.parts {
+        // Bounded before it is read.
+        let size = std::fs::metadata(path)
+            .map_err(|e| bad(path, format!("cannot read: {e}")))?
+            .len();
+        if size > MAX_PART_BYTES {
+            return Err(bad(
+                path,
+                format!("{size} bytes; a part is at most {MAX_PART_BYTES} (256 MiB)"),
+            ));
+        }
         let text =
             std::fs::read_to_string(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
         let part: Part<Value> = serde_json::from_str(&text).map_err(|e| {
-            bad(
-                path,
-                format!("not a part written by --shard K/N --json ({e})"),
-            )
+            let unsharded = serde_json::from_str::<Value>(&text)
+                .is_ok_and(|v| v.get("dahm_part").is_none());
+            let why = if unsharded {
+                "not a part: no dahm_part header (an unsharded result? parts are written by --shard K/N --json)".to_owned()
+            } else {
+                let e = e.to_string();
+                format!(
+                    "not a part written by --shard K/N --json ({})",
+                    e.chars().take(120).collect::<String>()
+                )
+            };
+            bad(path, why)
         })?;
         parts.push((path.display().to_string(), part.dahm_part, part.result));
     }
@@ -88,8 +109,10 @@ fn results<T: serde::de::DeserializeOwned>(
     parts
         .into_iter()
         .map(|(file, _, v)| {
-            serde_json::from_value::<T>(v)
-                .map_err(|e| Failure::bad(format!("{file}: not {what} ({e})")))
+            serde_json::from_value::<T>(v).map_err(|e| {
+                let e: String = e.to_string().chars().take(120).collect();
+                Failure::bad(format!("{file}: not {what} ({e})"))
+            })
         })
         .collect()
 }
