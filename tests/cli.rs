@@ -1126,3 +1126,57 @@ fn merge_refuses_parts_it_cannot_trust_in_one_short_line() {
     assert!(!dir.join("out.json").exists(), "nothing written");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn work_beyond_the_budget_is_refused_before_it_starts() {
+    // Every flag in range, 325 h of one core together.
+    let out = dahm(&[
+        "twin",
+        "transition",
+        "--from",
+        "333",
+        "--to",
+        "666",
+        "--engine",
+        "rapier",
+        "--solver-iterations",
+        "256",
+        "--pgs-iterations",
+        "16",
+        "--duration-s",
+        "600",
+        "--ensemble",
+        "64",
+        "--no-record",
+    ]);
+    assert_bad_input(
+        &out,
+        "a 325 h transition",
+        &["estimated", "budget of 24 h", "--no-budget"],
+    );
+    // A plan of more configurations than a plan file holds.
+    let dir = std::env::temp_dir().join(format!("dahm-budget-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = dir.join("long.json");
+    let sequence: Vec<&str> = (0..10_001)
+        .map(|i| if i % 2 == 0 { "333" } else { "666" })
+        .collect();
+    std::fs::write(
+        &plan,
+        serde_json::json!({ "sequence": sequence }).to_string(),
+    )
+    .unwrap();
+    let out = dahm(&[
+        "twin",
+        "audit",
+        "--plan",
+        plan.to_str().unwrap(),
+        "--no-record",
+    ]);
+    assert_bad_input(
+        &out,
+        "a plan of 10 001",
+        &["long.json", "10001 configurations", "at most 10000"],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -92,6 +92,10 @@ pub struct TwinModelArgs {
     pub calibration: Option<PathBuf>,
     #[command(flatten)]
     pub solver: TwinSolverArgs,
+    /// Run even when the estimated work exceeds the budget of 24 h of one core (the
+    /// estimate is printed whenever it exceeds a minute).
+    #[arg(long)]
+    pub no_budget: bool,
 }
 
 /// `value` seconds within [`at_least`, `at_most`] (0 excluded), or bad input naming `flag`.

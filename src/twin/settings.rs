@@ -158,6 +158,25 @@ impl TwinSettings {
         j
     }
 
+    /// A rough CPU cost of one simulated second of an `modules`-module arm on one core, s:
+    /// measured on the development machine (the reduced engine 20 µs per 1 ms step of the
+    /// 3-module prototype, growing as modules^2.2; rapier 14 µs per solver iteration of
+    /// one pass, each further pass half that, growing with the modules). For saying the
+    /// work before it starts, not for results.
+    pub fn cpu_s_per_simulated_s(&self, modules: usize) -> f64 {
+        let scale = modules.max(1) as f64 / 3.0;
+        let per_step_s = match self.engine {
+            Engine::Reduced => 20e-6 * self.solver_iterations as f64 * scale.powf(2.2),
+            Engine::Rapier => {
+                14e-6
+                    * self.solver_iterations as f64
+                    * (1.0 + 0.5 * (self.pgs_iterations as f64 - 1.0))
+                    * scale
+            }
+        };
+        per_step_s / self.dt_s
+    }
+
     /// One line: the engine and the settings that matter for it.
     pub fn describe(&self) -> String {
         match self.engine {

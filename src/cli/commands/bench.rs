@@ -153,6 +153,11 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         sensitivity_ppm: args.sensitivity,
         shard: args.shard.unwrap_or(crate::shard::Shard::WHOLE),
     };
+    super::announce_work(
+        args.files.no_budget,
+        twin_ex::bench_twin_cpu_s(&inputs, &spec),
+        &format!("bench twin, {}", settings.describe()),
+    )?;
     let result = {
         let bar = Bar::new(twin_ex::bench_twin_work(&spec), "bench twin");
         twin_ex::bench_twin(&inputs, &spec, &bar).map_err(Failure::run)?

@@ -63,6 +63,7 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
         pneumatics: None,
         calibration: None,
         solver: TwinSolverArgs::default(),
+        no_budget: false,
     })?;
     let (from, to): (Code, Code) = (
         "333".parse().map_err(Failure::bad)?,

@@ -1,6 +1,7 @@
 //! One function per command; each validates its inputs into library types first.
 
 mod bench;
+mod budget;
 mod check;
 mod demo;
 mod fk;
@@ -12,6 +13,7 @@ mod shared;
 mod twin;
 mod twin_plan;
 
+pub(crate) use budget::announce_work;
 pub(crate) use shared::*;
 
 use super::Failure;

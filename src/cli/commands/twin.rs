@@ -1,7 +1,7 @@
 //! `dahm twin calibrate|transition|static`: the pneumatic arm's twin (library code in
 //! `twin`), printed, plotted and recorded. Plans in the twin: `twin_plan`.
 
-use super::{Bar, finish_recorder, open_recorder, parse_code, pool};
+use super::{Bar, announce_work, finish_recorder, open_recorder, parse_code, pool};
 use super::{count_in, print_json, twin_inputs, twin_inputs_with, write_atomic, write_json};
 use crate::cli::Failure;
 use crate::cli::args::seconds_in;
@@ -51,6 +51,13 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     if let Some(k) = args.ensemble {
         count_in("--ensemble", k, 2, 64)?;
     }
+    let modules = inputs.arm().module_count();
+    let runs = args.ensemble.unwrap_or(1) as f64;
+    announce_work(
+        args.files.no_budget,
+        runs * duration * settings.cpu_s_per_simulated_s(modules),
+        &format!("{runs} run(s) of {duration} s, {}", settings.describe()),
+    )?;
     if !inputs.calibrated() {
         eprintln!(
             "note: {} not found; using the uncalibrated default flow settings",
@@ -113,6 +120,15 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
     let set = ex::CodeSet::new(model.chain().module_count(), stride);
     let total = shard.indices(set.len()).count();
+    announce_work(
+        args.files.no_budget,
+        total as f64 * args.settle_s * settings.cpu_s_per_simulated_s(model.chain().module_count()),
+        &format!(
+            "{total} codes settled for {} s, {}",
+            args.settle_s,
+            settings.describe()
+        ),
+    )?;
     let t0 = std::time::Instant::now();
     let sweep = {
         let bar = Bar::new(total, "twin static");

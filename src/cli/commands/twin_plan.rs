@@ -2,7 +2,7 @@
 //! `twin::experiments::trace` and `twin::replay::audit`), printed, plotted and recorded.
 
 use super::{Bar, finish_recorder, grid_checker, open_recorder, parse_code, parse_obstacles};
-use super::{print_json, twin_inputs};
+use super::{announce_work, print_json, twin_inputs};
 use crate::cli::Failure;
 use crate::cli::args::{TwinAuditArgs, TwinTraceArgs};
 use crate::cli::outln;
@@ -74,6 +74,17 @@ pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
     let crate::model::Arm::Spatial(chain) = arm else {
         return Err(Failure::bad("the twin needs a 3-RPS arm"));
     };
+    // Each change runs until the arm stops, at most 5 stroke times.
+    let changes = sequence.len().saturating_sub(1) as f64;
+    announce_work(
+        args.files.no_budget,
+        changes * 5.0 * inputs.stroke_time_s() * settings.cpu_s_per_simulated_s(arm.module_count()),
+        &format!(
+            "{changes} changes of at most {} s, {}",
+            5.0 * inputs.stroke_time_s(),
+            settings.describe()
+        ),
+    )?;
     let checker = grid_checker(
         chain,
         (&args.obstacles, &field),

@@ -589,6 +589,40 @@ pub fn bench_twin_work(spec: &BenchTwinSpec) -> usize {
                 + usize::from(spec.sensitivity_ppm.is_some()))
 }
 
+/// A rough CPU cost of the study, s ([`TwinSettings::cpu_s_per_simulated_s`]), for
+/// saying the work before it starts.
+pub fn bench_twin_cpu_s(inputs: &TwinInputs, spec: &BenchTwinSpec) -> f64 {
+    let n = inputs.arm().module_count();
+    let base = spec.settings;
+    let other = other_engine(&base);
+    let settings = if spec.sweep {
+        solver_grid(base)
+    } else {
+        vec![base, other]
+    };
+    let codes = super::CodeSet::new(n, spec.static_stride).len() as f64;
+    let rows: f64 = spec
+        .shard
+        .indices(settings.len())
+        .map(|i| {
+            settings[i].cpu_s_per_simulated_s(n)
+                * (spec.repeats as f64 * BENCH_DURATION_S + codes * 0.5)
+        })
+        .sum();
+    let compared = spec.shard.indices(3 + spec.compare).count() as f64;
+    let run = 2.5 * inputs.stroke_time_s();
+    let mut per_transition = base.cpu_s_per_simulated_s(n) + other.cpu_s_per_simulated_s(n);
+    if let Some((it, pgs)) = spec.converged {
+        per_transition += TwinSettings::rapier(it, pgs).cpu_s_per_simulated_s(n)
+            + base.cpu_s_per_simulated_s(n)
+            + other.cpu_s_per_simulated_s(n);
+    }
+    if spec.sensitivity_ppm.is_some() {
+        per_transition += 2.0 * base.cpu_s_per_simulated_s(n);
+    }
+    rows + compared * run * per_transition
+}
+
 /// Run the study `spec` names on `inputs` (one twin per run; timings on one thread).
 pub fn bench_twin(
     inputs: &TwinInputs,
