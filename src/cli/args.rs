@@ -121,10 +121,10 @@ pub fn seconds_in(
 pub struct TwinSolverArgs {
     /// What integrates the arm: reduced (the default: the cylinder lengths as coordinates,
     /// closures exact, every impulse problem solved to convergence; the rapier model solved
-    /// to convergence in f64 is within 0.46 points of stroke and 2 ms of it) or rapier
+    /// to convergence in f64 is within 0.43 points of stroke and 2 ms of it) or rapier
     /// (rapier3d's impulse-joint world, the cross-check; at its default 32 x 1 solver
-    /// iterations within 2.8 points of stroke and 33 ms of the converged model, medians
-    /// 0.6 points and 7 ms); see docs/twin-fidelity.md [default: reduced]
+    /// iterations within 3 points of stroke and 35 ms of the converged model, medians 0.6
+    /// points and 7 ms); see docs/twin-fidelity.md [default: reduced]
     #[arg(long)]
     pub engine: Option<crate::twin::Engine>,
     /// Substeps per 1 ms step, 1..256: rapier's solver iterations, or the reduced

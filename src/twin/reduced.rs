@@ -1,6 +1,7 @@
-//! The twin's arm in reduced coordinates: the same bodies, inertials, joints, cylinders,
-//! chambers and seal friction as the rapier world of `world`, but with the nine cylinder
-//! lengths as the only coordinates. Each 3-RPS module is exactly constrained (its three
+//! The default engine (`ArmEngine` for the twin): the arm in reduced coordinates, the same
+//! bodies, inertials, joints, cylinders, chambers and seal friction as the rapier engine
+//! (`twin::rapier`) reads from the one `TwinModel`, but with the 3 n cylinder lengths as the
+//! only coordinates. Each 3-RPS module is exactly constrained (its three
 //! lengths fix its pose), so every link's pose is a function of the lengths, found by
 //! the module's closed-loop Newton solve; the closures then hold exactly, with no
 //! constraint drift and no joint compliance for a solver to converge.
@@ -21,7 +22,14 @@
 //! semi-implicit Euler; the seal's dry friction and the stroke ends are impulses on each
 //! coordinate, bounded as rapier's friction motor and stroke limits are (static or
 //! Coulomb friction from the chamber pressures; a stop never passed), found by projected
-//! Gauss-Seidel on the 9 x 9 inverse mass matrix until they change by less than 1e-12 N s.
+//! Gauss-Seidel on the 9 x 9 inverse mass matrix until they change by less than 1e-12 N s
+//! (or 1e-13 of the largest impulse).
+//!
+//! Obstacle contacts (`twin::contacts`) are rows of the same impulse problem. What no
+//! motion can resolve is not forced: a contact row the coordinates cannot move is
+//! dropped, a deep penetration (an obstacle placed over a link) is only kept from
+//! deepening, and the stroke ends win over contacts, so the lengths never leave their
+//! strokes and every module always assembles.
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Matrix3xX, Vector3};
 
@@ -542,10 +550,10 @@ impl ReducedArm {
                 );
                 let (mut a_b, mut omega, mut alpha_b) =
                     (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
-                for c in 0..cols {
-                    a_b += (col(jv, c) - col(pjv, c)) * v[c];
-                    omega += col(jw, c) * v[c];
-                    alpha_b += (col(jw, c) - col(pjw, c)) * v[c];
+                for (c, &vc) in v.iter().enumerate().take(cols) {
+                    a_b += (col(jv, c) - col(pjv, c)) * vc;
+                    omega += col(jw, c) * vc;
+                    alpha_b += (col(jw, c) - col(pjw, c)) * vc;
                 }
                 lin -= a_b * (m / h);
                 ang -= inertia * (alpha_b / h) + omega.cross(&(inertia * omega));

@@ -4,11 +4,16 @@
 //! or 3 n, cylinder lengths as coordinates, closures exact, every impulse problem solved
 //! to convergence; `twin::reduced`) is the default, because it is the model solved to
 //! convergence: the rapier world in double precision at 256 x 16 solver passes is within
-//! 0.46 points of stroke and 2 ms of it on 23 transitions (`docs/twin-fidelity.md`).
+//! 0.43 points of stroke and 2 ms of it on 23 transitions (`docs/twin-fidelity.md`).
 //! The **rapier** engine (every link a rapier3d rigid body, every joint and closure an
 //! impulse joint; `twin::rapier`) is the user's second engine and the cross-check; its
 //! projected Gauss-Seidel solver converges with its substeps, so its default substeps are
 //! chosen for a stated accuracy against the converged model ([`RAPIER_DEFAULT_ACCURACY`]).
+//! Measured 2026-12-16 (`dahm bench twin --compare 20 --converged 256 --converged-pgs 16`
+//! in an `f64-physics` build): the reduced engine within 0.43 points and 2 ms of rapier at
+//! 256 x 16 in f64 on all 23 transitions (medians 0.06 points, 1 ms); rapier at 32 x 1
+//! within 2.78 points and 34 ms of it (f64), 2.94 points and 24 ms of the reduced engine
+//! (f32).
 
 /// What integrates the arm's bodies.
 #[derive(
@@ -85,7 +90,7 @@ pub const RAPIER_DEFAULT_SOLVER_ITERATIONS: usize = 32;
 /// `dahm bench twin` measured it (docs/twin-fidelity.md): worst and median, over the
 /// 23 compared transitions, of the largest per-cylinder difference of max deviation and
 /// of start delay.
-pub const RAPIER_DEFAULT_ACCURACY: &str = "within 2.8 points of stroke and 33 ms of the converged model on the 23 compared transitions (medians 0.6 points, 7 ms)";
+pub const RAPIER_DEFAULT_ACCURACY: &str = "within 3 points of stroke and 35 ms of the converged model on the 23 compared transitions (medians 0.6 points, 7 ms)";
 
 /// Simulation settings.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -265,6 +265,7 @@ pub struct TraceRow {
 /// obstacle-free, position only) for each number of precision frames, and execute each
 /// plan in a fresh twin; `sink` sees every step, the runs one after another on its
 /// clock with 1 s between them.
+#[allow(clippy::too_many_arguments)]
 pub fn trace(
     inputs: &TwinInputs,
     settings: &TwinSettings,

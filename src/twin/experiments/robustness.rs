@@ -121,7 +121,7 @@ fn verdict(result: Result<Twin, TwinError>) -> Option<String> {
         }
     }
     let drift = twin.closure_drift_m();
-    (!(drift <= 1e-3)).then(|| format!("closure drift {drift:.3e} m"))
+    (drift.is_nan() || drift > 1e-3).then(|| format!("closure drift {drift:.3e} m"))
 }
 
 /// Run `from -> to` for `duration_s` on `model` with `obstacles`: the final state.
