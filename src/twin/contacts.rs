@@ -1,7 +1,8 @@
 //! Obstacle contacts of the arm: the model's one list of arm colliders (barrels and rods
 //! as capsules, plates as discs; the rapier engine builds its colliders from the same
 //! list) against fixed cuboids, found by parry's contact manifolds at the links' poses.
-//! Both engines report contacts from here.
+//! Both engines report contacts from here, and the reduced engine's contact rows of its
+//! impulse problem are built and swept here ([`impulse_rows`], [`sweep_contacts`]).
 //!
 //! Why: a plan audit with obstacles needs contacts, and the reduced engine has no collider
 //! pipeline. Each contact becomes one row of the engine's impulse problem: its normal
@@ -9,7 +10,7 @@
 //! closing past zero within the substep, and two friction rows bounded by the friction
 //! coefficient times it (Coulomb's pyramid), as rapier's contact constraints are built.
 
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3xX, Vector3};
 use parry3d::math::{Pose, Vector};
 use parry3d::shape::{Capsule, Cuboid, Cylinder, Shape};
 
@@ -159,5 +160,144 @@ impl ContactScene {
                 }
             }
         }
+    }
+}
+
+/// A penetrated contact is pushed out no faster than this, m/s (rapier caps its
+/// corrective speed too): an obstacle around a link pushes it out over many steps
+/// instead of flinging the arm.
+const MAX_PUSH_OUT_M_PER_S: f64 = 0.1;
+/// A penetration deeper than this (m) is not pushed out, only kept from deepening: the
+/// arm meets obstacles within a substep's motion (2 mm is looked ahead), so a deeper one
+/// was there from the start.
+const DEEP_PENETRATION_M: f64 = 1e-3;
+/// A contact whose effective inverse mass along its normal is below this fraction of
+/// the largest coordinate's is not pushed out either (it would take the coordinates
+/// racing to move it).
+const HARD_TO_MOVE: f64 = 1e-3;
+/// A contact row whose effective inverse mass is below this fraction of the largest
+/// coordinate's is dropped: the coordinates cannot move that point along the normal (a
+/// barrel's hinge inside an obstacle), and its impulse would be unbounded.
+const IMMOVABLE_CONTACT: f64 = 1e-9;
+
+/// One contact's rows in the impulse problem: the normal and two tangents, each as its
+/// row of speeds g (dof), W g^T and g W g^T.
+#[derive(Debug, Clone)]
+pub(super) struct ContactRows {
+    /// Normal, then the two tangents.
+    g: [DVector<f64>; 3],
+    wg: [DVector<f64>; 3],
+    k: [f64; 3],
+    /// Largest normal speed into the obstacle the substep allows, m/s.
+    bound_m_per_s: f64,
+}
+
+/// The rows of every contact of `scene` within the prediction distance at the links'
+/// `poses`, with each link's origin and angular Jacobians `jo`, `jw` (3 x dof) of this
+/// substep and the coordinates' inverse mass matrix `w`, for a substep of `h`.
+pub(super) fn impulse_rows(
+    scene: &ContactScene,
+    poses: &[Isometry3<f64>],
+    jo: &[Matrix3xX<f64>],
+    jw: &[Matrix3xX<f64>],
+    w: &DMatrix<f64>,
+    h: f64,
+) -> Vec<ContactRows> {
+    let mut points = Vec::new();
+    scene.contacts(poses, PREDICTION_M, &mut points);
+    let dof = w.nrows();
+    let floor = IMMOVABLE_CONTACT * (0..dof).fold(0.0_f64, |m, i| m.max(w[(i, i)]));
+    points
+        .iter()
+        .filter_map(|p| {
+            // The contact point's velocity Jacobian, 3 x dof: v_o + w x r.
+            let r = p.point_m - poses[p.link].translation.vector;
+            let mut jp = jo[p.link].clone();
+            sub_cross(jp.as_mut_slice(), &r, jw[p.link].as_slice());
+            let n = p.normal;
+            let t1 = n
+                .cross(&if n.x.abs() < 0.9 {
+                    Vector3::x()
+                } else {
+                    Vector3::y()
+                })
+                .normalize();
+            let t2 = n.cross(&t1);
+            let g = [n, t1, t2]
+                .map(|d| DVector::from_iterator(dof, (0..dof).map(|c| d.dot(&jp.column(c)))));
+            let wg = [0, 1, 2].map(|i| w * &g[i]);
+            let k = [0, 1, 2].map(|i| g[i].dot(&wg[i]).max(floor));
+            // A gap closes within the substep at most; a shallow penetration is pushed
+            // out at a fraction of its depth per substep (at most MAX_PUSH_OUT); a deep
+            // one (an obstacle placed over a link), or one at a point the coordinates
+            // can hardly move along the normal, is only kept from deepening.
+            let hard_to_move = k[0] < HARD_TO_MOVE * floor / IMMOVABLE_CONTACT;
+            let bound_m_per_s = if p.distance_m > 0.0 {
+                p.distance_m / h
+            } else if p.distance_m > -DEEP_PENETRATION_M && !hard_to_move {
+                (DEPTH_CORRECTION * p.distance_m / h).max(-MAX_PUSH_OUT_M_PER_S)
+            } else {
+                0.0
+            };
+            (k[0] > floor).then_some(ContactRows {
+                g,
+                wg,
+                k,
+                bound_m_per_s,
+            })
+        })
+        .collect()
+}
+
+/// One Gauss-Seidel pass over the contact rows: each normal impulse (in `impulses`, three
+/// per row: normal, then the two tangents) no faster into the obstacle than its bound and
+/// pushing only, each friction impulse toward no sliding within Coulomb's pyramid; `v`
+/// (the coordinates' speeds) takes every change. Returns the largest change, N s.
+pub(super) fn sweep_contacts(rows: &[ContactRows], impulses: &mut [f64], v: &mut [f64]) -> f64 {
+    let mut change = 0.0_f64;
+    for (row, l) in rows.iter().zip(impulses.chunks_exact_mut(3)) {
+        let (normal, friction) = l.split_at_mut(1);
+        // The normal: no faster into the obstacle than the bound, pushing only.
+        let u = dot(&row.g[0], v);
+        let new = (normal[0] + (u - row.bound_m_per_s) / row.k[0]).max(0.0);
+        change = change.max(push(v, &row.wg[0], &mut normal[0], new));
+        // Friction: toward no sliding, within the pyramid of the friction cone.
+        let cap = CONTACT_FRICTION * normal[0];
+        for (t, lt) in friction.iter_mut().enumerate() {
+            let u = dot(&row.g[t + 1], v);
+            let new = (*lt + u / row.k[t + 1]).clamp(-cap, cap);
+            change = change.max(push(v, &row.wg[t + 1], lt, new));
+        }
+    }
+    change
+}
+
+/// g . v.
+fn dot(g: &DVector<f64>, v: &[f64]) -> f64 {
+    g.iter().zip(v).map(|(a, b)| a * b).sum()
+}
+
+/// Set a contact row's impulse from `*lambda` to `new`, which takes W g^T times the change
+/// off the speeds; the change's size.
+fn push(v: &mut [f64], wg: &DVector<f64>, lambda: &mut f64, new: f64) -> f64 {
+    let d = new - *lambda;
+    if d != 0.0 {
+        *lambda = new;
+        for (vj, a) in v.iter_mut().zip(wg.iter()) {
+            *vj -= a * d;
+        }
+    }
+    d.abs()
+}
+
+/// `out -= [r]x j`, column by column: the velocity a point at `r` from a frame's origin
+/// gains from the frame's turning, `v = v_o + w x r = v_o - r x w`.
+/// (Both as column-major 3 x N slices.)
+pub(super) fn sub_cross(out: &mut [f64], r: &Vector3<f64>, j: &[f64]) {
+    for (o, w) in out.chunks_exact_mut(3).zip(j.chunks_exact(3)) {
+        let c = r.cross(&Vector3::new(w[0], w[1], w[2]));
+        o[0] -= c[0];
+        o[1] -= c[1];
+        o[2] -= c[2];
     }
 }

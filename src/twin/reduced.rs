@@ -35,7 +35,7 @@ use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Matrix3xX, Vector3};
 
 use std::sync::Arc;
 
-use super::contacts::{CONTACT_FRICTION, ContactScene, DEPTH_CORRECTION, PREDICTION_M};
+use super::contacts::{ContactScene, impulse_rows, sub_cross, sweep_contacts};
 use super::engine::{ArmEngine, CylinderReading, Loads};
 use super::model::{Assembly, Rule, TwinError, TwinModel, assemble};
 use crate::collision::ObstacleShape;
@@ -50,22 +50,6 @@ const IMPULSE_TOLERANCE_N_S: f64 = 1e-12;
 const RELATIVE_TOLERANCE: f64 = 1e-13;
 /// And after this many sweeps in any case.
 const MAX_SWEEPS: usize = 200;
-/// A penetrated contact is pushed out no faster than this, m/s (rapier caps its
-/// corrective speed too): an obstacle around a link pushes it out over many steps
-/// instead of flinging the arm.
-const MAX_PUSH_OUT_M_PER_S: f64 = 0.1;
-/// A penetration deeper than this (m) is not pushed out, only kept from deepening: the
-/// arm meets obstacles within a substep's motion (2 mm is looked ahead), so a deeper one
-/// was there from the start.
-const DEEP_PENETRATION_M: f64 = 1e-3;
-/// A contact whose effective inverse mass along its normal is below this fraction of
-/// the largest coordinate's is not pushed out either (it would take the coordinates
-/// racing to move it).
-const HARD_TO_MOVE: f64 = 1e-3;
-/// A contact row whose effective inverse mass is below this fraction of the largest
-/// coordinate's is dropped: the coordinates cannot move that point along the normal (a
-/// barrel's hinge inside an obstacle), and its impulse would be unbounded.
-const IMMOVABLE_CONTACT: f64 = 1e-9;
 
 /// The reduced-coordinate state of the arm: lengths and rates, and the last assemblies.
 #[derive(Debug, Clone)]
@@ -84,18 +68,6 @@ pub(super) struct ReducedArm {
     impulses_n_s: Vec<f64>,
     /// Obstacles and the arm's colliders, when the twin has obstacles.
     scene: Option<Arc<ContactScene>>,
-}
-
-/// One contact's rows in the impulse problem: the normal and two tangents, each as its
-/// row of speeds g (dof), W g^T and g W g^T.
-#[derive(Debug, Clone)]
-struct ContactRows {
-    /// Normal, then the two tangents.
-    g: [DVector<f64>; 3],
-    wg: [DVector<f64>; 3],
-    k: [f64; 3],
-    /// Largest normal speed into the obstacle the substep allows, m/s.
-    bound_m_per_s: f64,
 }
 
 /// Buffers reused every step.
@@ -241,7 +213,10 @@ impl ReducedArm {
                 *vj += wji * lambda[i];
             }
         }
-        let rows = self.contact_rows(h, &w);
+        let rows = match &self.scene {
+            Some(scene) => impulse_rows(scene, &self.poses, &self.work.jo, &self.work.jw, &w, h),
+            None => Vec::new(),
+        };
         let mut contact_n_s = vec![0.0; 3 * rows.len()];
         for _ in 0..MAX_SWEEPS {
             let mut change = 0.0_f64;
@@ -264,20 +239,7 @@ impl ReducedArm {
                     change = change.max(d.abs());
                 }
             }
-            for (row, l) in rows.iter().zip(contact_n_s.chunks_exact_mut(3)) {
-                let (normal, friction) = l.split_at_mut(1);
-                // The normal: no faster into the obstacle than the bound, pushing only.
-                let u = dot(&row.g[0], &v);
-                let new = (normal[0] + (u - row.bound_m_per_s) / row.k[0]).max(0.0);
-                change = change.max(push(&mut v, &row.wg[0], &mut normal[0], new));
-                // Friction: toward no sliding, within the pyramid of the friction cone.
-                let cap = CONTACT_FRICTION * normal[0];
-                for (t, lt) in friction.iter_mut().enumerate() {
-                    let u = dot(&row.g[t + 1], &v);
-                    let new = (*lt + u / row.k[t + 1]).clamp(-cap, cap);
-                    change = change.max(push(&mut v, &row.wg[t + 1], lt, new));
-                }
-            }
+            change = change.max(sweep_contacts(&rows, &mut contact_n_s, &mut v));
             // Converged to the tolerance, or to the last places of the impulses (an arm
             // of tonnes carries impulses of kN s, whose 1e-12 is below their precision).
             let largest = lambda.iter().fold(0.0_f64, |m, l| m.max(l.abs()));
@@ -322,58 +284,6 @@ impl ReducedArm {
         model.pose_links(&self.assemblies, 0, &mut poses);
         self.poses = poses;
         Ok(())
-    }
-
-    /// The rows of every contact within the prediction distance at the current poses,
-    /// with the Jacobians of this substep and the inverse mass matrix `w`.
-    fn contact_rows(&self, h: f64, w: &DMatrix<f64>) -> Vec<ContactRows> {
-        let Some(scene) = &self.scene else {
-            return Vec::new();
-        };
-        let mut points = Vec::new();
-        scene.contacts(&self.poses, PREDICTION_M, &mut points);
-        let dof = self.q_m.len();
-        let floor = IMMOVABLE_CONTACT * (0..dof).fold(0.0_f64, |m, i| m.max(w[(i, i)]));
-        points
-            .iter()
-            .filter_map(|p| {
-                // The contact point's velocity Jacobian, 3 x dof: v_o + w x r.
-                let r = p.point_m - self.poses[p.link].translation.vector;
-                let mut jp = self.work.jo[p.link].clone();
-                sub_cross(jp.as_mut_slice(), &r, self.work.jw[p.link].as_slice());
-                let n = p.normal;
-                let t1 = n
-                    .cross(&if n.x.abs() < 0.9 {
-                        Vector3::x()
-                    } else {
-                        Vector3::y()
-                    })
-                    .normalize();
-                let t2 = n.cross(&t1);
-                let g = [n, t1, t2]
-                    .map(|d| DVector::from_iterator(dof, (0..dof).map(|c| d.dot(&jp.column(c)))));
-                let wg = [0, 1, 2].map(|i| w * &g[i]);
-                let k = [0, 1, 2].map(|i| g[i].dot(&wg[i]).max(floor));
-                // A gap closes within the substep at most; a shallow penetration is pushed
-                // out at a fraction of its depth per substep (at most MAX_PUSH_OUT); a deep
-                // one (an obstacle placed over a link), or one at a point the coordinates
-                // can hardly move along the normal, is only kept from deepening.
-                let hard_to_move = k[0] < HARD_TO_MOVE * floor / IMMOVABLE_CONTACT;
-                let bound_m_per_s = if p.distance_m > 0.0 {
-                    p.distance_m / h
-                } else if p.distance_m > -DEEP_PENETRATION_M && !hard_to_move {
-                    (DEPTH_CORRECTION * p.distance_m / h).max(-MAX_PUSH_OUT_M_PER_S)
-                } else {
-                    0.0
-                };
-                (k[0] > floor).then_some(ContactRows {
-                    g,
-                    wg,
-                    k,
-                    bound_m_per_s,
-                })
-            })
-            .collect()
     }
 
     /// Kinetic and potential energy of the arm now, J (the potential from z = 0 under
@@ -586,24 +496,6 @@ impl ReducedArm {
     }
 }
 
-/// g . v.
-fn dot(g: &DVector<f64>, v: &[f64]) -> f64 {
-    g.iter().zip(v).map(|(a, b)| a * b).sum()
-}
-
-/// Set a contact row's impulse from `*lambda` to `new`, which takes W g^T times the change
-/// off the speeds; the change's size.
-fn push(v: &mut [f64], wg: &DVector<f64>, lambda: &mut f64, new: f64) -> f64 {
-    let d = new - *lambda;
-    if d != 0.0 {
-        *lambda = new;
-        for (vj, a) in v.iter_mut().zip(wg.iter()) {
-            *vj -= a * d;
-        }
-    }
-    d.abs()
-}
-
 /// The impulse on one coordinate (N s) given its speed without it (`others`, m/s), its
 /// inverse mass `w`, the dry friction's impulse bound `friction` and the speeds that
 /// reach its two stroke ends within the step: stick if the friction can hold it, else
@@ -622,18 +514,6 @@ fn coordinate_impulse(others: f64, w: f64, friction: f64, [to_lo, to_hi]: [f64; 
         lambda = (to_hi - others) / w;
     }
     lambda
-}
-
-/// `out -= [r]x j`, column by column: the velocity a point at `r` from a frame's origin
-/// gains from the frame's turning, `v = v_o + w x r = v_o - r x w`.
-/// (Both as column-major 3 x N slices.)
-fn sub_cross(out: &mut [f64], r: &Vector3<f64>, j: &[f64]) {
-    for (o, w) in out.chunks_exact_mut(3).zip(j.chunks_exact(3)) {
-        let c = r.cross(&Vector3::new(w[0], w[1], w[2]));
-        o[0] -= c[0];
-        o[1] -= c[1];
-        o[2] -= c[2];
-    }
 }
 
 /// How a module moves with its three length rates, in its base frame.
