@@ -29,7 +29,9 @@ pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
         .map_err(Failure::run)?;
     write_atomic(out, text.as_bytes())?;
     if args.json {
-        print_json(&cal.json())?;
+        let mut j = cal.json();
+        j["settings"] = settings.json();
+        print_json(&j)?;
     } else {
         outln!(
             "{}\n{}",
@@ -130,12 +132,13 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
         ),
     )?;
     let t0 = std::time::Instant::now();
-    let sweep = {
+    let mut sweep = {
         let bar = Bar::new(total, "twin static");
         pool(args.threads)?
             .install(|| ex::static_sweep(&model, stride, args.settle_s, shard, &bar))
             .map_err(Failure::run)?
     };
+    sweep.settings = Some(settings.json());
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
         // Everything the settled figures depend on: the files' contents and the settings.
         let settings = format!(

@@ -54,7 +54,7 @@ pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
         eprintln!("plot: {}", path.display());
     }
     if args.json {
-        print_json(&rows)?;
+        print_json(&serde_json::json!({ "settings": settings.json(), "rows": rows }))?;
     } else {
         outln!("{}", ex::trace_markdown(&from, &to, &spec, &rows));
     }
@@ -109,7 +109,7 @@ pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
             .map_err(Failure::run)?
     };
     if args.json {
-        print_json(&steps)?;
+        print_json(&serde_json::json!({ "settings": settings.json(), "changes": steps }))?;
     } else {
         outln!("{}", audit_markdown(&steps));
     }

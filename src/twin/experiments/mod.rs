@@ -161,6 +161,9 @@ pub struct StaticSweep {
     /// Which codes were settled, in words (a stride, or a random sample of a large arm's).
     #[serde(default)]
     pub population: String,
+    /// The engine and settings that settled them (`TwinSettings::json`), when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settings: Option<serde_json::Value>,
     /// Every code settled, in code order.
     pub settled: Vec<SettledCode>,
 }
@@ -190,6 +193,7 @@ impl StaticSweep {
             worst_code,
             codes: settled.len(),
             population,
+            settings: None,
             settled,
         }
     }
@@ -200,10 +204,13 @@ impl StaticSweep {
             .first()
             .map(|p| p.population.clone())
             .unwrap_or_default();
-        Self::from_settled(
+        let settings = parts.first().and_then(|p| p.settings.clone());
+        let mut merged = Self::from_settled(
             parts.into_iter().flat_map(|p| p.settled).collect(),
             population,
-        )
+        );
+        merged.settings = settings;
+        merged
     }
 }
 
