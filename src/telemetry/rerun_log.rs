@@ -755,7 +755,7 @@ impl crate::twin::replay::TwinSink for TwinRecorder<'_> {
                 }
                 Ok(())
             });
-            self.shapes = twin.model().leg_shapes().to_vec();
+            self.shapes = twin.model().leg_shapes();
         }
         let t = twin.time_s() + self.time_offset_s;
         self.times.push(t);

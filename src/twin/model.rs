@@ -132,12 +132,8 @@ pub struct TwinModel {
     closures: Vec<Closure>,
     /// Link index of each module's top plate.
     tops: Vec<usize>,
-    /// Each module's top plate as its URDF collision cylinder: (radius, thickness).
-    plate_shapes: Vec<Option<(f64, f64)>>,
-    /// The colliders of the moving links.
+    /// The colliders of the moving links: the one description of the arm's geometry.
     colliders: Vec<ArmCollider>,
-    /// Each cylinder's barrel and rod as their URDF collision cylinders give them.
-    leg_shapes: Vec<LegShape>,
     /// How each link's pose follows from the modules' assemblies.
     tree: LinkTree,
     /// Engine steps per rigid-body step with the loads held (see
@@ -326,19 +322,6 @@ impl TwinModel {
             .map(|k| link(&format!("m{k}_top")))
             .collect::<Result<Vec<_>, _>>()?;
         let colliders = arm_colliders(&links, &collision);
-        let first_cylinder = |link: usize| {
-            collision[link]
-                .first()
-                .map(|&(_, radius, length)| (radius, length))
-        };
-        let leg_shapes = cylinders
-            .iter()
-            .map(|c| LegShape {
-                barrel_m: first_cylinder(c.barrel),
-                rod_m: first_cylinder(c.rod),
-            })
-            .collect();
-        let plate_shapes = tops.iter().map(|&t| first_cylinder(t)).collect();
         let mut model = Self {
             chain: chain.clone(),
             params,
@@ -349,8 +332,6 @@ impl TwinModel {
             closures,
             tops,
             colliders,
-            leg_shapes,
-            plate_shapes,
             tree: LinkTree::default(),
             coupling_substeps: 1,
         };
@@ -374,15 +355,37 @@ impl TwinModel {
         Ok(m)
     }
 
-    /// Each cylinder's barrel and rod as the URDF's collision cylinders give them:
-    /// (radius, length) of each, m (None where the URDF has none).
-    pub fn leg_shapes(&self) -> &[LegShape] {
-        &self.leg_shapes
+    /// A link's first collider as the URDF's collision cylinder gives it: (radius,
+    /// length or thickness), m.
+    fn first_cylinder(&self, link: usize) -> Option<(f64, f64)> {
+        self.colliders
+            .iter()
+            .find(|c| c.link == link)
+            .map(|c| match c.shape {
+                ColliderShape::Capsule { radius_m, length_m } => (radius_m, length_m),
+                ColliderShape::Disc {
+                    radius_m,
+                    thickness_m,
+                } => (radius_m, thickness_m),
+            })
     }
 
-    /// Each module's top plate as its URDF collision cylinder: (radius, thickness), m.
-    pub fn plate_shapes(&self) -> &[Option<(f64, f64)>] {
-        &self.plate_shapes
+    /// Each cylinder's barrel and rod as the URDF's collision cylinders give them:
+    /// (radius, length) of each, m (None where the URDF has none), from the colliders.
+    pub fn leg_shapes(&self) -> Vec<LegShape> {
+        self.cylinders
+            .iter()
+            .map(|c| LegShape {
+                barrel_m: self.first_cylinder(c.barrel),
+                rod_m: self.first_cylinder(c.rod),
+            })
+            .collect()
+    }
+
+    /// Each module's top plate as its URDF collision cylinder: (radius, thickness), m,
+    /// from the colliders.
+    pub fn plate_shapes(&self) -> Vec<Option<(f64, f64)>> {
+        self.tops.iter().map(|&t| self.first_cylinder(t)).collect()
     }
 
     /// The arm's colliders (moving links only).
@@ -672,4 +675,26 @@ pub(super) fn prototype(settings: TwinSettings) -> std::sync::Arc<TwinModel> {
     std::sync::Arc::new(
         TwinModel::new(&model, pneumatics.cylinder, &calibration.flow, settings).unwrap(),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_recordings_geometry_is_read_from_the_one_collider_list() {
+        let model = super::prototype(super::TwinSettings::default());
+        // The three plates are discs; the shapes rerun draws come from the same list.
+        let discs = model
+            .colliders()
+            .iter()
+            .filter(|c| matches!(c.shape, super::ColliderShape::Disc { .. }))
+            .count();
+        assert_eq!(discs, 3);
+        assert_eq!(model.plate_shapes(), vec![Some((0.125, 0.008)); 3]);
+        let legs = model.leg_shapes();
+        assert_eq!(legs.len(), 9);
+        for leg in legs {
+            assert_eq!(leg.barrel_m, Some((0.012, 0.19999999999999998)));
+            assert_eq!(leg.rod_m, Some((0.004, 0.18000000000000002)));
+        }
+    }
 }

@@ -167,38 +167,37 @@ impl Twin {
             settings.pneumatic_substeps.div_ceil(parts),
         );
         let p = *model.params();
-        let engine = self.engine.name();
         for _ in 0..parts {
             let (cylinders, time_s) = (&mut self.cylinders, self.time_s);
-            let diverged = |cause: String| TwinError::Diverged {
-                engine,
-                time_s: time_s + dt,
-                cause,
-            };
-            self.engine
-                .step(&model, dt, &mut |i, x, rate| {
-                    let flow = &model.cylinders()[i].flow;
-                    cylinders[i].load_for_step(&p, flow, x, rate, dt, sub, time_s)
-                })
-                .map_err(|e| match e {
-                    TwinError::Diverged { cause, .. } => diverged(cause),
-                    e => e,
-                })?;
+            let stepped = self.engine.step(&model, dt, &mut |i, x, rate| {
+                let flow = &model.cylinders()[i].flow;
+                cylinders[i].load_for_step(&p, flow, x, rate, dt, sub, time_s)
+            });
+            // An engine does not know the clock: its divergence is dated here.
+            if let Err(TwinError::Diverged { cause, .. }) = stepped {
+                return Err(self.diverged(dt, cause));
+            }
+            stepped?;
             self.check(dt)?;
             self.time_s += dt;
         }
         Ok(())
     }
 
+    /// The divergence of this state's engine over the coming `dt_s`, for `cause`.
+    fn diverged(&self, dt_s: f64, cause: String) -> TwinError {
+        TwinError::Diverged {
+            engine: self.engine.name(),
+            time_s: self.time_s + dt_s,
+            cause,
+        }
+    }
+
     /// Refuse a state that has diverged over the last `dt_s`.
     fn check(&self, dt_s: f64) -> Result<(), TwinError> {
         let model = &self.model;
         let p = model.params();
-        let diverged = |cause: String| TwinError::Diverged {
-            engine: self.engine.name(),
-            time_s: self.time_s + dt_s,
-            cause,
-        };
+        let diverged = |cause: String| self.diverged(dt_s, cause);
         // A chamber beyond any pressure the supply and the cushions can make: the
         // pneumatic step is unstable for these parameters (a dead volume far too small
         // for the bore, say), and nothing after it would mean anything.

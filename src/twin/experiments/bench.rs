@@ -574,16 +574,27 @@ pub fn other_engine(settings: &TwinSettings) -> TwinSettings {
     }
 }
 
+/// The settings [`bench_twin`] times: the flags' (or the rapier grid with `--sweep`),
+/// and the other engine's defaults beside them.
+fn measured_settings(spec: &BenchTwinSpec) -> Vec<TwinSettings> {
+    let base = spec.settings;
+    let other = other_engine(&base);
+    let mut settings = if spec.sweep {
+        solver_grid(base)
+    } else {
+        vec![base]
+    };
+    if !settings.contains(&other) {
+        settings.push(other);
+    }
+    settings
+}
+
 /// Units of work [`bench_twin`] reports to its progress: settings measured, then each
 /// comparison's transitions.
 pub fn bench_twin_work(spec: &BenchTwinSpec) -> usize {
-    let settings = if spec.sweep {
-        solver_grid(spec.settings).len() + 1
-    } else {
-        2
-    };
     let compared = spec.shard.indices(3 + spec.compare).count();
-    spec.shard.indices(settings).count()
+    spec.shard.indices(measured_settings(spec).len()).count()
         + compared
             * (1 + 2 * usize::from(spec.converged.is_some())
                 + usize::from(spec.sensitivity_ppm.is_some()))
@@ -595,11 +606,7 @@ pub fn bench_twin_cpu_s(inputs: &TwinInputs, spec: &BenchTwinSpec) -> f64 {
     let n = inputs.arm().module_count();
     let base = spec.settings;
     let other = other_engine(&base);
-    let settings = if spec.sweep {
-        solver_grid(base)
-    } else {
-        vec![base, other]
-    };
+    let settings = measured_settings(spec);
     let codes = super::CodeSet::new(n, spec.static_stride).len() as f64;
     let rows: f64 = spec
         .shard
@@ -631,14 +638,7 @@ pub fn bench_twin(
 ) -> Result<BenchTwin, TwinError> {
     let base = spec.settings;
     let other = other_engine(&base);
-    let mut settings = if spec.sweep {
-        solver_grid(base)
-    } else {
-        vec![base]
-    };
-    if !settings.contains(&other) {
-        settings.push(other);
-    }
+    let settings = measured_settings(spec);
     let flags_row = settings.iter().position(|s| *s == base);
     let other_row = settings.iter().position(|s| *s == other);
     let shard = spec.shard;
