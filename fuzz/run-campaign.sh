@@ -6,7 +6,7 @@
 set -uo pipefail
 cd "$(dirname "$0")"
 RUNS=${RUNS:-1000000}
-for t in code obstacles pneumatics calibration plan_file scenario urdf; do
+for t in ${TARGETS:-code obstacles pneumatics calibration plan_file scenario urdf merge}; do
   mkdir -p corpus/$t artifacts/$t
   start=$(date +%s)
   cargo +nightly fuzz run -O --sanitizer none $t corpus/$t -- \

@@ -11,6 +11,7 @@ pub mod cli;
 pub mod collision;
 pub mod diagnostics;
 pub mod kinematics;
+pub mod merge;
 pub mod model;
 pub mod planner;
 pub mod progress;

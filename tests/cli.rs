@@ -722,6 +722,148 @@ fn sharded_runs_merge_into_the_unsharded_result_and_bad_sets_are_refused() {
             .len(),
         4
     );
+    // Parts whose items were edited: each refused in one short line naming the part,
+    // the item and the field, and nothing written.
+    type Edit = dyn Fn(&mut serde_json::Value);
+    let tampered = |source: &str, name: &str, edit: &Edit| {
+        let mut v = read(source);
+        edit(&mut v);
+        std::fs::write(dir.join(name), serde_json::to_string(&v).unwrap()).unwrap();
+        p(name)
+    };
+    let refused = |given: &[String], needles: &[&str]| {
+        let mut args = vec!["merge".to_owned()];
+        args.extend(given.iter().cloned());
+        args.extend(["--json".to_owned(), p("tampered.json")]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = dahm(&args);
+        assert_bad_input(&out, needles[0], needles);
+        assert!(
+            out.stderr.len() < 300,
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(!dir.join("tampered.json").exists());
+    };
+    let cell = "/result/cells/3d_crosses/rfc/problems";
+    let with_table = |bad: String| vec![p("t0.json"), bad, p("t2.json"), p("t3.json")];
+    let t1 = "t1.json";
+    refused(
+        &with_table(tampered(t1, "t_empty.json", &|v| {
+            *v.pointer_mut(cell).unwrap() = serde_json::json!([])
+        })),
+        &[
+            "t_empty.json",
+            "cells.3d_crosses.rfc.problems",
+            "index 1 is missing",
+        ],
+    );
+    refused(
+        &with_table(tampered(t1, "t_twice.json", &|v| {
+            let first = v.pointer(cell).unwrap()[0].clone();
+            v.pointer_mut(cell)
+                .unwrap()
+                .as_array_mut()
+                .unwrap()
+                .push(first);
+        })),
+        &[
+            "t_twice.json",
+            "cells.3d_crosses.rfc.problems",
+            "index 1 twice",
+        ],
+    );
+    refused(
+        &with_table(tampered(t1, "t_digit.json", &|v| {
+            v.pointer_mut(cell).unwrap()[0]["sequence"][0] = "9".repeat(20).into()
+        })),
+        &["t_digit.json", "[index 1].sequence[0]", "'9'"],
+    );
+    refused(
+        &with_table(tampered(t1, "t_seq.json", &|v| {
+            v.pointer_mut(cell).unwrap()[0]["sequence"] = serde_json::json!([])
+        })),
+        &["t_seq.json", "[index 1].sequence: empty"],
+    );
+    refused(
+        &with_table(tampered(t1, "t_case.json", &|v| {
+            let cells = v
+                .pointer_mut("/result/cells")
+                .unwrap()
+                .as_object_mut()
+                .unwrap();
+            let c = cells.remove("2d_free").unwrap();
+            cells.insert("bogus".into(), c);
+        })),
+        &["t_case.json", "cells.bogus: not a case"],
+    );
+    // Fig. 8's parts relabelled as Fig. 9's.
+    let relabel = |v: &mut serde_json::Value| v["dahm_part"]["kind"] = "fig9".into();
+    refused(
+        &[
+            tampered("f0.json", "f0_as_9.json", &relabel),
+            tampered("f1.json", "f1_as_9.json", &relabel),
+        ],
+        &["f0_as_9.json", "but fig9 has 20"],
+    );
+    // An ik-gap arm emptied in one part, a sample duplicated in another.
+    refused(
+        &[
+            p("g0.json"),
+            tampered("g1.json", "g_empty.json", &|v| {
+                v["result"][0]["samples"] = serde_json::json!([])
+            }),
+            p("g2.json"),
+        ],
+        &["g_empty.json", "vgt4.samples", "index 1 is missing"],
+    );
+    refused(
+        &[
+            p("g0.json"),
+            p("g1.json"),
+            tampered("g2.json", "g_twice.json", &|v| {
+                let s = v["result"][1]["samples"][0].clone();
+                v["result"][1]["samples"].as_array_mut().unwrap().push(s);
+            }),
+        ],
+        &["g_twice.json", "rps4.samples", "index 2 twice"],
+    );
+    // A static sweep's part with a code of another arm, and one emptied.
+    refused(
+        &[
+            p("s0.json"),
+            tampered("s1.json", "s_code.json", &|v| {
+                v["result"]["settled"][0]["code"] = "1234".into()
+            }),
+            p("s2.json"),
+        ],
+        &["s_code.json", "settled[0].code"],
+    );
+    refused(
+        &[
+            p("s0.json"),
+            tampered("s1.json", "s_empty.json", &|v| {
+                v["result"]["settled"] = serde_json::json!([]);
+                v["result"]["codes"] = 0.into();
+            }),
+            p("s2.json"),
+        ],
+        &["s0.json", "settled:", "share"],
+    );
+    // A bench twin transition given twice.
+    refused(
+        &[
+            p("b0.json"),
+            tampered("b1.json", "b_twice.json", &|v| {
+                let t = v["result"]["comparison"]["transitions"][0].clone();
+                v["result"]["comparison"]["transitions"]
+                    .as_array_mut()
+                    .unwrap()
+                    .push(t);
+            }),
+        ],
+        &["b_twice.json", "comparison.transitions", "twice"],
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -56,6 +56,10 @@ fn every_input_that_ever_failed_gets_a_clean_error_in_bounded_time() {
     total += feed("plan_file", |p| {
         dahm::planner::plan_file::read_sequence(p, 3, "prototype").is_ok()
     });
+    total += feed("merge", |p| {
+        let parts = dahm::merge::split_parts(&std::fs::read(p).unwrap());
+        dahm::merge::merge_texts(&parts).is_ok()
+    });
     assert!(total >= 2, "{total} inputs");
     // The two that crashed before their bounds: both are refused now, with the reason.
     let deep = dahm::model::load(&crate::repo(

@@ -699,13 +699,27 @@ pub fn bench_twin(
                 gravity_m_per_s2: base.gravity_m_per_s2,
                 ..TwinSettings::rapier(iterations, pgs)
             };
-            let against = |s| compare_fidelity(inputs, s, fine, spec.compare, 1, shard, progress);
+            // The converged run, hundreds of times a candidate's cost, runs once per
+            // transition for both candidates.
+            let mut both = compare_several(
+                inputs,
+                &[base, other],
+                fine,
+                spec.compare,
+                1,
+                shard,
+                progress,
+            )?
+            .into_iter();
+            let (Some(flags), Some(other)) = (both.next(), both.next()) else {
+                unreachable!("compare_several returns one comparison per candidate")
+            };
             Some(ConvergedCheck {
                 solver_iterations: iterations,
                 pgs_iterations: pgs,
                 precision: RAPIER_PRECISION.to_owned(),
-                flags: against(base)?,
-                other: against(other)?,
+                flags,
+                other,
             })
         }
         None => None,
