@@ -582,6 +582,57 @@ fn every_failure_of_the_campaign_is_a_clean_refusal() {
         ],
         &["--epsilon", "0..=1000"],
     );
+    // Issue 24's campaign: outputs, counts, merges and work.
+    let folder = c.dir.to_str().unwrap().to_owned();
+    c.refuses(
+        "a folder as --json output, before any work",
+        &["twin", "static", "--json", &folder],
+        &["--json", "is a directory"],
+    );
+    c.refuses(
+        "--static-codes 0",
+        &["bench", "twin", "--static-codes", "0"],
+        &["--static-codes", "1..=4096"],
+    );
+    let long_arm = {
+        // (7 MB on stdout: read while it runs, not through the watchdog's pipe.)
+        let out = Command::new(env!("CARGO_BIN_EXE_dahm"))
+            .args(["model", "generate", "rps", "--modules", "1000"])
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        c.file("rps1000.urdf", &String::from_utf8_lossy(&out.stdout))
+    };
+    c.refuses(
+        "check collision of a long arm beyond the budget",
+        &[
+            "check",
+            "collision",
+            "--model",
+            &long_arm,
+            "--transitions",
+            "1000000",
+        ],
+        &["estimated", "beyond the budget of 24 h", "--no-budget"],
+    );
+    let unsharded = c.file("unsharded.json", "{\"worst\": 0}");
+    c.refuses(
+        "merging an unsharded result",
+        &["merge", &unsharded, "--json", &never_json],
+        &["unsharded.json", "no dahm_part header"],
+    );
+    let bogus = c.file(
+        "bogus_kind.json",
+        &format!(
+            "{{\"dahm_part\": {{\"kind\": \"bogus\", \"version\": \"{}\", \"settings\": \"\", \"shard\": {{\"index\": 0, \"count\": 1}}}}, \"result\": {{}}}}",
+            env!("CARGO_PKG_VERSION")
+        ),
+    );
+    c.refuses(
+        "merging an unknown study",
+        &["merge", &bogus, "--json", &never_json],
+        &["bogus_kind.json", "dahm_part.kind", "unknown study"],
+    );
     c.refuses(
         "a clap usage error is one line too",
         &["twin", "transition", "--from", "111"],

@@ -1063,9 +1063,10 @@ fn table1_under_dynamics_executes_every_plan_the_same_on_one_thread_and_in_shard
 
 #[test]
 fn sweeps_of_a_twenty_module_arm_stay_within_bounded_memory() {
-    // 8^20 codes are never enumerated: twin static samples 4096 of them (and says so),
-    // calibrate runs its two transitions; both stay far below 2 GB. Peak resident memory
-    // from /usr/bin/time (skipped where it is missing).
+    // 8^20 codes are never enumerated: twin static (with and without --all) samples 4096
+    // of them (and says so), bench twin samples its static codes, calibrate runs its two
+    // transitions; all stay far below 2 GB. Peak resident memory from /usr/bin/time
+    // (skipped where it is missing).
     if !std::path::Path::new("/usr/bin/time").exists() {
         eprintln!("skipped: no /usr/bin/time");
         return;
@@ -1073,7 +1074,7 @@ fn sweeps_of_a_twenty_module_arm_stay_within_bounded_memory() {
     let dir = std::env::temp_dir().join(format!("dahm_bounded_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let calibration = dir.join("cal.toml");
-    let runs: [&[&str]; 2] = [
+    let runs: [&[&str]; 4] = [
         &[
             "twin",
             "static",
@@ -1081,6 +1082,27 @@ fn sweeps_of_a_twenty_module_arm_stay_within_bounded_memory() {
             "models/rps20_pneumatic.urdf",
             "--settle-s",
             "0.01",
+        ],
+        &[
+            "twin",
+            "static",
+            "--all",
+            "--model",
+            "models/rps20_pneumatic.urdf",
+            "--settle-s",
+            "0.01",
+        ],
+        &[
+            "bench",
+            "twin",
+            "--model",
+            "models/rps20_pneumatic.urdf",
+            "--compare",
+            "0",
+            "--repeats",
+            "1",
+            "--static-codes",
+            "2",
         ],
         &[
             "twin",
@@ -1108,9 +1130,12 @@ fn sweeps_of_a_twenty_module_arm_stay_within_bounded_memory() {
             .find_map(|l| l.strip_prefix("peak ")?.strip_suffix(" KB")?.parse().ok())
             .unwrap();
         assert!(kb < 2 << 20, "{args:?}: peak {kb} KB");
+        let stdout = String::from_utf8_lossy(&out.stdout);
         if args[1] == "static" {
-            let stdout = String::from_utf8_lossy(&out.stdout);
             assert!(stdout.contains("4096 codes drawn at random"), "{stdout}");
+        }
+        if args[0] == "bench" {
+            assert!(stdout.contains("2 codes drawn at random"), "{stdout}");
         }
     }
     std::fs::remove_dir_all(&dir).ok();

@@ -652,6 +652,10 @@ pub struct BenchTwinArgs {
     /// Static fidelity over every k-th of the 8^n codes, 1..=16777216.
     #[arg(long, default_value_t = 16)]
     pub static_stride: usize,
+    /// Settle at most K codes per setting, 1..=4096, drawn at random beyond that (said
+    /// with the results; default: 1536 module-codes, e.g. 76 codes of a 20-module arm).
+    #[arg(long, value_name = "K")]
+    pub static_codes: Option<usize>,
     /// Write the results as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -764,6 +768,10 @@ pub struct CheckCollisionArgs {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Run even when the estimated work exceeds the budget of 24 h of one core (the
+    /// estimate is printed whenever it exceeds a minute).
+    #[arg(long)]
+    pub no_budget: bool,
 }
 
 #[derive(Debug, Args)]

@@ -164,6 +164,20 @@ struct Judged {
 }
 
 /// Run the cross-check on one chain (one tick of `progress` per judged change).
+/// A rough CPU cost of [`cross_check`], s. Per change the three checkers cost about
+/// 0.2 ms per module up to 200 modules (3-RPS, one thread, 2026-12-17, random changes
+/// among the paper's crosses: 3.7 ms at 20 modules, 10 ms at 50, 42 ms at 200), then
+/// steeper as the grid's cells stop shrinking with the arm (at most 256 per axis) and the
+/// swept motions lengthen: 0.36 s at 500 and 8 s at 1000. VGT arms cost about 0.12 ms
+/// per module (2.4 ms at 20, 21 ms at 200). The estimate follows these figures, rounding
+/// up: `c n max(1, (n / 200)^2.3)` with c = 0.2 ms (3D) or 0.12 ms (2D), plus a second
+/// of set-up.
+pub fn estimated_cpu_s(dim: usize, modules: usize, transitions: usize) -> f64 {
+    let per_module_s = if dim == 2 { 1.2e-4 } else { 2.0e-4 };
+    let n = modules as f64;
+    1.0 + transitions as f64 * per_module_s * n * (n / 200.0).powf(2.3).max(1.0)
+}
+
 pub fn cross_check<M: Module + PartialEq>(
     chain: &Chain<M>,
     field: &ObstacleField,

@@ -13,6 +13,9 @@ use crate::twin::experiments as twin_ex;
 pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     count_in("--repeats", args.repeats, 1, 100)?;
     count_in("--static-stride", args.static_stride, 1, 1 << 24)?;
+    if let Some(k) = args.static_codes {
+        count_in("--static-codes", k, 1, twin_ex::MAX_SWEEP_CODES)?;
+    }
     count_in("--compare", args.compare, 0, 1000)?;
     if let Some(n) = args.converged {
         count_in("--converged", n, 8, 256)?;
@@ -27,6 +30,7 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         sweep: args.sweep,
         repeats: args.repeats,
         static_stride: args.static_stride,
+        static_codes: args.static_codes,
         compare: args.compare,
         converged: args.converged.map(|n| (n, args.converged_pgs)),
         sensitivity_ppm: args.sensitivity,
@@ -64,7 +68,12 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     let modules = inputs.arm().module_count();
     out!(
         "{}",
-        result.markdown(modules, settings.dt_s, args.repeats, args.static_stride)
+        result.markdown(
+            modules,
+            settings.dt_s,
+            args.repeats,
+            &twin_ex::bench_code_set(modules, args.static_stride, args.static_codes)
+        )
     );
     if let Some(path) = &args.json {
         write_json(path, &result)?;

@@ -33,6 +33,23 @@ pub fn collision(args: &CheckCollisionArgs) -> Result<(), Failure> {
         paper_steps: args.steps,
         penetration_samples: 64,
     };
+    let dim = match model.arm {
+        Arm::Planar(_) => 2,
+        Arm::Spatial(_) => 3,
+    };
+    super::announce_work(
+        args.no_budget,
+        crate::collision::cross_check::estimated_cpu_s(
+            dim,
+            model.arm.module_count(),
+            opts.transitions,
+        ),
+        &format!(
+            "check collision, {} changes of {} modules",
+            opts.transitions,
+            model.arm.module_count()
+        ),
+    )?;
     let result = {
         let bar = super::Bar::new(opts.transitions, "check collision");
         match &model.arm {

@@ -219,13 +219,13 @@ impl BenchTwin {
 pub const BENCH_DURATION_S: f64 = 2.5;
 
 /// Real-time factor (fastest of `repeats` runs of [`BENCH_DURATION_S`] of 333 -> 666)
-/// and static fidelity over every `static_stride`-th code, for each of `settings` that
-/// `shard` includes (timings are of the machine that runs the shard).
+/// and static fidelity over the codes of `codes`, for each of `settings` that `shard`
+/// includes (timings are of the machine that runs the shard).
 pub fn solver_sweep(
     inputs: &TwinInputs,
     settings: &[TwinSettings],
     repeats: usize,
-    static_stride: usize,
+    codes: &super::CodeSet,
     shard: crate::shard::Shard,
     progress: &dyn crate::planner::experiments::Progress,
 ) -> Result<Vec<SolverRow>, TwinError> {
@@ -259,7 +259,7 @@ pub fn solver_sweep(
             .copied();
         let sweep = static_sweep(
             &model,
-            &bench_code_set(n, static_stride),
+            codes,
             0.5,
             crate::shard::Shard::WHOLE,
             &crate::planner::experiments::Silent,
@@ -292,7 +292,7 @@ pub fn solver_markdown(
     modules: usize,
     dt_s: f64,
     repeats: usize,
-    stride: usize,
+    codes: &super::CodeSet,
 ) -> String {
     let (from, to) = (Code::uniform(modules, 2), Code::uniform(modules, 5));
     let rows = rows.iter().map(|r| {
@@ -318,7 +318,7 @@ pub fn solver_markdown(
     format!(
         "Twin at {} Hz on one thread: {BENCH_DURATION_S} s of {from} -> {to} (least CPU time of {repeats}), static fidelity over {} after 0.5 s\n{}",
         (1.0 / dt_s).round(),
-        bench_code_set(modules, stride).describe(),
+        codes.describe(),
         markdown_table(
             &[
                 "engine",
@@ -557,6 +557,8 @@ pub struct BenchTwinSpec {
     pub repeats: usize,
     /// Static fidelity over every k-th code.
     pub static_stride: usize,
+    /// At most this many codes settled per setting (default: [`bench_code_set`]'s bound).
+    pub static_codes: Option<usize>,
     /// Random transitions compared beside the three named ones.
     pub compare: usize,
     /// The converged rapier run: solver iterations and PGS passes.
@@ -574,9 +576,12 @@ pub struct BenchTwinSpec {
 /// arm stays minutes, not hours, in the slower engine.
 pub const BENCH_STATIC_MODULE_CODES: usize = 1536;
 
-/// The codes the bench settles for each setting of an `n`-module arm.
-pub fn bench_code_set(n: usize, stride: usize) -> super::CodeSet {
-    super::CodeSet::with_limit(n, stride, (BENCH_STATIC_MODULE_CODES / n.max(1)).max(16))
+/// The codes the bench settles for each setting of an `n`-module arm: every
+/// `stride`-th, at most `limit` (by default [`BENCH_STATIC_MODULE_CODES`] module-codes,
+/// and at least 16 codes), drawn at random beyond that.
+pub fn bench_code_set(n: usize, stride: usize, limit: Option<usize>) -> super::CodeSet {
+    let limit = limit.unwrap_or((BENCH_STATIC_MODULE_CODES / n.max(1)).max(16));
+    super::CodeSet::with_limit(n, stride, limit)
 }
 
 /// Thread CPU time (s) of the fastest of `repeats` runs of `duration_s` of `from -> to`
@@ -646,7 +651,7 @@ pub fn bench_twin_cpu_s(inputs: &TwinInputs, spec: &BenchTwinSpec) -> f64 {
     let base = spec.settings;
     let other = other_engine(&base);
     let settings = measured_settings(spec);
-    let codes = bench_code_set(n, spec.static_stride).len() as f64;
+    let codes = bench_code_set(n, spec.static_stride, spec.static_codes).len() as f64;
     let rows: f64 = spec
         .shard
         .indices(settings.len())
@@ -682,14 +687,12 @@ pub fn bench_twin(
     let other_row = settings.iter().position(|s| *s == other);
     let shard = spec.shard;
     progress.stage("settings");
-    let rows = solver_sweep(
-        inputs,
-        &settings,
-        spec.repeats,
+    let codes = bench_code_set(
+        inputs.arm().module_count(),
         spec.static_stride,
-        shard,
-        progress,
-    )?;
+        spec.static_codes,
+    );
+    let rows = solver_sweep(inputs, &settings, spec.repeats, &codes, shard, progress)?;
     progress.stage("engines");
     let comparison = compare_fidelity(inputs, base, other, spec.compare, 1, shard, progress)?;
     let converged = match spec.converged {
@@ -757,8 +760,14 @@ pub fn bench_twin(
 impl BenchTwin {
     /// The report `dahm bench twin` prints: the settings table, the speed ratio of the
     /// flags' settings to the other engine, and each comparison.
-    pub fn markdown(&self, modules: usize, dt_s: f64, repeats: usize, stride: usize) -> String {
-        let mut out = solver_markdown(&self.settings, modules, dt_s, repeats, stride);
+    pub fn markdown(
+        &self,
+        modules: usize,
+        dt_s: f64,
+        repeats: usize,
+        codes: &super::CodeSet,
+    ) -> String {
+        let mut out = solver_markdown(&self.settings, modules, dt_s, repeats, codes);
         let row = |i: Option<usize>| i.and_then(|i| self.settings.iter().find(|r| r.index == i));
         if let (Some(a), Some(b)) = (row(self.flags_row), row(self.other_row)) {
             out += &format!(
