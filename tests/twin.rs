@@ -1140,3 +1140,96 @@ fn sweeps_of_a_twenty_module_arm_stay_within_bounded_memory() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn long_pneumatic_arms_are_sampled_and_say_so_never_zero_codes() {
+    // 8^22, 8^32 and 8^200 codes overflow a u64 (the last even a u128): twin static and
+    // bench twin sample them, say so, and report figures over the codes they settled.
+    let dir = std::env::temp_dir().join(format!("dahm_long_arms_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let pneumatics = crate::repo("models/rps20_pneumatic.pneumatics.toml");
+    for n in [22usize, 32, 200] {
+        let urdf = dir.join(format!("rps{n}_pneumatic.urdf"));
+        let n_text = n.to_string();
+        crate::cli::dahm_ok(&[
+            "model",
+            "generate",
+            "rps",
+            "--modules",
+            &n_text,
+            "--retracted-m",
+            "0.12",
+            "--extended-m",
+            "0.18",
+            "--base-radius-m",
+            "0.12",
+            "--top-radius-m",
+            "0.12",
+            "--actuator-radius-m",
+            "0.006",
+            "--plate-thickness-m",
+            "0.012",
+            "--plate-margin-m",
+            "0",
+            "--bore-m",
+            "0.010",
+            "--rod-m",
+            "0.004",
+            "-o",
+            urdf.to_str().unwrap(),
+        ]);
+        let json = dir.join(format!("static{n}.json"));
+        let out = crate::cli::dahm_ok(&[
+            "twin",
+            "static",
+            "--model",
+            urdf.to_str().unwrap(),
+            "--pneumatics",
+            pneumatics.to_str().unwrap(),
+            "--settle-s",
+            "0.002",
+            "--json",
+            json.to_str().unwrap(),
+        ]);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            stdout.contains("4096 codes drawn at random"),
+            "{n}: {stdout}"
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(v["codes"], 4096, "{n}");
+        assert_eq!(v["settled"].as_array().unwrap().len(), 4096, "{n}");
+        // Every settled code is one of this arm's.
+        assert!(
+            v["settled"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|s| s["code"].as_str().unwrap().len() == n),
+            "{n}"
+        );
+        if n == 22 {
+            let out = crate::cli::dahm_ok(&[
+                "bench",
+                "twin",
+                "--model",
+                urdf.to_str().unwrap(),
+                "--pneumatics",
+                pneumatics.to_str().unwrap(),
+                "--compare",
+                "0",
+                "--repeats",
+                "1",
+                "--static-codes",
+                "1",
+            ]);
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            assert!(
+                stdout.contains("1 codes drawn at random (seed 1) of the 8^22"),
+                "{stdout}"
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

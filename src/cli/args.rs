@@ -127,11 +127,11 @@ pub struct TwinSolverArgs {
     /// points and 7 ms); see docs/twin-fidelity.md [default: reduced]
     #[arg(long)]
     pub engine: Option<crate::twin::Engine>,
-    /// Substeps per 1 ms step, 1..256: rapier's solver iterations, or the reduced
+    /// Substeps per 1 ms step, 1..1024: rapier's solver iterations, or the reduced
     /// engine's substeps [default: 32 for rapier, 1 for reduced]
     #[arg(long)]
     pub solver_iterations: Option<usize>,
-    /// Rapier: PGS iterations inside each solver iteration, 1..16 [default: 1]
+    /// Rapier: PGS iterations inside each solver iteration, 1..64 [default: 1]
     #[arg(long)]
     pub pgs_iterations: Option<usize>,
     /// Rapier: stabilization iterations inside each solver iteration, 0..16 [default: 1]
@@ -631,13 +631,14 @@ pub struct BenchTwinArgs {
     #[arg(long, default_value_t = 20)]
     pub compare: usize,
     /// Also compare the flags' settings and the other engine's defaults each with the
-    /// rapier engine at this many solver iterations, 8..=256, on the same transitions:
+    /// rapier engine at this many solver iterations, 8..=1024, on the same transitions:
     /// how far each is from the converged model. Past 64, build with `--features
     /// f64-physics`: rapier3d's f32 world stops converging there.
     #[arg(long, value_name = "ITERATIONS")]
     pub converged: Option<usize>,
-    /// PGS passes per solver iteration of the `--converged` run, 1..=16 (rapier in f64
-    /// converges on every compared transition at 256 x 16).
+    /// PGS passes per solver iteration of the `--converged` run, 1..=64 (rapier in f64
+    /// converges on every compared transition of the prototype at 256 x 16; longer arms
+    /// need more, docs/twin-fidelity.md).
     #[arg(long, value_name = "PASSES", default_value_t = 1)]
     pub converged_pgs: usize,
     /// Also compare the flags' settings with themselves under gravity changed by this

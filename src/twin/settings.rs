@@ -251,8 +251,8 @@ pub struct SettingsError {
 }
 
 impl TwinSettings {
-    /// Check every field against its bounds: solver iterations 1..256, PGS iterations
-    /// 1..16, stabilization iterations 0..16, a step of 10 us..10 ms, 1..1000 pneumatic sub-steps, finite gravity.
+    /// Check every field against its bounds: solver iterations 1..1024, PGS iterations
+    /// 1..64 (the large ones for convergence studies of long arms), stabilization iterations 0..16, a step of 10 us..10 ms, 1..1000 pneumatic sub-steps, finite gravity.
     pub fn validate(&self) -> Result<(), SettingsError> {
         let bad = |field, expected, found: String| {
             Err(SettingsError {
@@ -261,17 +261,17 @@ impl TwinSettings {
                 found,
             })
         };
-        if !(1..=256).contains(&self.solver_iterations) {
+        if !(1..=1024).contains(&self.solver_iterations) {
             return bad(
                 SettingsField::SolverIterations,
-                "1..256",
+                "1..1024",
                 self.solver_iterations.to_string(),
             );
         }
-        if !(1..=16).contains(&self.pgs_iterations) {
+        if !(1..=64).contains(&self.pgs_iterations) {
             return bad(
                 SettingsField::PgsIterations,
-                "1..16",
+                "1..64",
                 self.pgs_iterations.to_string(),
             );
         }

@@ -18,9 +18,9 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
     }
     count_in("--compare", args.compare, 0, 1000)?;
     if let Some(n) = args.converged {
-        count_in("--converged", n, 8, 256)?;
+        count_in("--converged", n, 8, 1024)?;
     }
-    count_in("--converged-pgs", args.converged_pgs, 1, 16)?;
+    count_in("--converged-pgs", args.converged_pgs, 1, 64)?;
     if let Some(n) = args.sensitivity {
         count_in("--sensitivity", n, 1, 10_000)?;
     }
