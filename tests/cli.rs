@@ -246,7 +246,7 @@ fn bench_twin_measures_the_default_solver_and_rejects_bad_settings() {
     assert!(row["real_time_factor"].as_f64().unwrap() > 0.0);
     let m1c2 = row["m1c2_max_dev"].as_f64().unwrap();
     assert!(m1c2 > 0.2 && m1c2 < 0.45, "{row}");
-    for (flag, value) in [("--solver-iterations", "0"), ("--pgs-iterations", "17")] {
+    for (flag, value) in [("--solver-iterations", "0"), ("--pgs-iterations", "65")] {
         assert_bad_input(
             &dahm(&["bench", "twin", "--engine", "rapier", flag, value]),
             flag,

@@ -438,3 +438,49 @@ fn the_table_ik_finds_the_exhaustive_optimum_on_four_modules() {
     // Two-by-two misses the optimum on most of these targets (the gap the tables close).
     assert!(tbt_worse * 2 > targets, "{tbt_worse} of {targets}");
 }
+
+#[test]
+fn the_multi_module_search_plans_and_its_pending_count_is_bounded() {
+    // --ik multi --pending 3 plans Table I's first 2D problem among the crosses within
+    // the allowable error; --pending 2 is two-by-two itself (the same plan); --pending
+    // outside 2..=4 is refused naming the flag.
+    let plan = |ik: &[&str]| -> serde_json::Value {
+        let args = [
+            &[
+                "plan",
+                "--model",
+                "models/vgt20.urdf",
+                "--target",
+                "41721487451321232556",
+                "--json",
+            ][..],
+            ik,
+        ]
+        .concat();
+        let out = crate::cli::dahm_ok(&args);
+        serde_json::Deserializer::from_slice(&out.stdout)
+            .into_iter::<serde_json::Value>()
+            .next()
+            .unwrap()
+            .unwrap()
+    };
+    let multi = plan(&["--ik", "multi", "--pending", "3"]);
+    assert_eq!(multi["status"], "exact", "{multi}");
+    assert!(multi["errors"]["error1"]["distance"].as_f64().unwrap() < 0.005);
+    let pair = plan(&["--ik", "multi", "--pending", "2"]);
+    let tbt = plan(&["--ik", "tbt"]);
+    assert_eq!(pair["sequence"], tbt["sequence"]);
+    assert_ne!(multi["sequence"], tbt["sequence"]);
+    let out = crate::cli::dahm(&[
+        "plan",
+        "--model",
+        "models/vgt20.urdf",
+        "--target",
+        "44444444444444444444",
+        "--ik",
+        "multi",
+        "--pending",
+        "5",
+    ]);
+    crate::cli::assert_bad_input(&out, "--pending 5", &["--pending", "at most 4"]);
+}

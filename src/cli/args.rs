@@ -465,9 +465,12 @@ pub struct PlannerArgs {
     #[arg(long, default_value_t = 2)]
     pub tbt_iterations: usize,
     /// Inverse kinematics: tables (suffix tables, the default) | tbt (the paper's
-    /// two-by-two).
+    /// two-by-two) | multi (K modules a step, Motahari 2024; K from --pending).
     #[arg(long, default_value = "tables")]
     pub ik: crate::planner::Ik,
+    /// Modules searched together per step by --ik multi, 2..=4 (2 is two-by-two).
+    #[arg(long, default_value_t = crate::planner::tbt::DEFAULT_PENDING)]
+    pub pending: usize,
     /// Passes of the ramp per sub-problem, 1..=100 (1 = the paper; more restart the ramp from the
     /// improved configuration while a pass gets closer). Default: 1 with --ik tbt, 3 with
     /// --ik tables.
@@ -497,6 +500,7 @@ impl PlannerArgs {
                 iterations_per_module: self.tbt_iterations,
                 w_rot_m_per_rad: self.w_rot,
                 ik: self.ik,
+                pending: self.pending,
             },
             passes: self.passes.unwrap_or(self.ik.default_passes()),
             rfc_restarts: self.rfc_restarts,
@@ -719,9 +723,12 @@ pub struct FigArgs {
 
 #[derive(Debug, Args)]
 pub struct IkGapArgs {
-    /// Inverse kinematics measured: tables | tbt.
+    /// Inverse kinematics measured: tables | tbt | multi (with --pending K).
     #[arg(long, default_value = "tables")]
     pub ik: crate::planner::Ik,
+    /// Modules searched together per step by --ik multi, 2..=4.
+    #[arg(long, default_value_t = crate::planner::tbt::DEFAULT_PENDING)]
+    pub pending: usize,
     /// Random targets per arm, 1..=100000.
     #[arg(long, default_value_t = 200)]
     pub targets: usize,

@@ -592,10 +592,11 @@ pub fn ik_gap_study(
     targets: usize,
     seed: u64,
     ik: super::Ik,
+    pending: usize,
     progress: &dyn Progress,
 ) -> Result<Vec<IkGap>, ExperimentError> {
     Ok(
-        ik_gap_study_samples(targets, seed, ik, Shard::WHOLE, progress)?
+        ik_gap_study_samples(targets, seed, ik, pending, Shard::WHOLE, progress)?
             .iter()
             .map(IkGapSamples::summary)
             .collect(),
@@ -603,8 +604,13 @@ pub fn ik_gap_study(
 }
 
 /// What `dahm bench ik-gap` was run with, as a part records it.
-pub fn ik_gap_settings_text(targets: usize, seed: u64, ik: super::Ik) -> String {
-    format!("ik-gap targets {targets} seed {seed} ik {ik}")
+pub fn ik_gap_settings_text(targets: usize, seed: u64, ik: super::Ik, pending: usize) -> String {
+    match ik {
+        super::Ik::Multi => {
+            format!("ik-gap targets {targets} seed {seed} ik {ik} pending {pending}")
+        }
+        _ => format!("ik-gap targets {targets} seed {seed} ik {ik}"),
+    }
 }
 
 /// The samples of the ik-gap study for the targets of `shard` (every arm).
@@ -612,11 +618,13 @@ pub fn ik_gap_study_samples(
     targets: usize,
     seed: u64,
     ik: super::Ik,
+    pending: usize,
     shard: Shard,
     progress: &dyn Progress,
 ) -> Result<Vec<IkGapSamples>, ExperimentError> {
     let tbt = TbtOptions {
         ik,
+        pending,
         ..TbtOptions::default()
     };
     let mut rows = Vec::new();
@@ -670,7 +678,7 @@ pub fn ik_gap_study_samples(
 }
 
 /// The ik-gap table as printed by `dahm bench ik-gap`.
-pub fn ik_gap_markdown(targets: usize, seed: u64, rows: &[IkGap]) -> String {
+pub fn ik_gap_markdown(targets: usize, seed: u64, ik: &str, rows: &[IkGap]) -> String {
     let rows = rows.iter().map(|r| {
         vec![
             format!("{}{}", r.kind, r.modules),
@@ -682,15 +690,15 @@ pub fn ik_gap_markdown(targets: usize, seed: u64, rows: &[IkGap]) -> String {
         ]
     });
     format!(
-        "Two-by-two (2 x modules iterations from 88...8) against exhaustive search, {targets} targets per arm (seed {seed}); targets are random end-frames moved by up to 1 cm and 0.1 rad\n{}",
+        "The IK ({ik}; 2 x modules iterations from 88...8) against exhaustive search, {targets} targets per arm (seed {seed}); targets are random end-frames moved by up to 1 cm and 0.1 rad\n{}",
         markdown_table(
             &[
                 "arm",
                 "mean optimum",
-                "mean TbT",
+                "mean IK",
                 "mean gap",
                 "p95 gap",
-                "TbT optimal",
+                "IK optimal",
             ],
             rows
         )

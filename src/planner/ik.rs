@@ -1,8 +1,10 @@
 //! The inverse kinematics inside the paper's decomposition: which configuration of the
-//! changeable modules brings the end-frame closest to a frame. Two searches:
+//! changeable modules brings the end-frame closest to a frame. Three searches:
 //!
 //! - `two-by-two` (the paper, section 3.2): random pairs of changeable modules, all 64
 //!   state combinations each;
+//! - `multi` (Motahari 2024): K random changeable modules a step, all 8^K combinations
+//!   (K = 2 is two-by-two);
 //! - `tables` (dahm): meet in the middle. The changeable modules are always the last m
 //!   (the ramp and RFC's anterior modules are suffixes), so the last k = min(m, 6)
 //!   modules are looked up in the chain's suffix table (every one of their 8^k relative
@@ -15,7 +17,7 @@
 
 use rand::Rng;
 
-use super::tbt::{TbtOptions, TbtResult, pick_pair, two_by_two};
+use super::tbt::{TbtOptions, TbtResult, multi_module, pick_pair, two_by_two};
 use crate::kinematics::chain::suffix_states;
 use crate::kinematics::{
     Chain, ChainCache, Code, FrameIndex, Module, Nearest, Pose, STATES_PER_MODULE,
@@ -41,6 +43,9 @@ pub enum Ik {
     /// Two-by-two above a suffix table, exact on suffixes of up to 6 modules (default).
     #[default]
     Tables,
+    /// The multi-module search: K modules a step (`TbtOptions::pending`, `--pending K`;
+    /// Motahari 2024), the baseline the tables are measured against.
+    Multi,
 }
 
 impl Ik {
@@ -50,16 +55,17 @@ impl Ik {
     /// moved; measured in the README's Table I).
     pub fn default_passes(self) -> usize {
         match self {
-            Ik::TwoByTwo => 1,
+            Ik::TwoByTwo | Ik::Multi => 1,
             Ik::Tables => 3,
         }
     }
 
-    /// The name files and flags use (`tbt`, `tables`).
+    /// The name files and flags use (`tbt`, `tables`, `multi`).
     pub fn name(self) -> &'static str {
         match self {
             Ik::TwoByTwo => "tbt",
             Ik::Tables => "tables",
+            Ik::Multi => "multi",
         }
     }
 }
@@ -76,8 +82,9 @@ impl std::str::FromStr for Ik {
         match s {
             "tbt" => Ok(Ik::TwoByTwo),
             "tables" => Ok(Ik::Tables),
+            "multi" => Ok(Ik::Multi),
             _ => Err(crate::collision::UnknownName {
-                expected: "tbt or tables",
+                expected: "tbt, tables or multi",
                 found: s.to_owned(),
             }),
         }
@@ -97,6 +104,7 @@ pub fn solve<M: Module, R: Rng + ?Sized>(
     match opts.ik {
         Ik::TwoByTwo => two_by_two(chain, start, target, changeable, opts, rng),
         Ik::Tables => table_search(chain, start, target, changeable, opts, rng),
+        Ik::Multi => multi_module(chain, start, target, changeable, opts, rng),
     }
 }
 

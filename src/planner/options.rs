@@ -74,6 +74,7 @@ pub enum PlannerField {
     WRot,
     CollisionWeight,
     TbtIterations,
+    Pending,
     Passes,
     RfcRestarts,
 }
@@ -88,6 +89,7 @@ impl PlannerField {
             PlannerField::WRot => "--w-rot",
             PlannerField::CollisionWeight => "--collision-weight",
             PlannerField::TbtIterations => "--tbt-iterations",
+            PlannerField::Pending => "--pending",
             PlannerField::Passes => "--passes",
             PlannerField::RfcRestarts => "--rfc-restarts",
         }
@@ -102,6 +104,7 @@ impl PlannerField {
             PlannerField::WRot => "planner.w_rot_m_per_rad",
             PlannerField::CollisionWeight => "planner.collision_weight",
             PlannerField::TbtIterations => "planner.tbt_iterations_per_module",
+            PlannerField::Pending => "planner.pending",
             PlannerField::Passes => "planner.passes",
             PlannerField::RfcRestarts => "planner.rfc_restarts",
         }
@@ -179,6 +182,7 @@ impl PlannerOptions {
             1,
             MAX_TBT_ITERATIONS_PER_MODULE,
         )?;
+        count_in(F::Pending, self.tbt.pending, 2, super::tbt::MAX_PENDING)?;
         count_in(F::Passes, self.passes, 1, MAX_PASSES)?;
         count_in(F::RfcRestarts, self.rfc_restarts, 0, MAX_RFC_RESTARTS)?;
         Ok(())

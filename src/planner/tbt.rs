@@ -2,7 +2,9 @@
 //! repeatedly pick a random non-adjacent pair of changeable modules, try all 8 x 8
 //! state combinations with the prefix/suffix products (a few compositions each), keep
 //! the best by frame distance. The current states are among the combinations, so an
-//! iteration never worsens the distance.
+//! iteration never worsens the distance. [`multi_module`] is the generalisation to K
+//! modules a step (Motahari, Robotica 2024, "multi-module searching"): all 8^K
+//! combinations of K random changeable modules.
 
 use rand::Rng;
 
@@ -15,8 +17,12 @@ pub struct TbtOptions {
     pub iterations_per_module: usize,
     /// Weight of the angle in the frame distance, m/rad (default: 1/20).
     pub w_rot_m_per_rad: f64,
-    /// Which search (default: the paper's two-by-two).
+    /// Which search (default: the suffix tables, [`super::ik::Ik`]).
     pub ik: super::ik::Ik,
+    /// Modules searched together per step by the multi-module search (`Ik::Multi`),
+    /// 2..=4: 2 is two-by-two, more is Motahari's 2024 generalisation (8^K combinations a
+    /// step). The other searches ignore it.
+    pub pending: usize,
 }
 
 impl Default for TbtOptions {
@@ -25,9 +31,15 @@ impl Default for TbtOptions {
             iterations_per_module: 2,
             w_rot_m_per_rad: crate::kinematics::DEFAULT_W_ROT_M_PER_RAD,
             ik: super::ik::Ik::default(),
+            pending: DEFAULT_PENDING,
         }
     }
 }
+
+/// The multi-module search's modules per step by default.
+pub const DEFAULT_PENDING: usize = 3;
+/// The most modules the multi-module search takes per step (8^4 = 4 096 combinations).
+pub const MAX_PENDING: usize = 4;
 
 /// Result of a search: the configuration and its end-frame distance to the target.
 #[derive(Debug, Clone, PartialEq)]
@@ -111,6 +123,90 @@ pub fn two_by_two<M: Module, R: Rng + ?Sized>(
     }
 }
 
+/// The multi-module search from `start` (`opts.pending` = K modules a step), changing
+/// only `changeable` (sorted, 0-based): `iterations_per_module x changeable` steps as
+/// two-by-two, each over all 8^K state combinations of K distinct random changeable
+/// modules (the first K - 2 enumerated, the last two by [`Pose::best_pair`] over the
+/// 64), keeping the best. K = 2 is [`two_by_two`] itself; fewer changeable modules than
+/// K search them all at once.
+pub fn multi_module<M: Module, R: Rng + ?Sized>(
+    chain: &Chain<M>,
+    start: &Code,
+    target: &M::Pose,
+    changeable: &[usize],
+    opts: &TbtOptions,
+    rng: &mut R,
+) -> TbtResult {
+    let k = opts.pending.clamp(2, MAX_PENDING).min(changeable.len());
+    if k <= 2 {
+        return two_by_two(chain, start, target, changeable, opts, rng);
+    }
+    let w = opts.w_rot_m_per_rad;
+    let mut code = start.clone();
+    let mut cache = ChainCache::new(chain, &code);
+    let mut distance = cache.tip().distance(target, w);
+    let mut evaluations = 0;
+    let between = |cache: &ChainCache<M::Pose>, i: usize, j: usize| {
+        if j == i + 1 {
+            M::Pose::identity()
+        } else {
+            cache.middle(i, j)
+        }
+    };
+    for _ in 0..opts.iterations_per_module * changeable.len() {
+        let picked = pick_distinct(changeable, k, rng);
+        let (last2, last) = (picked[k - 2], picked[k - 1]);
+        let right = cache.suffix[last + 1];
+        let ys: [M::Pose; STATES_PER_MODULE] =
+            std::array::from_fn(|s| chain.top_from_base(last, s as u8).compose(&right));
+        let tail = between(&cache, last2, last);
+        let mut best: Option<(f64, usize, usize, usize)> = None;
+        // Every state combination of the first k - 2 picked modules, as a base-2^3 number.
+        for head in 0..STATES_PER_MODULE.pow((k - 2) as u32) {
+            let mut left = cache.prefix[picked[0]];
+            for (t, &m) in picked[..k - 2].iter().enumerate() {
+                let s = (head >> (3 * t)) & 7;
+                left = left
+                    .compose(chain.top_from_base(m, s as u8))
+                    .compose(&between(&cache, m, picked[t + 1]));
+            }
+            let xs: [M::Pose; STATES_PER_MODULE] = std::array::from_fn(|s| {
+                left.compose(chain.top_from_base(last2, s as u8))
+                    .compose(&tail)
+            });
+            let bound = best.map_or(distance - 1e-12, |b| b.0);
+            if let Some((d, si, sj)) = M::Pose::best_pair(&xs, &ys, target, w, bound) {
+                best = Some((d, head, si, sj));
+            }
+        }
+        evaluations += STATES_PER_MODULE.pow(k as u32);
+        if let Some((_, head, si, sj)) = best {
+            for (t, &m) in picked[..k - 2].iter().enumerate() {
+                code.set_state(m, ((head >> (3 * t)) & 7) as u8);
+            }
+            code.set_state(last2, si as u8);
+            code.set_state(last, sj as u8);
+            cache = ChainCache::new(chain, &code);
+            distance = cache.tip().distance(target, w);
+        }
+    }
+    TbtResult {
+        code,
+        distance,
+        evaluations,
+    }
+}
+
+/// `k` distinct changeable modules drawn at random, sorted (`k <= changeable.len()`).
+fn pick_distinct<R: Rng + ?Sized>(changeable: &[usize], k: usize, rng: &mut R) -> Vec<usize> {
+    let mut picked = rand::seq::index::sample(rng, changeable.len(), k)
+        .into_iter()
+        .map(|t| changeable[t])
+        .collect::<Vec<_>>();
+    picked.sort_unstable();
+    picked
+}
+
 /// A random pair `i < j` of changeable modules, non-adjacent whenever the set allows.
 pub(crate) fn pick_pair<R: Rng + ?Sized>(changeable: &[usize], rng: &mut R) -> (usize, usize) {
     let n = changeable.len();
@@ -164,5 +260,44 @@ mod tests {
         // 40 iterations of two-by-two get within a few millimetres of a reachable frame.
         assert!(r.distance < 0.02, "distance {}", r.distance);
         assert_eq!(r.evaluations, 40 * 64);
+    }
+
+    #[test]
+    fn three_modules_a_step_never_worsen_and_find_a_three_module_change() {
+        let chain = Chain::new("v", vec![VgtModule::case_study(); 6]).unwrap();
+        let start = Code::uniform(6, 7);
+        // The goal differs from the start in three modules only: one step over those
+        // three is exact, so the search ends there (distance 0) whenever it picks them.
+        let mut goal = start.clone();
+        for (m, s) in [(1, 2), (3, 5), (4, 0)] {
+            goal.set_state(m, s);
+        }
+        let target = chain.tip(&goal);
+        let opts = TbtOptions {
+            ik: crate::planner::ik::Ik::Multi,
+            pending: 3,
+            iterations_per_module: 10,
+            ..TbtOptions::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let r = multi_module(
+            &chain,
+            &start,
+            &target,
+            &[0, 1, 2, 3, 4, 5],
+            &opts,
+            &mut rng,
+        );
+        assert!(r.distance < 1e-9, "distance {}", r.distance);
+        assert_eq!(r.evaluations, 60 * 512);
+        // Never worse than the start, whatever the target.
+        let far = chain.tip(&Code::uniform(6, 0));
+        let d0 = chain.tip(&start).distance(&far, opts.w_rot_m_per_rad);
+        let r = multi_module(&chain, &start, &far, &[2, 3, 4, 5], &opts, &mut rng);
+        assert!(r.distance <= d0);
+        assert!(
+            (0..2).all(|m| r.code.state(m) == 7),
+            "only changeable modules move"
+        );
     }
 }

@@ -82,6 +82,7 @@ impl PlannerSection {
                 iterations_per_module: self.tbt_iterations_per_module,
                 w_rot_m_per_rad: self.w_rot_m_per_rad,
                 ik: self.ik,
+                pending: self.pending,
             },
             passes: self.ik.default_passes(),
             rfc_restarts: self.rfc_restarts,
@@ -108,9 +109,12 @@ pub struct PlannerSection {
     pub collision_weight: f64,
     /// Two-by-two iterations per changeable module, 1..=1000 (default: 2).
     pub tbt_iterations_per_module: usize,
-    /// Inverse kinematics: tables | two_by_two (the paper's) (default: tables). The ramp
-    /// runs 3 passes with tables and 1 (the paper) with two_by_two.
+    /// Inverse kinematics: tables | two_by_two (the paper's) | multi (K modules a step,
+    /// Motahari 2024) (default: tables). The ramp runs 3 passes with tables and 1 (the
+    /// paper) with the others.
     pub ik: crate::planner::Ik,
+    /// Modules searched together per step with `ik = "multi"`, 2..=4 (default: 3).
+    pub pending: usize,
     /// Seed of the planner (default: 1).
     pub seed: u64,
     /// paper | certified (default: paper).
@@ -135,6 +139,7 @@ impl Default for PlannerSection {
             collision_weight: 10.0,
             tbt_iterations_per_module: 2,
             ik: crate::planner::Ik::default(),
+            pending: crate::planner::tbt::DEFAULT_PENDING,
             seed: 1,
             collision_mode: CheckMode::Paper,
             cells_per_axis: None,

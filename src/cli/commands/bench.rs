@@ -100,14 +100,20 @@ pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
 
 pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
     count_in("--targets", args.targets, 1, 100_000)?;
+    count_in(
+        "--pending",
+        args.pending,
+        2,
+        crate::planner::tbt::MAX_PENDING,
+    )?;
     let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
     let samples = {
         let bar = Bar::new(6, "ik-gap");
-        ex::ik_gap_study_samples(args.targets, args.seed, args.ik, shard, &bar)
+        ex::ik_gap_study_samples(args.targets, args.seed, args.ik, args.pending, shard, &bar)
             .map_err(Failure::run)?
     };
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
-        let settings = ex::ik_gap_settings_text(args.targets, args.seed, args.ik);
+        let settings = ex::ik_gap_settings_text(args.targets, args.seed, args.ik, args.pending);
         let part = crate::shard::Part::new("ik-gap", settings, shard, &samples);
         write_json(path, &part)?;
         outln!(
@@ -118,7 +124,14 @@ pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
         return Ok(());
     }
     let rows: Vec<_> = samples.iter().map(|s| s.summary()).collect();
-    outln!("{}", ex::ik_gap_markdown(args.targets, args.seed, &rows));
+    let ik = match args.ik {
+        crate::planner::Ik::Multi => format!("multi, {} modules a step", args.pending),
+        ik => ik.to_string(),
+    };
+    outln!(
+        "{}",
+        ex::ik_gap_markdown(args.targets, args.seed, &ik, &rows)
+    );
     if let Some(path) = &args.json {
         write_json(path, &rows)?;
         outln!("results: {}", path.display());
