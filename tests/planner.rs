@@ -484,3 +484,37 @@ fn the_multi_module_search_plans_and_its_pending_count_is_bounded() {
     ]);
     crate::cli::assert_bad_input(&out, "--pending 5", &["--pending", "at most 4"]);
 }
+
+#[test]
+fn ik_compare_puts_every_search_on_the_same_targets_in_one_run() {
+    let dir = std::env::temp_dir().join(format!("dahm-ikc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("ikc.json");
+    crate::cli::dahm_ok(&[
+        "bench",
+        "ik-compare",
+        "--targets",
+        "8",
+        "--threads",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // Per arm: tables, two-by-two, multi 3, and multi 3 again at the tables' time when
+    // that buys it more steps than the default.
+    for arm in ["vgt20", "rps20"] {
+        let of: Vec<&serde_json::Value> = rows.iter().filter(|r| r["arm"] == arm).collect();
+        assert!(of.len() == 3 || of.len() == 4, "{arm}: {of:?}");
+        assert_eq!(of[0]["ik"], "tables");
+        assert_eq!(of[1]["ik"], "tbt");
+        assert_eq!(of[2]["ik"], "multi");
+        assert_eq!(of[2]["pending"], 3);
+        assert!(of.iter().all(|r| r["targets"] == 8));
+        // The tables are exact on the last six modules and search the rest: on these
+        // targets they reach closer than two-by-two on average.
+        assert!(of[0]["mean_distance"].as_f64() < of[1]["mean_distance"].as_f64());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -550,6 +550,9 @@ pub enum BenchCommand {
     Fig9(FigArgs),
     /// Two-by-two's error over the exhaustive optimum for 4-, 5- and 6-module arms.
     IkGap(IkGapArgs),
+    /// The inverse kinematics side by side on the 20-module case-study arms (tables,
+    /// two-by-two, the multi-module search): error and CPU time per solve in one run.
+    IkCompare(IkCompareArgs),
     /// The twin's real-time factor at 1 kHz on one core (a 2.5 s 333 -> 666 run) and its
     /// static fidelity, for the solver settings of the flags or a sweep of them.
     Twin(BenchTwinArgs),
@@ -719,6 +722,25 @@ pub struct FigArgs {
     pub threads: Option<usize>,
     #[command(flatten)]
     pub planner: PlannerArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct IkCompareArgs {
+    /// Random targets per arm, 1..=100000.
+    #[arg(long, default_value_t = 200)]
+    pub targets: usize,
+    /// Seed of the targets.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Modules a step of the multi-module searches compared, each 2..=4 (e.g. 3,4).
+    #[arg(long, value_delimiter = ',', default_value = "3")]
+    pub pending: Vec<usize>,
+    /// Worker threads (default: all cores; times are per solve on its own thread).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Write the results as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -939,6 +961,7 @@ impl Cli {
                     None => extra.push(Folder("--out", a.out.as_path())),
                 },
                 BenchCommand::IkGap(a) => file(&mut out, "--json", &a.json),
+                BenchCommand::IkCompare(a) => file(&mut out, "--json", &a.json),
                 BenchCommand::Twin(a) => file(&mut out, "--json", &a.json),
                 BenchCommand::TwinScaling(a) => file(&mut out, "--json", &a.json),
                 BenchCommand::Dynamics(a) => {

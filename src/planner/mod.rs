@@ -10,6 +10,7 @@ pub mod bench;
 pub mod experiments;
 pub mod ga;
 pub mod ik;
+pub mod ik_compare;
 pub mod metrics;
 pub mod motion;
 pub mod options;

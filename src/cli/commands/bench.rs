@@ -138,3 +138,34 @@ pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
     }
     Ok(())
 }
+
+/// `dahm bench ik-compare`: tables, two-by-two and the multi-module search on the same
+/// targets of the 20-module arms, in one run.
+pub fn ik_compare(args: &crate::cli::args::IkCompareArgs) -> Result<(), Failure> {
+    use crate::planner::ik_compare as ikc;
+    count_in("--targets", args.targets, 1, 100_000)?;
+    if args.pending.is_empty() {
+        return Err(Failure::bad("--pending: expected modules a step, e.g. 3,4"));
+    }
+    for &k in &args.pending {
+        count_in("--pending", k, 2, crate::planner::tbt::MAX_PENDING)?;
+    }
+    let mut searches = ikc::default_searches();
+    searches.retain(|(ik, _)| *ik != crate::planner::Ik::Multi);
+    searches.extend(args.pending.iter().map(|&k| (crate::planner::Ik::Multi, k)));
+    let rows = {
+        let bar = Bar::new(2 * searches.len(), "ik-compare");
+        super::pool(args.threads)?
+            .install(|| ikc::ik_compare(args.targets, args.seed, &searches, &bar))
+            .map_err(Failure::run)?
+    };
+    outln!(
+        "{}",
+        ikc::ik_compare_markdown(args.targets, args.seed, &rows)
+    );
+    if let Some(path) = &args.json {
+        write_json(path, &rows)?;
+        outln!("results: {}", path.display());
+    }
+    Ok(())
+}

@@ -40,6 +40,7 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         }
         Some(Command::Bench(BenchCommand::Fig9(args))) => bench::figure(&args, Figure::Ramp),
         Some(Command::Bench(BenchCommand::IkGap(args))) => bench::ik_gap(&args),
+        Some(Command::Bench(BenchCommand::IkCompare(args))) => bench::ik_compare(&args),
         Some(Command::Bench(BenchCommand::Twin(args))) => bench_twin::twin(&args),
         Some(Command::Bench(BenchCommand::TwinScaling(args))) => bench_twin::twin_scaling(&args),
         Some(Command::Bench(BenchCommand::Dynamics(args))) => bench_dynamics::dynamics(&args),
