@@ -267,20 +267,34 @@ fn case_modules(case: Case) -> Result<usize, MergeError> {
         .map_err(|e| file_error("the built-in case model", e.to_string()))
 }
 
+/// A part's problem count and seed are the first part's.
+fn same_problems(
+    file: &str,
+    (problems, seed): (usize, u64),
+    (first_problems, first_seed): (usize, u64),
+    first: &str,
+) -> Result<(), MergeError> {
+    if (problems, seed) == (first_problems, first_seed) {
+        return Ok(());
+    }
+    Err(file_error(
+        file,
+        format!(
+            "problems/seed: {problems} of seed {seed}, but {first_problems} of seed {first_seed} in {}",
+            clip(first, 80)
+        ),
+    ))
+}
+
 fn merge_table1(parts: Vec<Typed<Table1>>) -> Result<Table1, MergeError> {
     let (problems, seed) = (parts[0].result.problems, parts[0].result.seed);
     for p in &parts {
-        if p.result.problems != problems || p.result.seed != seed {
-            return Err(file_error(
-                &p.file,
-                format!(
-                    "problems/seed: {} of seed {}, but {problems} of seed {seed} in {}",
-                    p.result.problems,
-                    p.result.seed,
-                    clip(&parts[0].file, 80)
-                ),
-            ));
-        }
+        same_problems(
+            &p.file,
+            (p.result.problems, p.result.seed),
+            (problems, seed),
+            &parts[0].file,
+        )?;
         for name in p.result.cells.keys() {
             if case_named(name).is_none() {
                 return Err(file_error(
@@ -457,17 +471,12 @@ fn merge_dynamics(parts: Vec<Typed<DynamicsStudy>>) -> Result<DynamicsStudy, Mer
     let (problems, seed) = (parts[0].result.problems, parts[0].result.seed);
     let mut n = None;
     for p in &parts {
-        if p.result.problems != problems || p.result.seed != seed {
-            return Err(file_error(
-                &p.file,
-                format!(
-                    "problems/seed: {} of seed {}, but {problems} of seed {seed} in {}",
-                    p.result.problems,
-                    p.result.seed,
-                    clip(&parts[0].file, 80)
-                ),
-            ));
-        }
+        same_problems(
+            &p.file,
+            (p.result.problems, p.result.seed),
+            (problems, seed),
+            &parts[0].file,
+        )?;
         for r in &p.result.records {
             if !DYNAMICS_CASES.iter().any(|c| c.name() == r.case) {
                 return Err(file_error(

@@ -303,6 +303,59 @@ impl IkGapSamples {
     }
 }
 
+/// A planar target near `f`: moved by up to 1 cm along each axis and 0.1 rad.
+pub fn perturb_planar(
+    f: &nalgebra::Isometry2<f64>,
+    rng: &mut ChaCha8Rng,
+) -> nalgebra::Isometry2<f64> {
+    crate::kinematics::pose::planar(
+        f.translation.vector.x + rng.random_range(-0.01..0.01),
+        f.translation.vector.y + rng.random_range(-0.01..0.01),
+        f.rotation.angle() + rng.random_range(-0.1..0.1),
+    )
+}
+
+/// A spatial target near `f`: moved by up to 1 cm along each axis and turned by up to
+/// 0.1 rad about a random axis.
+pub fn perturb_spatial(
+    f: &nalgebra::Isometry3<f64>,
+    rng: &mut ChaCha8Rng,
+) -> nalgebra::Isometry3<f64> {
+    let dp = nalgebra::Vector3::new(
+        rng.random_range(-0.01..0.01),
+        rng.random_range(-0.01..0.01),
+        rng.random_range(-0.01..0.01),
+    );
+    let axis = nalgebra::Vector3::new(
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+    );
+    let rot =
+        nalgebra::UnitQuaternion::from_scaled_axis(axis.normalize() * rng.random_range(0.0..0.1));
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::from(f.translation.vector + dp),
+        rot * f.rotation,
+    )
+}
+
+/// Target `i` of a seeded set: the end-frame of a random configuration, perturbed; and
+/// the generator, to draw the search's own randomness from after it.
+pub fn seeded_target<M: Module>(
+    chain: &Chain<M>,
+    seed: u64,
+    i: usize,
+    perturb: impl Fn(&M::Pose, &mut ChaCha8Rng) -> M::Pose,
+) -> (M::Pose, ChaCha8Rng) {
+    let n = chain.module_count();
+    let mut rng = ChaCha8Rng::seed_from_u64(problem_seed(seed, i));
+    let states: Vec<u8> = (0..n)
+        .map(|_| rng.random_range(0..STATES_PER_MODULE as u8))
+        .collect();
+    let goal = Code::from_states(states).unwrap_or_else(|| Code::uniform(n, 7));
+    (perturb(&chain.tip(&goal), &mut rng), rng)
+}
+
 /// The gap samples of the targets of `shard` among `targets` seeded ones.
 pub fn ik_gap_samples<M: Module>(
     chain: &Chain<M>,
@@ -318,12 +371,7 @@ pub fn ik_gap_samples<M: Module>(
     let samples = indices
         .into_par_iter()
         .map(|i| {
-            let mut rng = ChaCha8Rng::seed_from_u64(problem_seed(seed, i));
-            let states: Vec<u8> = (0..n)
-                .map(|_| rng.random_range(0..STATES_PER_MODULE as u8))
-                .collect();
-            let goal = Code::from_states(states).unwrap_or_else(|| Code::uniform(n, 7));
-            let target = perturb(&chain.tip(&goal), &mut rng);
+            let (target, mut rng) = seeded_target(chain, seed, i, &perturb);
             let all: Vec<usize> = (0..n).collect();
             let start = Code::uniform(n, 7);
             IkGapSample {

@@ -9,7 +9,6 @@ use std::path::Path;
 use std::sync::OnceLock;
 use std::time::Instant;
 
-use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::Method;
@@ -636,13 +635,7 @@ pub fn ik_gap_study_samples(
             seed,
             shard,
             &tbt,
-            |f, rng| {
-                crate::kinematics::pose::planar(
-                    f.translation.vector.x + rng.random_range(-0.01..0.01),
-                    f.translation.vector.y + rng.random_range(-0.01..0.01),
-                    f.rotation.angle() + rng.random_range(-0.1..0.1),
-                )
-            },
+            super::bench::perturb_planar,
         ));
         progress.tick();
         let rps = Chain::new(format!("rps{n}"), vec![RpsModule::case_study(); n])?;
@@ -652,25 +645,7 @@ pub fn ik_gap_study_samples(
             seed,
             shard,
             &tbt,
-            |f, rng| {
-                let dp = nalgebra::Vector3::new(
-                    rng.random_range(-0.01..0.01),
-                    rng.random_range(-0.01..0.01),
-                    rng.random_range(-0.01..0.01),
-                );
-                let axis = nalgebra::Vector3::new(
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                );
-                let rot = nalgebra::UnitQuaternion::from_scaled_axis(
-                    axis.normalize() * rng.random_range(0.0..0.1),
-                );
-                nalgebra::Isometry3::from_parts(
-                    nalgebra::Translation3::from(f.translation.vector + dp),
-                    rot * f.rotation,
-                )
-            },
+            super::bench::perturb_spatial,
         ));
         progress.tick();
     }

@@ -5,15 +5,15 @@
 //! so here the searches are ranked against each other: mean, median and 95th percentile
 //! of the frame distance reached, and thread CPU time per solve.
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::bench::problem_seed;
+use super::bench::{perturb_planar, perturb_spatial, problem_seed, seeded_target};
 use super::ik::{Ik, solve};
 use super::tbt::TbtOptions;
-use crate::kinematics::{Chain, Code, Module, Pose, RpsModule, STATES_PER_MODULE, VgtModule};
+use crate::kinematics::{Chain, Code, Module, Pose, RpsModule, VgtModule};
 use crate::table::markdown_table;
 
 /// One search on one arm: what it reached and what it cost.
@@ -53,37 +53,11 @@ pub fn ik_compare(
 ) -> Result<Vec<IkCompareRow>, crate::kinematics::KinematicsError> {
     let vgt = Chain::new("vgt20", vec![VgtModule::case_study(); 20])?;
     let rps = Chain::new("rps20", vec![RpsModule::case_study(); 20])?;
-    let planar = |f: &<VgtModule as Module>::Pose, rng: &mut ChaCha8Rng| {
-        crate::kinematics::pose::planar(
-            f.translation.vector.x + rng.random_range(-0.01..0.01),
-            f.translation.vector.y + rng.random_range(-0.01..0.01),
-            f.rotation.angle() + rng.random_range(-0.1..0.1),
-        )
-    };
-    let spatial = |f: &<RpsModule as Module>::Pose, rng: &mut ChaCha8Rng| {
-        let dp = nalgebra::Vector3::new(
-            rng.random_range(-0.01..0.01),
-            rng.random_range(-0.01..0.01),
-            rng.random_range(-0.01..0.01),
-        );
-        let axis = nalgebra::Vector3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        );
-        let rot = nalgebra::UnitQuaternion::from_scaled_axis(
-            axis.normalize() * rng.random_range(0.0..0.1),
-        );
-        nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::from(f.translation.vector + dp),
-            rot * f.rotation,
-        )
-    };
     let run = |search: (Ik, usize, usize), arm: usize| {
         if arm == 0 {
-            arm_rows(&vgt, targets, seed, search, &planar)
+            arm_rows(&vgt, targets, seed, search, &perturb_planar)
         } else {
-            arm_rows(&rps, targets, seed, search, &spatial)
+            arm_rows(&rps, targets, seed, search, &perturb_spatial)
         }
     };
     let mut rows = Vec::new();
@@ -140,12 +114,7 @@ fn arm_rows<M: Module>(
         .map(|i| {
             // The target from its own seed, the search's random draws from another: every
             // search meets the same targets.
-            let mut rng = ChaCha8Rng::seed_from_u64(problem_seed(seed, i));
-            let states: Vec<u8> = (0..n)
-                .map(|_| rng.random_range(0..STATES_PER_MODULE as u8))
-                .collect();
-            let goal = Code::from_states(states).unwrap_or_else(|| Code::uniform(n, 7));
-            let target = perturb(&chain.tip(&goal), &mut rng);
+            let (target, _) = seeded_target(chain, seed, i, perturb);
             let all: Vec<usize> = (0..n).collect();
             let start = Code::uniform(n, 7);
             let mut search_rng = ChaCha8Rng::seed_from_u64(problem_seed(seed ^ 0x5eed, i));
