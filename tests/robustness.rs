@@ -615,6 +615,21 @@ fn every_failure_of_the_campaign_is_a_clean_refusal() {
         ],
         &["estimated", "beyond the budget of 24 h", "--no-budget"],
     );
+    c.refuses(
+        "a million Table I problems per case",
+        &["bench", "table1", "--problems", "1000000"],
+        &[
+            "estimated",
+            "bench table1",
+            "beyond the budget of 24 h",
+            "--no-budget",
+        ],
+    );
+    c.refuses(
+        "a million Fig. 9 problems per point",
+        &["bench", "fig9", "--problems", "1000000"],
+        &["estimated", "bench fig9", "--no-budget"],
+    );
     let unsharded = c.file("unsharded.json", "{\"worst\": 0}");
     c.refuses(
         "merging an unsharded result",

@@ -679,6 +679,10 @@ pub struct Table1Args {
     /// Random real problems per case, 1..=1000000.
     #[arg(long, default_value_t = 100)]
     pub problems: usize,
+    /// Run even when the estimated work exceeds the budget of 24 h of one core (the
+    /// estimate is printed whenever it exceeds a minute).
+    #[arg(long)]
+    pub no_budget: bool,
     /// Seed of the problem sets (shared by RFC and GA).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -704,6 +708,10 @@ pub struct FigArgs {
     /// Random real problems per point, 1..=1000000 (default: 10 for fig8, 100 for fig9).
     #[arg(long)]
     pub problems: Option<usize>,
+    /// Run even when the estimated work exceeds the budget of 24 h of one core (the
+    /// estimate is printed whenever it exceeds a minute).
+    #[arg(long)]
+    pub no_budget: bool,
     /// Seed of the problem set.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,

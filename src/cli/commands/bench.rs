@@ -35,6 +35,13 @@ pub(super) fn set_spec(
     })
 }
 
+/// A rough CPU cost of `plans` plans of the case studies, s: Table I's 800 plans with
+/// their exact audits took 16.7 s on one thread (21 ms a plan, the README's
+/// measurement); 25 ms a plan leaves room for the figures' longer settings.
+fn plans_cpu_s(plans: usize) -> f64 {
+    plans as f64 * 0.025
+}
+
 pub fn table1(args: &Table1Args) -> Result<(), Failure> {
     let spec = set_spec(
         &args.planner,
@@ -42,6 +49,11 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
         args.seed,
         args.audit,
         args.shard,
+    )?;
+    super::announce_work(
+        args.no_budget,
+        plans_cpu_s(8 * spec.shard.indices(args.problems).count()),
+        &format!("bench table1, 8 x {} plans", args.problems),
     )?;
     let pool = pool(args.threads)?;
     let table = {
@@ -71,6 +83,12 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
 pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
     let problems = args.problems.unwrap_or(fig.default_problems());
     let spec = set_spec(&args.planner, problems, args.seed, false, args.shard)?;
+    let plans = 2 * fig.xs().len() * spec.shard.indices(problems).count();
+    super::announce_work(
+        args.no_budget,
+        plans_cpu_s(plans),
+        &format!("bench {}, {plans} plans", fig.stem()),
+    )?;
     let pool = pool(args.threads)?;
     let sets = {
         let bar = Bar::new(2 * fig.xs().len() * problems, fig.stem());
