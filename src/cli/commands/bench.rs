@@ -125,6 +125,12 @@ pub fn ik_gap(args: &IkGapArgs) -> Result<(), Failure> {
         crate::planner::tbt::MAX_PENDING,
     )?;
     let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
+    // 200 targets of the six arms took 4 s on one thread (the exhaustive optima dominate).
+    super::announce_work(
+        false,
+        0.02 * shard.indices(args.targets).count() as f64,
+        &format!("bench ik-gap, {} targets per arm", args.targets),
+    )?;
     let samples = {
         let bar = Bar::new(6, "ik-gap");
         ex::ik_gap_study_samples(args.targets, args.seed, args.ik, args.pending, shard, &bar)
@@ -168,6 +174,13 @@ pub fn ik_compare(args: &crate::cli::args::IkCompareArgs) -> Result<(), Failure>
     for &k in &args.pending {
         count_in("--pending", k, 2, crate::planner::tbt::MAX_PENDING)?;
     }
+    // About 5 ms a target with --pending 3,4 on one thread (the README's run), 1 ms a
+    // search and arm.
+    super::announce_work(
+        false,
+        1e-3 * (args.targets * 2 * (2 + 2 * args.pending.len())) as f64,
+        &format!("bench ik-compare, {} targets per arm", args.targets),
+    )?;
     let mut searches = ikc::default_searches();
     searches.retain(|(ik, _)| *ik != crate::planner::Ik::Multi);
     searches.extend(args.pending.iter().map(|&k| (crate::planner::Ik::Multi, k)));
