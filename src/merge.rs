@@ -233,28 +233,49 @@ fn check_code(file: &str, what: &str, text: &str, modules: usize) -> Result<(), 
         .map_err(|e| file_error(file, format!("{what}: {}", clip(&e.to_string(), 120))))
 }
 
-/// The module count every code of a study without a fixed arm must share: that of the
-/// first code, which must itself parse.
-fn first_code_len(file: &str, what: &str, text: &str) -> Result<usize, MergeError> {
-    text.parse::<Code>()
+/// The module count every code of a study without a fixed arm must share: the one already
+/// fixed in `n`, or else that of `text`, the study's first code, which must itself parse.
+fn module_count(
+    n: &mut Option<usize>,
+    file: &str,
+    what: &str,
+    text: &str,
+) -> Result<usize, MergeError> {
+    if let Some(m) = *n {
+        return Ok(m);
+    }
+    let m = text
+        .parse::<Code>()
         .map(|c| c.len())
-        .map_err(|e| file_error(file, format!("{what}: {}", clip(&e.to_string(), 120))))
+        .map_err(|e| file_error(file, format!("{what}: {}", clip(&e.to_string(), 120))))?;
+    Ok(*n.insert(m))
 }
 
-/// A planned problem's codes: start, target, and a non-empty sequence from the start.
-fn check_problem(file: &str, what: &str, p: &ProblemRecord, n: usize) -> Result<(), MergeError> {
-    check_code(file, &format!("{what}.start"), &p.start, n)?;
-    check_code(file, &format!("{what}.target_config"), &p.target_config, n)?;
-    if p.sequence.is_empty() {
+/// A plan's codes (start, target configuration, sequence): each of `n` modules, and a
+/// non-empty sequence from the start.
+fn check_plan(
+    file: &str,
+    what: &str,
+    (start, target, sequence): (&str, &str, &[String]),
+    n: usize,
+) -> Result<(), MergeError> {
+    check_code(file, &format!("{what}.start"), start, n)?;
+    check_code(file, &format!("{what}.target_config"), target, n)?;
+    if sequence.is_empty() {
         return Err(file_error(
             file,
             format!("{what}.sequence: empty (a plan starts at its start)"),
         ));
     }
-    for (k, c) in p.sequence.iter().enumerate() {
+    for (k, c) in sequence.iter().enumerate() {
         check_code(file, &format!("{what}.sequence[{k}]"), c, n)?;
     }
     Ok(())
+}
+
+/// A planned problem's codes, as [`check_plan`].
+fn check_problem(file: &str, what: &str, p: &ProblemRecord, n: usize) -> Result<(), MergeError> {
+    check_plan(file, what, (&p.start, &p.target_config, &p.sequence), n)
 }
 
 fn case_named(name: &str) -> Option<Case> {
@@ -361,10 +382,7 @@ fn merge_static(parts: Vec<Typed<StaticSweep>>) -> Result<StaticSweep, MergeErro
         }
         for (k, c) in s.settled.iter().enumerate() {
             let what = format!("settled[{k}].code");
-            let modules = match n {
-                Some(m) => m,
-                None => *n.insert(first_code_len(&p.file, &what, &c.code)?),
-            };
+            let modules = module_count(&mut n, &p.file, &what, &c.code)?;
             check_code(&p.file, &what, &c.code, modules)?;
             if let Some(other) = seen.insert(c.code.clone(), p.file.clone()) {
                 return Err(file_error(
@@ -388,10 +406,7 @@ fn check_transitions(
 ) -> Result<Vec<usize>, MergeError> {
     for t in transitions {
         let item = format!("{what}[index {}]", t.index);
-        let modules = match *n {
-            Some(m) => m,
-            None => *n.insert(first_code_len(file, &format!("{item}.from"), &t.from)?),
-        };
+        let modules = module_count(n, file, &format!("{item}.from"), &t.from)?;
         check_code(file, &format!("{item}.from"), &t.from, modules)?;
         check_code(file, &format!("{item}.to"), &t.to, modules)?;
     }
@@ -489,23 +504,13 @@ fn merge_dynamics(parts: Vec<Typed<DynamicsStudy>>) -> Result<DynamicsStudy, Mer
                 ));
             }
             let what = format!("records[{} {:?} {}]", clip(&r.case, 20), r.method, r.index);
-            let modules = match n {
-                Some(m) => m,
-                None => *n.insert(first_code_len(&p.file, &format!("{what}.start"), &r.start)?),
-            };
-            check_code(&p.file, &format!("{what}.start"), &r.start, modules)?;
-            check_code(
+            let modules = module_count(&mut n, &p.file, &format!("{what}.start"), &r.start)?;
+            check_plan(
                 &p.file,
-                &format!("{what}.target_config"),
-                &r.target_config,
+                &what,
+                (&r.start, &r.target_config, &r.sequence),
                 modules,
             )?;
-            if r.sequence.is_empty() {
-                return Err(file_error(&p.file, format!("{what}.sequence: empty")));
-            }
-            for (k, c) in r.sequence.iter().enumerate() {
-                check_code(&p.file, &format!("{what}.sequence[{k}]"), c, modules)?;
-            }
         }
     }
     // Each part holds exactly its shard's share of every case and method.

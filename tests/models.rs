@@ -43,15 +43,9 @@ fn committed_models_are_the_generators_output() {
     assert_eq!(String::from_utf8(out.stdout).unwrap(), committed);
 }
 
-/// The command that writes `models/rps20_pneumatic.urdf` (models/README.md).
-const RPS20_PNEUMATIC: [&str; 23] = [
-    "model",
-    "generate",
-    "rps",
-    "--modules",
-    "20",
-    "--name",
-    "rps20_pneumatic",
+/// The module of `models/rps20_pneumatic.urdf` (models/README.md): its geometry and
+/// cylinders, as flags of `dahm model generate rps`; longer test arms stack it too.
+pub const PNEUMATIC_MODULE: [&str; 18] = [
     "--retracted-m",
     "0.12",
     "--extended-m",
@@ -68,13 +62,16 @@ const RPS20_PNEUMATIC: [&str; 23] = [
     "0",
     "--bore-m",
     "0.010",
+    "--rod-m",
+    "0.004",
 ];
 
 #[test]
 fn the_pneumatic_case_study_arm_is_the_generators_output_and_rps20_scaled() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_dahm"))
-        .args(RPS20_PNEUMATIC)
-        .args(["--rod-m", "0.004"])
+        .args(["model", "generate", "rps", "--modules", "20"])
+        .args(["--name", "rps20_pneumatic"])
+        .args(PNEUMATIC_MODULE)
         .output()
         .unwrap();
     assert!(out.status.success());

@@ -615,6 +615,29 @@ fn every_failure_of_the_campaign_is_a_clean_refusal() {
         ],
         &["estimated", "beyond the budget of 24 h", "--no-budget"],
     );
+    let long_scenario = c.file(
+        "long.toml",
+        &format!(
+            "name = \"long\"\nmodel = {long_arm:?}\ntarget = {{ random_problem = 1 }}\n\n[planner]\nmethod = \"both\"\nprecision_frames = 1000\n"
+        ),
+    );
+    let never_out = c.dir.join("never_out").to_str().unwrap().to_owned();
+    c.refuses(
+        "three 1000-frame scenarios of a 1000-module arm beyond the budget",
+        &[
+            "run",
+            &long_scenario,
+            &long_scenario,
+            &long_scenario,
+            "--out",
+            &never_out,
+            "--no-record",
+        ],
+        &["estimated", "2 plan(s) of 1000 modules", "--no-budget"],
+    );
+    // (The --out folder is created when outputs are checked, before the work; nothing in it.)
+    let written = std::fs::read_dir(&never_out).map_or(0, |d| d.count());
+    assert_eq!(written, 0, "a refused run wrote into its --out folder");
     c.refuses(
         "a million Table I problems per case",
         &["bench", "table1", "--problems", "1000000"],

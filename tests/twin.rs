@@ -1151,33 +1151,10 @@ fn long_pneumatic_arms_are_sampled_and_say_so_never_zero_codes() {
     for n in [22usize, 32, 200] {
         let urdf = dir.join(format!("rps{n}_pneumatic.urdf"));
         let n_text = n.to_string();
-        crate::cli::dahm_ok(&[
-            "model",
-            "generate",
-            "rps",
-            "--modules",
-            &n_text,
-            "--retracted-m",
-            "0.12",
-            "--extended-m",
-            "0.18",
-            "--base-radius-m",
-            "0.12",
-            "--top-radius-m",
-            "0.12",
-            "--actuator-radius-m",
-            "0.006",
-            "--plate-thickness-m",
-            "0.012",
-            "--plate-margin-m",
-            "0",
-            "--bore-m",
-            "0.010",
-            "--rod-m",
-            "0.004",
-            "-o",
-            urdf.to_str().unwrap(),
-        ]);
+        let mut args = vec!["model", "generate", "rps", "--modules", &n_text];
+        args.extend(crate::models::PNEUMATIC_MODULE);
+        args.extend(["-o", urdf.to_str().unwrap()]);
+        crate::cli::dahm_ok(&args);
         let json = dir.join(format!("static{n}.json"));
         let out = crate::cli::dahm_ok(&[
             "twin",

@@ -75,6 +75,9 @@ pub struct RunArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub record: RecordArgs,
+    /// Run work estimated beyond 24 h of one core instead of refusing it.
+    #[arg(long)]
+    pub no_budget: bool,
 }
 
 /// The twin's model and parameter files.

@@ -42,6 +42,39 @@ pub enum RunError {
     Twin(#[from] TwinError),
     #[error("twin: the twin needs a 3-RPS model")]
     PlanarTwin,
+    /// The work hook refused a stage (its message says why).
+    #[error("{0}")]
+    Refused(String),
+}
+
+/// Asked before a stage whose work is known only once the plans exist (the twin's
+/// execution of the plan): its estimated CPU seconds and what they are; an `Err` stops
+/// the run with [`RunError::Refused`].
+pub type WorkHook<'a> = dyn FnMut(f64, &str) -> Result<(), String> + 'a;
+
+/// The work a scenario's run is known to do before it starts, for saying it (not for
+/// results): its plans and its twin change. Executing the plan in the twin is estimated
+/// once the plan exists, through the [`WorkHook`] of [`run_with`].
+pub fn estimated_cpu_s(l: &Loaded) -> (f64, String) {
+    let s = &l.scenario;
+    let n = l.model.arm.module_count();
+    let plans = if s.target.is_some() {
+        s.planner.method.methods().len()
+    } else {
+        0
+    };
+    let mut cpu_s =
+        plans as f64 * crate::planner::bench::estimated_plan_cpu_s(n, l.opts.precision_frames);
+    let mut what = format!("{plans} plan(s) of {n} modules");
+    if let Some(t) = &s.twin.transition
+        && let Ok(inputs) = twin_inputs(l)
+    {
+        let duration = t.duration_s.unwrap_or(2.5 * inputs.stroke_time_s());
+        let settings = TwinSettings::of(s.twin.engine);
+        cpu_s += duration * settings.cpu_s_per_simulated_s(n);
+        what.push_str(&format!(", a twin change of {duration} s"));
+    }
+    (cpu_s, what)
 }
 
 /// The checker and the first plan's sequence, for executing it in the twin.
@@ -195,6 +228,16 @@ pub fn run(
     rec: &Recorder,
     plots_dir: Option<&std::path::Path>,
 ) -> Result<ScenarioResult, RunError> {
+    run_with(l, rec, plots_dir, &mut |_, _| Ok(()))
+}
+
+/// [`run`], asking `approve` before executing the plan in the twin.
+pub fn run_with(
+    l: &Loaded,
+    rec: &Recorder,
+    plots_dir: Option<&std::path::Path>,
+    approve: &mut WorkHook<'_>,
+) -> Result<ScenarioResult, RunError> {
     let plots_dir = plots_dir.filter(|_| l.scenario.outputs.plots);
     let s = &l.scenario;
     let mut twin_out = TwinOutcome::default();
@@ -255,6 +298,18 @@ pub fn run(
                 if s.twin.execute_plan
                     && let Some((checker, sequence)) = executed
                 {
+                    let settle_s = 5.0 * inputs.stroke_time_s();
+                    let changes = sequence.len().saturating_sub(1);
+                    approve(
+                        changes as f64
+                            * settle_s
+                            * TwinSettings::of(s.twin.engine)
+                                .cpu_s_per_simulated_s(c.module_count()),
+                        &format!(
+                            "the plan's {changes} changes in the twin, at most {settle_s} s each"
+                        ),
+                    )
+                    .map_err(RunError::Refused)?;
                     let grid_free: Vec<bool> = sequence
                         .windows(2)
                         .map(|w| !checker.check(&w[0], &w[1]).is_collision())
@@ -267,7 +322,7 @@ pub fn run(
                         &mut twin,
                         &sequence,
                         &grid_free,
-                        5.0 * inputs.stroke_time_s(),
+                        settle_s,
                         &mut sink,
                         &crate::progress::Silent,
                     )?);

@@ -35,11 +35,11 @@ pub(super) fn set_spec(
     })
 }
 
-/// A rough CPU cost of `plans` plans of the case studies, s: Table I's 800 plans with
-/// their exact audits took 16.7 s on one thread (21 ms a plan, the README's
-/// measurement); 25 ms a plan leaves room for the figures' longer settings.
+/// A rough CPU cost of `plans` plans of the case studies (20 modules, start and target),
+/// s: Table I's 800 plans with their exact audits took 16.7 s on one thread (21 ms a plan,
+/// the README's measurement); 25 ms a plan leaves room for the figures' longer settings.
 fn plans_cpu_s(plans: usize) -> f64 {
-    plans as f64 * 0.025
+    plans as f64 * crate::planner::bench::estimated_plan_cpu_s(20, 2)
 }
 
 pub fn table1(args: &Table1Args) -> Result<(), Failure> {

@@ -16,7 +16,7 @@ mod twin;
 mod twin_execute;
 mod twin_plan;
 
-pub(crate) use budget::announce_work;
+pub(crate) use budget::{announce_work, check_work};
 pub(crate) use shared::*;
 
 use super::Failure;

@@ -4,7 +4,7 @@ use super::{print_json, write_json};
 use crate::cli::outln;
 use std::path::Path;
 
-use super::{finish_recorder, open_recorder};
+use super::{announce_work, check_work, finish_recorder, open_recorder};
 use crate::cli::Failure;
 use crate::cli::args::RunArgs;
 use crate::scenario::{self as sc};
@@ -32,6 +32,15 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         .iter()
         .map(|p| sc::load(p).map_err(Failure::bad))
         .collect::<Result<_, _>>()?;
+    // The work known before any starts: every scenario's plans and twin change.
+    let (cpu_s, what) = loaded.iter().map(sc::run::estimated_cpu_s).fold(
+        (0.0, Vec::new()),
+        |(total, mut whats), (cpu_s, what)| {
+            whats.push(what);
+            (total + cpu_s, whats)
+        },
+    );
+    announce_work(args.no_budget, cpu_s, &what.join("; "))?;
     let mut failures = Vec::new();
     outln!("{}", sc::run::RESULT_TABLE_HEADER);
     for l in &loaded {
@@ -45,8 +54,14 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         // Beside the scenario's JSON and plots.
         let default_recording = args.out.join(format!("{}.rrd", s.name));
         let rec = open_recorder(&record, &default_recording.to_string_lossy())?;
-        let result = sc::run(l, &rec, Some(&args.out))
-            .map_err(|e| Failure::run(format!("{}: {e}", l.path.display())))?;
+        let mut approve = |cpu_s: f64, what: &str| check_work(args.no_budget, cpu_s, what);
+        let result = sc::run::run_with(l, &rec, Some(&args.out), &mut approve).map_err(|e| {
+            let line = format!("{}: {e}", l.path.display());
+            match e {
+                sc::run::RunError::Refused(_) => Failure::bad(line),
+                _ => Failure::run(line),
+            }
+        })?;
         let recording = finish_recorder(rec)?;
         if s.outputs.json {
             write_json(&args.out.join(format!("{}.json", s.name)), &result)?;
