@@ -493,6 +493,50 @@ fn a_load_just_above_breakaway_slips_at_the_viscous_speed() {
 }
 
 #[test]
+fn a_diverged_run_is_reported_and_left_out_of_the_worst_and_the_medians() {
+    use dahm::twin::experiments::{FidelityComparison, TransitionDelta};
+    let row = |index, max_dev_diff, start_delay_diff_s, diverged: Option<&str>| TransitionDelta {
+        index,
+        from: "111".into(),
+        to: "888".into(),
+        max_dev_diff,
+        start_delay_diff_s,
+        diverged: diverged.map(str::to_owned),
+    };
+    let c = FidelityComparison::from_transitions(vec![
+        row(2, 0.03, 0.004, None),
+        row(
+            0,
+            0.0,
+            0.0,
+            Some("the reference (rapier) diverged at 0.970 s"),
+        ),
+        row(1, 0.01, 0.002, None),
+        row(3, 0.02, 0.001, None),
+    ]);
+    assert_eq!(c.diverged, 1);
+    assert_eq!(c.worst_max_dev_diff, 0.03);
+    // The median of the three that did not diverge, not of four with a zero among them.
+    assert_eq!(c.median_max_dev_diff, 0.02);
+    assert_eq!(c.median_start_delay_diff_s, 0.002);
+    let table = c.markdown();
+    assert!(table.contains("| 111 -> 888 | the reference (rapier) diverged at 0.970 s | - |"));
+    assert!(
+        table.contains("worst (of 3 that did not diverge) | 3.00 | 4.0"),
+        "{table}"
+    );
+    // An old part without the field reads as none diverged.
+    let old: FidelityComparison = serde_json::from_str(
+        r#"{"transitions": [{"index": 0, "from": "111", "to": "888", "max_dev_diff": 0.5, "start_delay_diff_s": 0.0}], "worst_max_dev_diff": 0.5, "worst_start_delay_diff_s": 0.0, "median_max_dev_diff": 0.5, "median_start_delay_diff_s": 0.0}"#,
+    )
+    .unwrap();
+    assert_eq!(
+        (old.diverged, old.transitions[0].diverged.clone()),
+        (0, None)
+    );
+}
+
+#[test]
 fn the_fidelity_comparison_finds_no_difference_between_equal_settings() {
     use dahm::twin::experiments::compare_fidelity;
     let r = TwinSettings::default();

@@ -245,28 +245,36 @@ impl Recursion {
         for (k, module) in self.modules.iter().enumerate() {
             let qd = Vector3::new(v[3 * k], v[3 * k + 1], v[3 * k + 2]);
             let mut t = Terms::default();
+            // The module's inertia about the origin, summed as mass, first moment and
+            // rotational inertia about the origin, and built once.
+            let (mut mass, mut first, mut j_origin) = (0.0, Vector3::zeros(), Matrix3::zeros());
             for &(link, m, com, principal) in &module.bodies {
                 let pose = poses[link];
                 let rot = pose.rotation.to_rotation_matrix();
-                let inertia_c =
-                    rot.matrix() * Matrix3::from_diagonal(&principal) * rot.matrix().transpose();
-                let centre = (pose * nalgebra::Point3::from(com)).coords;
-                let i_s = spatial_inertia(m, &centre, &inertia_c);
-                let b = &self.b[link];
-                let c = if bias {
-                    (b - self.b_prev[link]) * qd / h_s
-                } else {
-                    Vector6::zeros()
+                let r = rot.matrix();
+                let body = Body {
+                    m,
+                    c: (pose * nalgebra::Point3::from(com)).coords,
+                    ic: r * Matrix3::from_diagonal(&principal) * r.transpose(),
                 };
+                let b = &self.b[link];
                 let vb = self.twist[link];
-                let beta = i_s * c + cross_force(&vb, &(i_s * vb));
-                let ib = i_s * b;
-                t.m0 += i_s;
+                let mut beta = cross_force(&vb, &body.momentum(&vb));
+                if bias {
+                    beta += body.momentum(&((b - self.b_prev[link]) * qd / h_s));
+                }
+                let ib = body.momentum3(b);
+                mass += m;
+                first += m * body.c;
+                j_origin += body.ic
+                    + m * (Matrix3::identity() * body.c.norm_squared()
+                        - body.c * body.c.transpose());
                 t.u0 += ib;
                 t.d0 += b.transpose() * ib;
                 t.w0 += b.transpose() * beta;
                 t.beta0 += beta;
             }
+            t.m0 = origin_inertia(mass, &first, &j_origin);
             t.s = self.b[module.top];
             t.c_top = if bias {
                 (t.s - self.b_prev[module.top]) * qd / h_s
@@ -475,9 +483,53 @@ impl Recursion {
     }
 }
 
+/// A rigid body's mass `m`, centre `c` and rotational inertia `ic` about its centre
+/// (world axes): its spatial momentum about the world origin for a twist (angular, linear
+/// velocity at the origin) without forming the 6 x 6 inertia (a third of the work: the
+/// recursion's hottest loop).
+struct Body {
+    m: f64,
+    c: Vector3<f64>,
+    ic: Matrix3<f64>,
+}
+
+impl Body {
+    /// `I V`: linear momentum `h = m (v + w x c)`, angular `Ic w + c x h`.
+    fn momentum(&self, twist: &Vector6<f64>) -> Vector6<f64> {
+        let w = Vector3::new(twist[0], twist[1], twist[2]);
+        let v = Vector3::new(twist[3], twist[4], twist[5]);
+        let h = self.m * (v + w.cross(&self.c));
+        let l = self.ic * w + self.c.cross(&h);
+        Vector6::new(l.x, l.y, l.z, h.x, h.y, h.z)
+    }
+
+    /// `I B`, column by column.
+    fn momentum3(&self, b: &Matrix6x3) -> Matrix6x3 {
+        let mut out = Matrix6x3::zeros();
+        for col in 0..3 {
+            out.set_column(col, &self.momentum(&b.column(col).into_owned()));
+        }
+        out
+    }
+}
+
+/// Spatial inertia about the world origin of bodies of total mass `m`, first moment
+/// `first` (sum of m c) and rotational inertia `j` about the origin (world axes).
+fn origin_inertia(m: f64, first: &Vector3<f64>, j: &Matrix3<f64>) -> Matrix6<f64> {
+    let mcx = first.cross_matrix();
+    let mut out = Matrix6::zeros();
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(j);
+    out.fixed_view_mut::<3, 3>(0, 3).copy_from(&mcx);
+    out.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-mcx));
+    out.fixed_view_mut::<3, 3>(3, 3)
+        .copy_from(&(Matrix3::identity() * m));
+    out
+}
+
 /// Spatial inertia about the world origin of a body of mass `m`, centre `c` and
-/// rotational inertia `ic` about its centre (world axes); twists are (angular, linear
-/// velocity at the origin).
+/// rotational inertia `ic` about its centre: the textbook form [`Body`] and
+/// [`origin_inertia`] are checked against.
+#[cfg(test)]
 fn spatial_inertia(m: f64, c: &Vector3<f64>, ic: &Matrix3<f64>) -> Matrix6<f64> {
     let cx = c.cross_matrix();
     let mut out = Matrix6::zeros();
@@ -588,5 +640,49 @@ fn friction_sign(mode: Mode) -> f64 {
         Mode::SlipUp => -1.0,
         Mode::SlipDown => 1.0,
         _ => 0.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two bodies off the origin, tilted and spinning: the momentum without the 6 x 6
+    /// and the summed origin inertia are the textbook spatial inertia's, to rounding.
+    #[test]
+    fn momentum_and_summed_inertia_are_the_spatial_inertias() {
+        let rot = nalgebra::Rotation3::from_euler_angles(0.3, -0.7, 1.1);
+        let bodies = [
+            Body {
+                m: 0.37,
+                c: Vector3::new(0.12, -0.4, 0.9),
+                ic: rot.matrix()
+                    * Matrix3::from_diagonal(&Vector3::new(2e-3, 5e-4, 3e-3))
+                    * rot.matrix().transpose(),
+            },
+            Body {
+                m: 1.9,
+                c: Vector3::new(-0.5, 0.25, 1.4),
+                ic: Matrix3::from_diagonal(&Vector3::new(1e-2, 2e-2, 4e-3)),
+            },
+        ];
+        let twist = Vector6::new(0.4, -1.3, 2.2, 0.05, 0.7, -0.9);
+        let (mut m, mut first, mut j) = (0.0, Vector3::zeros(), Matrix3::zeros());
+        let mut textbook = Matrix6::zeros();
+        for b in &bodies {
+            let i_s = spatial_inertia(b.m, &b.c, &b.ic);
+            let diff = (b.momentum(&twist) - i_s * twist).norm();
+            assert!(diff < 1e-14, "momentum off by {diff}");
+            let cols = Matrix6x3::from_columns(&[twist, 2.0 * twist, -twist]);
+            assert!((b.momentum3(&cols) - i_s * cols).norm() < 1e-13);
+            textbook += i_s;
+            m += b.m;
+            first += b.m * b.c;
+            j += b.ic + b.m * (Matrix3::identity() * b.c.norm_squared() - b.c * b.c.transpose());
+        }
+        let summed = origin_inertia(m, &first, &j);
+        assert!((summed - textbook).norm() < 1e-14, "{summed} vs {textbook}");
+        // Not a vacuous check: the two bodies' inertia is far from either body's.
+        assert!((summed - spatial_inertia(bodies[0].m, &bodies[0].c, &bodies[0].ic)).norm() > 1.0);
     }
 }

@@ -352,6 +352,11 @@ pub struct TransitionDelta {
     /// moves in one and not the other counts as infinitely far).
     pub max_dev_diff: f64,
     pub start_delay_diff_s: f64,
+    /// Which run diverged and when (the differences are then zero and left out of the
+    /// worst and the medians): an engine whose step is unstable on this transition is
+    /// a finding of the comparison, not the end of the bench.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diverged: Option<String>,
 }
 
 /// Candidate settings against reference settings (any two: engines, solver passes,
@@ -365,6 +370,9 @@ pub struct FidelityComparison {
     /// bifurcate; the median says how close the rest are).
     pub median_max_dev_diff: f64,
     pub median_start_delay_diff_s: f64,
+    /// Transitions on which a run diverged (not in the worst or the medians).
+    #[serde(default)]
+    pub diverged: usize,
 }
 
 /// Run 111 -> 888, 888 -> 111, 333 -> 666 (as uniform codes of the arm's length) and
@@ -437,26 +445,50 @@ pub fn compare_several(
         .enumerate()
         .filter(|(i, _)| shard.includes(*i))
         .collect();
-    type Runs = (usize, TransitionRun, Vec<TransitionRun>);
+    // A run that diverges is kept as its one-line cause; any other error ends the bench.
+    type Outcome = Result<TransitionRun, String>;
+    type Runs = (usize, (String, String), Outcome, Vec<Outcome>);
+    let diverged = |who: &str, e: TwinError| match e {
+        TwinError::Diverged { engine, time_s, .. } => {
+            Ok(format!("the {who} ({engine}) diverged at {time_s:.3} s"))
+        }
+        other => Err(other),
+    };
     let runs: Vec<Runs> = pairs
         .par_iter()
         .map(|(index, (from, to))| {
-            let run = |m: &Arc<TwinModel>| {
-                run_from_rest(Arc::clone(m), from, to, inputs.stroke_time_s(), duration)
+            let run = |m: &Arc<TwinModel>, who: &str| -> Result<Outcome, TwinError> {
+                match run_from_rest(Arc::clone(m), from, to, inputs.stroke_time_s(), duration) {
+                    Ok(r) => Ok(Ok(r)),
+                    Err(e) => diverged(who, e).map(Err),
+                }
             };
-            let r = run(&reference_model)?;
-            let c = models.iter().map(run).collect::<Result<Vec<_>, _>>()?;
+            let r = run(&reference_model, "reference")?;
+            let c = models
+                .iter()
+                .map(|m| run(m, "candidate"))
+                .collect::<Result<Vec<_>, _>>()?;
             for _ in 0..candidates.len() {
                 progress.tick();
             }
-            Ok((*index, r, c))
+            Ok((*index, (from.to_string(), to.to_string()), r, c))
         })
         .collect::<Result<_, TwinError>>()?;
     Ok((0..candidates.len())
         .map(|k| {
             FidelityComparison::from_transitions(
                 runs.iter()
-                    .map(|(index, r, c)| delta(*index, &c[k], r))
+                    .map(|(index, (from, to), r, c)| match (&c[k], r) {
+                        (Ok(c), Ok(r)) => delta(*index, c, r),
+                        (Err(why), _) | (_, Err(why)) => TransitionDelta {
+                            index: *index,
+                            from: from.clone(),
+                            to: to.clone(),
+                            max_dev_diff: 0.0,
+                            start_delay_diff_s: 0.0,
+                            diverged: Some(why.clone()),
+                        },
+                    })
                     .collect(),
             )
         })
@@ -471,6 +503,7 @@ fn delta(index: usize, c: &TransitionRun, r: &TransitionRun) -> TransitionDelta 
         to: c.to.clone(),
         max_dev_diff: 0.0,
         start_delay_diff_s: 0.0,
+        diverged: None,
     };
     for (a, b) in c.cylinders.iter().zip(&r.cylinders) {
         d.max_dev_diff = d.max_dev_diff.max((a.max_dev - b.max_dev).abs());
@@ -488,8 +521,9 @@ impl FidelityComparison {
     /// The comparison these transitions make (in index order), with the worst of each.
     pub fn from_transitions(mut transitions: Vec<TransitionDelta>) -> Self {
         transitions.sort_by_key(|t| t.index);
+        let compared = || transitions.iter().filter(|t| t.diverged.is_none());
         let median = |pick: fn(&TransitionDelta) -> f64| {
-            let mut v: Vec<f64> = transitions.iter().map(pick).collect();
+            let mut v: Vec<f64> = compared().map(pick).collect();
             v.sort_by(f64::total_cmp);
             match v.len() {
                 0 => 0.0,
@@ -500,14 +534,9 @@ impl FidelityComparison {
         FidelityComparison {
             median_max_dev_diff: median(|t| t.max_dev_diff),
             median_start_delay_diff_s: median(|t| t.start_delay_diff_s),
-            worst_max_dev_diff: transitions
-                .iter()
-                .map(|t| t.max_dev_diff)
-                .fold(0.0, f64::max),
-            worst_start_delay_diff_s: transitions
-                .iter()
-                .map(|t| t.start_delay_diff_s)
-                .fold(0.0, f64::max),
+            worst_max_dev_diff: compared().map(|t| t.max_dev_diff).fold(0.0, f64::max),
+            worst_start_delay_diff_s: compared().map(|t| t.start_delay_diff_s).fold(0.0, f64::max),
+            diverged: transitions.len() - compared().count(),
             transitions,
         }
     }
@@ -517,21 +546,30 @@ impl FidelityComparison {
         let mut rows: Vec<Vec<String>> = self
             .transitions
             .iter()
-            .map(|t| {
-                vec![
+            .map(|t| match &t.diverged {
+                Some(why) => vec![format!("{} -> {}", t.from, t.to), why.clone(), "-".into()],
+                None => vec![
                     format!("{} -> {}", t.from, t.to),
                     format!("{:.2}", t.max_dev_diff * 100.0),
                     format!("{:.1}", t.start_delay_diff_s * 1e3),
-                ]
+                ],
             })
             .collect();
+        let of = if self.diverged > 0 {
+            format!(
+                " (of {} that did not diverge)",
+                self.transitions.len() - self.diverged
+            )
+        } else {
+            String::new()
+        };
         rows.push(vec![
-            "worst".into(),
+            format!("worst{of}"),
             format!("{:.2}", self.worst_max_dev_diff * 100.0),
             format!("{:.1}", self.worst_start_delay_diff_s * 1e3),
         ]);
         rows.push(vec![
-            "median".into(),
+            format!("median{of}"),
             format!("{:.2}", self.median_max_dev_diff * 100.0),
             format!("{:.1}", self.median_start_delay_diff_s * 1e3),
         ]);
@@ -789,15 +827,16 @@ impl BenchTwin {
         if let Some(c) = &self.converged {
             let line = |name: &str, f: &FidelityComparison| {
                 format!(
-                    "| {name} | {:.2} | {:.1} | {:.2} | {:.1} |",
+                    "| {name} | {:.2} | {:.1} | {:.2} | {:.1} | {} |",
                     f.worst_max_dev_diff * 100.0,
                     f.worst_start_delay_diff_s * 1e3,
                     f.median_max_dev_diff * 100.0,
-                    f.median_start_delay_diff_s * 1e3
+                    f.median_start_delay_diff_s * 1e3,
+                    f.diverged
                 )
             };
             out += &format!(
-                "\nagainst {} x {} solver iterations of rapier in {} (the converged model; the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) |\n|---|---|---|---|---|\n{}\n{}\n",
+                "\nagainst {} x {} solver iterations of rapier in {} (the converged model; the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) | transitions diverged |\n|---|---|---|---|---|---|\n{}\n{}\n",
                 c.solver_iterations,
                 c.pgs_iterations,
                 c.precision,
@@ -808,12 +847,13 @@ impl BenchTwin {
         if let Some(c) = &self.sensitivity {
             let f = &c.comparison;
             out += &format!(
-                "\nthe flags' settings against themselves with gravity {} ppm higher (the same transitions): worst {:.2} points of stroke and {:.1} ms, medians {:.2} points and {:.1} ms\n",
+                "\nthe flags' settings against themselves with gravity {} ppm higher (the same transitions): worst {:.2} points of stroke and {:.1} ms, medians {:.2} points and {:.1} ms, {} diverged\n",
                 c.gravity_ppm,
                 f.worst_max_dev_diff * 100.0,
                 f.worst_start_delay_diff_s * 1e3,
                 f.median_max_dev_diff * 100.0,
-                f.median_start_delay_diff_s * 1e3
+                f.median_start_delay_diff_s * 1e3,
+                f.diverged
             );
         }
         out
