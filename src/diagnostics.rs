@@ -4,6 +4,16 @@
 
 use std::fmt;
 
+/// A name that is not one of a setting's choices (`--collision paperr`, `--engine
+/// rapeir`, `--ik tabels`): every enum parsed from a flag or a file refuses with it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("expected {expected}, found {found:?}")]
+pub struct UnknownName {
+    /// The choices, e.g. `certified or paper`.
+    pub expected: &'static str,
+    pub found: String,
+}
+
 /// `line L, column C: message` of a TOML parse error in `text` (no source excerpt; the
 /// message on one line).
 pub fn toml_error(text: &str, e: &toml::de::Error) -> String {

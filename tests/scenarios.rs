@@ -118,3 +118,32 @@ fn the_schema_names_every_section() {
         assert!(props.get(key).is_some(), "schema lacks {key}");
     }
 }
+
+#[test]
+fn scenario_keys_and_flags_default_to_the_planners_options_and_the_certified_checker() {
+    use dahm::collision::CheckMode;
+    use dahm::planner::PlannerOptions;
+    let section = dahm::scenario::schema::PlannerSection::default();
+    assert_eq!(section.options(), PlannerOptions::default());
+    assert_eq!(section.collision_mode, CheckMode::Certified);
+    assert_eq!(CheckMode::default(), CheckMode::Certified);
+    // The flags print the same defaults (clap reads them from PlannerOptions::default()).
+    let help = crate::cli::dahm_ok(&["plan", "--help"]);
+    let help = String::from_utf8_lossy(&help.stdout);
+    let o = PlannerOptions::default();
+    for (flag, default) in [
+        ("--epsilon", o.allowable_error.to_string()),
+        ("--ramp", o.ramp.to_string()),
+        ("--pending", o.tbt.pending.to_string()),
+        ("--collision", "certified".to_owned()),
+    ] {
+        let line = help
+            .split("\n      --")
+            .find(|l| l.starts_with(&format!("{} <", &flag[2..])))
+            .unwrap_or_else(|| panic!("{flag} not in plan --help"));
+        assert!(
+            line.contains(&format!("[default: {default}]")),
+            "{flag}: {line}"
+        );
+    }
+}

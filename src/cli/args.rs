@@ -446,33 +446,39 @@ impl RecordArgs {
     }
 }
 
+/// The one source of every planner flag's default (and of the scenario keys'):
+/// [`crate::planner::PlannerOptions::default`].
+fn planner_default() -> crate::planner::PlannerOptions {
+    crate::planner::PlannerOptions::default()
+}
+
 /// Planner settings shared by `plan` and the benchmarks.
 #[derive(Debug, Clone, Args)]
 pub struct PlannerArgs {
     /// Number of precision frames, both ends included, 2..=1000.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = planner_default().precision_frames)]
     pub precision_frames: usize,
     /// Increment of the changeable-module count per sub-sub-problem, 1..=1000.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = planner_default().ramp)]
     pub ramp: usize,
     /// Allowable error epsilon in the frame metric (m + w_rot rad), 0..=1000.
-    #[arg(long, default_value_t = 0.005)]
+    #[arg(long, default_value_t = planner_default().allowable_error)]
     pub epsilon: f64,
     /// Weight of the angle in the frame distance, 0..=1000 m/rad.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = planner_default().tbt.w_rot_m_per_rad)]
     pub w_rot: f64,
     /// Collision weight W of the costs E = D + W C and F = D + W C, 0..=1000.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = planner_default().collision_weight)]
     pub collision_weight: f64,
     /// Two-by-two iterations per changeable module, 1..=1000.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = planner_default().tbt.iterations_per_module)]
     pub tbt_iterations: usize,
     /// Inverse kinematics: tables (suffix tables, the default) | tbt (the paper's
     /// two-by-two) | multi (K modules a step, Motahari 2024; K from --pending).
-    #[arg(long, default_value = "tables")]
+    #[arg(long, default_value_t = planner_default().tbt.ik)]
     pub ik: crate::planner::Ik,
     /// Modules searched together per step by --ik multi, 2..=4 (2 is two-by-two).
-    #[arg(long, default_value_t = crate::planner::tbt::DEFAULT_PENDING)]
+    #[arg(long, default_value_t = planner_default().tbt.pending)]
     pub pending: usize,
     /// Passes of the ramp per sub-problem, 1..=100 (1 = the paper; more restart the ramp from the
     /// improved configuration while a pass gets closer). Default: 1 with --ik tbt, 3 with
@@ -481,10 +487,11 @@ pub struct PlannerArgs {
     pub passes: Option<usize>,
     /// Extra RFC attempts (two-by-two from a random configuration) when an attempt finds
     /// no closer collision-free change, 0..=100; 0 = the paper's single attempt.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = planner_default().rfc_restarts)]
     pub rfc_restarts: usize,
-    /// Collision checker used by the planner: paper | certified.
-    #[arg(long, default_value = "paper")]
+    /// Collision checker used by the planner: certified (the default: never misses a
+    /// collision) | paper (the paper's grid sweep, which can miss one between its samples).
+    #[arg(long, default_value_t = crate::collision::CheckMode::default())]
     pub collision: crate::collision::CheckMode,
     /// Grid cells per axis (default: 4 x modules, the paper's choice, at most 256 in 3D and 1024 in 2D).
     #[arg(long)]

@@ -16,13 +16,25 @@ pub const CERTIFIED_TABLE_STEPS: usize = 64;
 
 /// How a checker approximates the swept body.
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "snake_case")]
 pub enum CheckMode {
-    /// The paper's approximation: `steps` straight segments (default 2), no inflation.
+    /// The paper's approximation: `steps` straight segments (default 2), no inflation. It
+    /// can miss a collision between its samples (seed 9 of Table I: three 2D plans it
+    /// called free collide by the exact checker); `--collision paper` reproduces it.
     Paper,
-    /// Segments and inflation from a body speed bound: never misses a collision.
+    /// Segments and inflation from a body speed bound: never misses a collision. The
+    /// default of every command that plans.
+    #[default]
     Certified,
 }
 
@@ -36,23 +48,14 @@ impl CheckMode {
     }
 }
 
-/// A name that is not one of a setting's choices (`--collision paperr`).
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("expected {expected}, found {found:?}")]
-pub struct UnknownName {
-    /// The choices, e.g. `paper or certified`.
-    pub expected: &'static str,
-    pub found: String,
-}
-
 impl std::str::FromStr for CheckMode {
-    type Err = UnknownName;
+    type Err = crate::diagnostics::UnknownName;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "paper" => Ok(CheckMode::Paper),
             "certified" => Ok(CheckMode::Certified),
-            _ => Err(UnknownName {
-                expected: "paper or certified",
+            _ => Err(crate::diagnostics::UnknownName {
+                expected: "certified or paper",
                 found: s.to_owned(),
             }),
         }

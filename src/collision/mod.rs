@@ -10,7 +10,7 @@ pub mod motion;
 pub mod obstacles;
 pub mod validity;
 
-pub use checker::{CheckMode, GridChecker, SetupError, UnknownName, Verdict};
+pub use checker::{CheckMode, GridChecker, SetupError, Verdict};
 pub use exact::{ExactChecker, ExactVerdict};
 pub use grid::{CellSet, Grid, GridError};
 pub use obstacles::{ObstacleBox, ObstacleError, ObstacleField, ObstacleShape};

@@ -242,6 +242,9 @@ pub struct Table1 {
     pub cells: BTreeMap<String, Table1Cell>,
     /// The IK's suffix tables, built once per arm before the problems.
     pub ik_tables: Vec<TablesInfo>,
+    /// The planner's collision checker (certified unless `--collision paper`).
+    #[serde(default)]
+    pub collision: CheckMode,
     #[serde(skip)]
     opts: PlannerOptions,
 }
@@ -277,6 +280,7 @@ pub fn table1(spec: &SetSpec, progress: &dyn Progress) -> Result<Table1, Experim
         wall_seconds: t0.elapsed().as_secs_f64(),
         planning_cpu_seconds,
         cells,
+        collision: spec.collision,
         opts: spec.opts,
     })
 }
@@ -360,7 +364,7 @@ impl Table1 {
             ]
         });
         format!(
-            "Table I: {} random real problems per case (seed {}, drawn with the exact checker), {} precision frames, ramp {}, epsilon {}, IK {}, {} pass(es); times are thread CPU time\n\n{}\n\n{}\n\nwall {:.2} s for {} plans on {} threads; planning CPU time summed over plans {:.2} s{}",
+            "Table I: {} random real problems per case (seed {}, drawn with the exact checker), {} precision frames, ramp {}, epsilon {}, IK {}, {} pass(es), the {} checker{}; times are thread CPU time\n\n{}\n\n{}\n\nwall {:.2} s for {} plans on {} threads; planning CPU time summed over plans {:.2} s{}",
             self.problems,
             self.seed,
             o.precision_frames,
@@ -368,6 +372,12 @@ impl Table1 {
             o.allowable_error,
             o.tbt.ik,
             o.passes,
+            self.collision.name(),
+            match self.collision {
+                CheckMode::Certified =>
+                    " (never misses a collision; --collision paper for the paper's)",
+                CheckMode::Paper => " (the paper's; it can miss a collision between its samples)",
+            },
             markdown_table(
                 &[
                     "case",

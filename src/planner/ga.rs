@@ -11,37 +11,8 @@ use rand::seq::SliceRandom;
 use rand::{Rng, RngCore};
 
 use super::motion::{PlanContext, SubSubSolver};
+pub use super::options::GaOptions;
 use crate::kinematics::{Code, Module, actuator_bits};
-
-/// GA settings (paper, section 4.3; MATLAB defaults where the paper is silent).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GaOptions {
-    /// Population size (paper: 10).
-    pub population: usize,
-    /// Generations (paper: 100).
-    pub generations: usize,
-    /// Elite children per generation (paper: 2).
-    pub elite: usize,
-    /// Fraction of non-elite children made by crossover (paper: 0.8).
-    pub crossover_fraction: f64,
-    /// Per-bit mutation probability (MATLAB mutationuniform default: 0.01).
-    pub mutation_rate: f64,
-    /// Generations without improvement that end the run (MATLAB default: 50).
-    pub stall_generations: usize,
-}
-
-impl Default for GaOptions {
-    fn default() -> Self {
-        Self {
-            population: 10,
-            generations: 100,
-            elite: 2,
-            crossover_fraction: 0.8,
-            mutation_rate: 0.01,
-            stall_generations: 50,
-        }
-    }
-}
 
 /// The GA sub-sub-solver.
 #[derive(Debug, Clone, Default)]

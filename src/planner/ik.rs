@@ -17,79 +17,12 @@
 
 use rand::Rng;
 
+pub use super::tbt::Ik;
 use super::tbt::{TbtOptions, TbtResult, multi_module, pick_pair, two_by_two};
 use crate::kinematics::chain::suffix_states;
 use crate::kinematics::{
     Chain, ChainCache, Code, FrameIndex, Module, Nearest, Pose, STATES_PER_MODULE,
 };
-
-/// Which search solves the reaching step.
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    Hash,
-    Default,
-    serde::Serialize,
-    serde::Deserialize,
-    schemars::JsonSchema,
-)]
-#[serde(rename_all = "snake_case")]
-pub enum Ik {
-    /// The paper's two-by-two searching method.
-    TwoByTwo,
-    /// Two-by-two above a suffix table, exact on suffixes of up to 6 modules (default).
-    #[default]
-    Tables,
-    /// The multi-module search: K modules a step (`TbtOptions::pending`, `--pending K`;
-    /// Motahari 2024), the baseline the tables are measured against.
-    Multi,
-}
-
-impl Ik {
-    /// Passes of the ramp per sub-problem by default: 1 with two-by-two (the paper's
-    /// algorithm), 3 with tables (a pass restarting the ramp from the improved
-    /// configuration lets the exact small-suffix stages polish what the large ones
-    /// moved; measured in the README's Table I).
-    pub fn default_passes(self) -> usize {
-        match self {
-            Ik::TwoByTwo | Ik::Multi => 1,
-            Ik::Tables => 3,
-        }
-    }
-
-    /// The name files and flags use (`tbt`, `tables`, `multi`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Ik::TwoByTwo => "tbt",
-            Ik::Tables => "tables",
-            Ik::Multi => "multi",
-        }
-    }
-}
-
-impl std::fmt::Display for Ik {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Ik {
-    type Err = crate::collision::UnknownName;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "tbt" => Ok(Ik::TwoByTwo),
-            "tables" => Ok(Ik::Tables),
-            "multi" => Ok(Ik::Multi),
-            _ => Err(crate::collision::UnknownName {
-                expected: "tbt, tables or multi",
-                found: s.to_owned(),
-            }),
-        }
-    }
-}
 
 /// Search from `start`, changing only `changeable` (sorted, 0-based), with the IK
 /// `opts.ik` selects.

@@ -33,7 +33,8 @@ pub use problem::{Problem, random_real_problem};
 pub use rfc::{Rfc, rfc_reach};
 pub use tbt::{TbtOptions, TbtResult, two_by_two};
 
-use crate::collision::{UnknownName, ValidityChecker};
+use crate::collision::ValidityChecker;
+use crate::diagnostics::UnknownName;
 use crate::kinematics::{Chain, Module};
 
 /// Which planner solves the sub-sub-problems.

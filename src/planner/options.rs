@@ -2,7 +2,6 @@
 //! twin's trace) builds a [`PlannerOptions`] and calls [`PlannerOptions::validate`], so
 //! one set of bounds holds everywhere and a bad value is a typed error naming its field.
 
-use super::ga::GaOptions;
 use super::metrics::ErrorSampling;
 use super::tbt::TbtOptions;
 
@@ -236,5 +235,35 @@ mod tests {
             ..PlannerOptions::default()
         };
         assert_eq!(passes.validate().unwrap_err().field, PlannerField::Passes);
+    }
+}
+
+/// GA settings (paper, section 4.3; MATLAB defaults where the paper is silent).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GaOptions {
+    /// Population size (paper: 10).
+    pub population: usize,
+    /// Generations (paper: 100).
+    pub generations: usize,
+    /// Elite children per generation (paper: 2).
+    pub elite: usize,
+    /// Fraction of non-elite children made by crossover (paper: 0.8).
+    pub crossover_fraction: f64,
+    /// Per-bit mutation probability (MATLAB mutationuniform default: 0.01).
+    pub mutation_rate: f64,
+    /// Generations without improvement that end the run (MATLAB default: 50).
+    pub stall_generations: usize,
+}
+
+impl Default for GaOptions {
+    fn default() -> Self {
+        Self {
+            population: 10,
+            generations: 100,
+            elite: 2,
+            crossover_fraction: 0.8,
+            mutation_rate: 0.01,
+            stall_generations: 50,
+        }
     }
 }

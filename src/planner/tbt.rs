@@ -17,8 +17,8 @@ pub struct TbtOptions {
     pub iterations_per_module: usize,
     /// Weight of the angle in the frame distance, m/rad (default: 1/20).
     pub w_rot_m_per_rad: f64,
-    /// Which search (default: the suffix tables, [`super::ik::Ik`]).
-    pub ik: super::ik::Ik,
+    /// Which search (default: the suffix tables, [`Ik`]).
+    pub ik: Ik,
     /// Modules searched together per step by the multi-module search (`Ik::Multi`),
     /// 2..=4: 2 is two-by-two, more is Motahari's 2024 generalisation (8^K combinations a
     /// step). The other searches ignore it.
@@ -30,7 +30,7 @@ impl Default for TbtOptions {
         Self {
             iterations_per_module: 2,
             w_rot_m_per_rad: crate::kinematics::DEFAULT_W_ROT_M_PER_RAD,
-            ik: super::ik::Ik::default(),
+            ik: Ik::default(),
             pending: DEFAULT_PENDING,
         }
     }
@@ -225,6 +225,74 @@ pub(crate) fn pick_pair<R: Rng + ?Sized>(changeable: &[usize], rng: &mut R) -> (
     }
 }
 
+/// Which search solves the reaching step.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Ik {
+    /// The paper's two-by-two searching method.
+    TwoByTwo,
+    /// Two-by-two above a suffix table, exact on suffixes of up to 6 modules (default).
+    #[default]
+    Tables,
+    /// The multi-module search: K modules a step (`TbtOptions::pending`, `--pending K`;
+    /// Motahari 2024), the baseline the tables are measured against.
+    Multi,
+}
+
+impl Ik {
+    /// Passes of the ramp per sub-problem by default: 1 with two-by-two (the paper's
+    /// algorithm), 3 with tables (a pass restarting the ramp from the improved
+    /// configuration lets the exact small-suffix stages polish what the large ones
+    /// moved; measured in the README's Table I).
+    pub fn default_passes(self) -> usize {
+        match self {
+            Ik::TwoByTwo | Ik::Multi => 1,
+            Ik::Tables => 3,
+        }
+    }
+
+    /// The name files and flags use (`tbt`, `tables`, `multi`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Ik::TwoByTwo => "tbt",
+            Ik::Tables => "tables",
+            Ik::Multi => "multi",
+        }
+    }
+}
+
+impl std::fmt::Display for Ik {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Ik {
+    type Err = crate::diagnostics::UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "tbt" => Ok(Ik::TwoByTwo),
+            "tables" => Ok(Ik::Tables),
+            "multi" => Ok(Ik::Multi),
+            _ => Err(crate::diagnostics::UnknownName {
+                expected: "tbt, tables or multi",
+                found: s.to_owned(),
+            }),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -274,7 +342,7 @@ mod tests {
         }
         let target = chain.tip(&goal);
         let opts = TbtOptions {
-            ik: crate::planner::ik::Ik::Multi,
+            ik: Ik::Multi,
             pending: 3,
             iterations_per_module: 10,
             ..TbtOptions::default()

@@ -117,7 +117,7 @@ pub struct PlannerSection {
     pub pending: usize,
     /// Seed of the planner (default: 1).
     pub seed: u64,
-    /// paper | certified (default: paper).
+    /// certified (the default: never misses a collision) | paper (the paper's checker).
     pub collision_mode: CheckMode,
     /// Grid cells per axis, at most 256 in 3D and 1024 in 2D (default: 4 x modules,
     /// capped there).
@@ -129,21 +129,23 @@ pub struct PlannerSection {
 }
 
 impl Default for PlannerSection {
+    /// The planner's own defaults ([`PlannerOptions::default`], the flags' too).
     fn default() -> Self {
+        let o = PlannerOptions::default();
         Self {
             method: PlannerChoice::Rfc,
-            precision_frames: 2,
-            ramp: 2,
-            allowable_error: 0.005,
-            w_rot_m_per_rad: 0.05,
-            collision_weight: 10.0,
-            tbt_iterations_per_module: 2,
-            ik: crate::planner::Ik::default(),
-            pending: crate::planner::tbt::DEFAULT_PENDING,
+            precision_frames: o.precision_frames,
+            ramp: o.ramp,
+            allowable_error: o.allowable_error,
+            w_rot_m_per_rad: o.tbt.w_rot_m_per_rad,
+            collision_weight: o.collision_weight,
+            tbt_iterations_per_module: o.tbt.iterations_per_module,
+            ik: o.tbt.ik,
+            pending: o.tbt.pending,
             seed: 1,
-            collision_mode: CheckMode::Paper,
+            collision_mode: CheckMode::default(),
             cells_per_axis: None,
-            rfc_restarts: crate::planner::options::DEFAULT_RFC_RESTARTS,
+            rfc_restarts: o.rfc_restarts,
             exact_audit: true,
         }
     }

@@ -54,12 +54,12 @@ impl std::fmt::Display for Engine {
 }
 
 impl std::str::FromStr for Engine {
-    type Err = crate::collision::UnknownName;
+    type Err = crate::diagnostics::UnknownName;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "reduced" => Ok(Engine::Reduced),
             "rapier" => Ok(Engine::Rapier),
-            _ => Err(crate::collision::UnknownName {
+            _ => Err(crate::diagnostics::UnknownName {
                 expected: "reduced or rapier",
                 found: s.to_owned(),
             }),

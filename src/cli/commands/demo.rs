@@ -33,7 +33,7 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
         return Err(Failure::run("models/vgt20.urdf is not a planar arm"));
     };
     let field = ObstacleField::paper_crosses();
-    let checker = grid_checker(chain, ("crosses", &field), CheckMode::Paper, None)?;
+    let checker = grid_checker(chain, ("crosses", &field), CheckMode::default(), None)?;
     let (problem, goal) = random_real_problem(chain, &checker, 1)
         .ok_or_else(|| Failure::run("no real problem: 88...8 collides with the crosses"))?;
     let opts = PlannerOptions::default();

@@ -37,7 +37,7 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
     let checker = grid_checker(
         chain,
         (&args.obstacles, &field),
-        CheckMode::Paper,
+        CheckMode::default(),
         args.cells,
     )?;
     let shapes = obstacles::shapes(&field, &checker.grid);

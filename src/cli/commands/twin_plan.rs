@@ -88,7 +88,7 @@ pub fn audit(args: &TwinAuditArgs) -> Result<(), Failure> {
     let checker = grid_checker(
         chain,
         (&args.obstacles, &field),
-        CheckMode::Paper,
+        CheckMode::default(),
         args.cells,
     )?;
     let grid_free: Vec<bool> = sequence
