@@ -7,7 +7,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use dahm::collision::obstacles::rasterise;
 use dahm::collision::{CheckMode, Grid, GridChecker, ObstacleField};
 use dahm::kinematics::{Chain, Module, Pose, RpsModule, VgtModule};
-use dahm::planner::{Method, PlannerOptions, plan, random_real_problem};
+use dahm::planner::{Method, ValidOptions, plan, random_real_problem};
 
 fn bench_kind<M: Module + PartialEq>(c: &mut Criterion, name: &str, module: M) {
     let chain = Chain::new(name, vec![module; 20]).expect("chain");
@@ -17,7 +17,7 @@ fn bench_kind<M: Module + PartialEq>(c: &mut Criterion, name: &str, module: M) {
     let problems: Vec<_> = (0..50)
         .filter_map(|s| random_real_problem(&chain, &checker, s).map(|p| p.0))
         .collect();
-    let opts = PlannerOptions::default();
+    let opts = ValidOptions::default();
     let mut group = c.benchmark_group(name);
     group.sample_size(30);
     for method in [Method::Rfc, Method::Ga] {

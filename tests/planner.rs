@@ -7,7 +7,7 @@ use dahm::kinematics::{Chain, Code, Module, Pose, RpsModule, VgtModule};
 use dahm::planner::bench::{ProblemSet, SetCheckers, run_problem_set};
 use dahm::planner::{
     Ga, GaOptions, Method, PlanContext, PlanStatus, PlannerOptions, Problem, Rfc, SubSubSolver,
-    TbtOptions, evaluate, plan, plan_with_solver, random_real_problem, two_by_two,
+    TbtOptions, ValidOptions, evaluate, plan, plan_with_solver, random_real_problem, two_by_two,
 };
 #[cfg(feature = "dev-tools")]
 use proptest::prelude::*;
@@ -84,7 +84,7 @@ fn rfc_plans_are_collision_free_by_their_checker() {
     let (v, r) = chains();
     let field = ObstacleField::paper_crosses();
     let (cv, cr) = (checker(v, &field), checker(r, &field));
-    let opts = PlannerOptions::default();
+    let opts = ValidOptions::default();
     for seed in 0..15u64 {
         for method in [Method::Rfc, Method::Ga] {
             let (p, _) = random_real_problem(v, &cv, seed).unwrap();
@@ -135,7 +135,7 @@ fn rfc_removes_a_known_first_collision() {
         (18..=19).contains(&first_module),
         "first collision at {first_module}"
     );
-    let opts = PlannerOptions::default();
+    let opts = ValidOptions::default();
     let ctx = PlanContext::new(&v, &c, &opts);
     // Step 3 alone: a posterior state removes the collision at or below m_f.
     let mut best_free = None;
@@ -169,7 +169,7 @@ fn rfc_removes_a_known_first_collision() {
 fn ga_respects_population_and_elite_count() {
     let v = vgt(20);
     let c = checker(&v, &ObstacleField::None);
-    let opts = PlannerOptions::default();
+    let opts = ValidOptions::default();
     let ctx = PlanContext::new(&v, &c, &opts);
     let mut ga = Ga {
         opts: GaOptions {
@@ -199,8 +199,9 @@ fn ga_respects_population_and_elite_count() {
 fn errors_of_hand_made_plans() {
     let v = vgt(1);
     let c = checker(&v, &ObstacleField::None);
-    let mut opts = PlannerOptions::default();
-    opts.sampling.per_segment = 20_000;
+    let mut o = PlannerOptions::default();
+    o.sampling.per_segment = 20_000;
+    let opts = o.validated().unwrap();
     // Staying at "8" while the target is the tip of "1": error I is the height
     // difference sqrt(0.075^2 - 0.025^2) - sqrt(0.05^2 - 0.025^2), the deviation 0.
     let start: Code = "8".parse().unwrap();
@@ -269,7 +270,7 @@ impl<M: Module> SubSubSolver<M> for NoMove {
 fn same_seed_same_plans_on_one_and_two_threads() {
     let (v, _) = chains();
     let c = checker(v, &ObstacleField::paper_crosses());
-    let opts = PlannerOptions::default();
+    let opts = ValidOptions::default();
     let run = |threads| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -302,7 +303,7 @@ fn hard_problems_end_with_a_status() {
     let v = vgt(20);
     let field = ObstacleField::paper_crosses();
     let c = checker(&v, &field);
-    let opts = PlannerOptions::default();
+    let opts = ValidOptions::default();
     // Out of reach: a frame 5 m away ends approximate with its best, not a hang.
     let far = Problem {
         start: Code::uniform(20, 7),
@@ -363,7 +364,7 @@ fn plans_with_the_exact_checker_through_the_validity_trait() {
             first_module: first.unwrap()
         }
     );
-    let opts = PlannerOptions::default();
+    let opts = ValidOptions::default();
     for seed in 0..3u64 {
         // Problems drawn and planned with the exact checker alone.
         let (p, goal) = random_real_problem(v, as_trait, seed).unwrap();
@@ -517,4 +518,45 @@ fn ik_compare_puts_every_search_on_the_same_targets_in_one_run() {
         assert!(of[0]["mean_distance"].as_f64() < of[1]["mean_distance"].as_f64());
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The planner's default checker on 200 random real problems among the crosses, 2D and
+/// 3D (issue 26): no plan it returns has a change the exact checker finds colliding.
+#[test]
+fn default_plans_among_the_crosses_never_collide_by_the_exact_checker() {
+    use dahm::collision::{ExactChecker, obstacles::shapes};
+    fn run<M: Module + PartialEq + Sync>(chain: &Chain<M>) -> usize
+    where
+        M::Pose: Sync,
+    {
+        let field = ObstacleField::paper_crosses();
+        let grid = GridChecker::for_field(chain, &field, CheckMode::default(), None).unwrap();
+        let exact = ExactChecker::new(chain, &shapes(&field, &grid.grid)).unwrap();
+        let checkers = SetCheckers {
+            planner: &grid,
+            problems: &exact,
+            audit: Some(&exact),
+        };
+        let opts = ValidOptions::default();
+        let recs = run_problem_set(
+            chain,
+            checkers,
+            &opts,
+            Method::Rfc,
+            ProblemSet::whole(200, 26),
+            &|| {},
+        )
+        .unwrap();
+        assert_eq!(recs.len(), 200);
+        for r in &recs {
+            assert_eq!(r.exact_collision_free, Some(true), "problem {}", r.index);
+        }
+        recs.iter().filter(|r| r.succeeded()).count()
+    }
+    let (v, r) = chains();
+    assert_eq!(CheckMode::default(), CheckMode::Certified);
+    // Not a success bar: that most plans also reach their frames shows the check ran on
+    // real plans, not on empty ones.
+    assert!(run(v) > 150);
+    assert!(run(r) > 100);
 }

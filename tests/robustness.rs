@@ -570,7 +570,20 @@ fn every_failure_of_the_campaign_is_a_clean_refusal() {
         &["--passes"],
     );
     c.refuses(
-        "a negative --epsilon",
+        "a negative --allowable-error",
+        &[
+            "plan",
+            "--model",
+            "models/vgt20.urdf",
+            "--target",
+            "44444444444444444444",
+            "--allowable-error",
+            "-0.1",
+        ],
+        &["--allowable-error", "0..=1000"],
+    );
+    c.refuses(
+        "a negative --epsilon, the old name, is refused under the one name",
         &[
             "plan",
             "--model",
@@ -580,7 +593,7 @@ fn every_failure_of_the_campaign_is_a_clean_refusal() {
             "--epsilon",
             "-0.1",
         ],
-        &["--epsilon", "0..=1000"],
+        &["--allowable-error", "0..=1000"],
     );
     // Issue 24's campaign: outputs, counts, merges and work.
     let folder = c.dir.to_str().unwrap().to_owned();

@@ -132,7 +132,7 @@ fn scenario_keys_and_flags_default_to_the_planners_options_and_the_certified_che
     let help = String::from_utf8_lossy(&help.stdout);
     let o = PlannerOptions::default();
     for (flag, default) in [
-        ("--epsilon", o.allowable_error.to_string()),
+        ("--allowable-error", o.allowable_error.to_string()),
         ("--ramp", o.ramp.to_string()),
         ("--pending", o.tbt.pending.to_string()),
         ("--collision", "certified".to_owned()),

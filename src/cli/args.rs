@@ -324,9 +324,10 @@ pub struct TwinTraceArgs {
     /// loop with 2 would stop at 2).
     #[arg(long, default_value_t = 1)]
     pub ramp: usize,
-    /// Allowable error, 0..=1000 m (position only: the line is of origins).
-    #[arg(long, default_value_t = 0.002)]
-    pub epsilon: f64,
+    /// Allowable error (the paper's epsilon), 0..=1000 m (position only: the line is of
+    /// origins). `--epsilon` is kept as an alias.
+    #[arg(long, alias = "epsilon", default_value_t = 0.002)]
+    pub allowable_error: f64,
     /// Seed of the planner.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -461,9 +462,10 @@ pub struct PlannerArgs {
     /// Increment of the changeable-module count per sub-sub-problem, 1..=1000.
     #[arg(long, default_value_t = planner_default().ramp)]
     pub ramp: usize,
-    /// Allowable error epsilon in the frame metric (m + w_rot rad), 0..=1000.
-    #[arg(long, default_value_t = planner_default().allowable_error)]
-    pub epsilon: f64,
+    /// Allowable error (the paper's epsilon) in the frame metric (m + w_rot rad),
+    /// 0..=1000. `--epsilon` is kept as an alias.
+    #[arg(long, alias = "epsilon", default_value_t = planner_default().allowable_error)]
+    pub allowable_error: f64,
     /// Weight of the angle in the frame distance, 0..=1000 m/rad.
     #[arg(long, default_value_t = planner_default().tbt.w_rot_m_per_rad)]
     pub w_rot: f64,
@@ -489,8 +491,15 @@ pub struct PlannerArgs {
     /// no closer collision-free change, 0..=100; 0 = the paper's single attempt.
     #[arg(long, default_value_t = planner_default().rfc_restarts)]
     pub rfc_restarts: usize,
+    /// Do not search every pair of modules above the IK tables once more when a
+    /// sub-problem ends outside the allowable error (the polish is on by default for RFC
+    /// with --ik tables; the other IKs and the GA baseline never polish).
+    #[arg(long)]
+    pub no_polish: bool,
     /// Collision checker used by the planner: certified (the default: never misses a
-    /// collision) | paper (the paper's grid sweep, which can miss one between its samples).
+    /// collision) | exact (the certified grid, its collisions confirmed by the exact
+    /// checker: never misses one and refuses none the exact audit passes) | paper (the
+    /// paper's grid sweep, which can miss one between its samples).
     #[arg(long, default_value_t = crate::collision::CheckMode::default())]
     pub collision: crate::collision::CheckMode,
     /// Grid cells per axis (default: 4 x modules, the paper's choice, at most 256 in 3D and 1024 in 2D).
@@ -500,11 +509,11 @@ pub struct PlannerArgs {
 
 impl PlannerArgs {
     /// The validated planner options, or a one-line error naming the flag.
-    pub fn options(&self) -> Result<crate::planner::PlannerOptions, crate::cli::Failure> {
+    pub fn options(&self) -> Result<crate::planner::ValidOptions, crate::cli::Failure> {
         crate::planner::PlannerOptions {
             precision_frames: self.precision_frames,
             ramp: self.ramp,
-            allowable_error: self.epsilon,
+            allowable_error: self.allowable_error,
             collision_weight: self.collision_weight,
             tbt: crate::planner::TbtOptions {
                 iterations_per_module: self.tbt_iterations,
@@ -514,6 +523,7 @@ impl PlannerArgs {
             },
             passes: self.passes.unwrap_or(self.ik.default_passes()),
             rfc_restarts: self.rfc_restarts,
+            polish: !self.no_polish,
             ..crate::planner::PlannerOptions::default()
         }
         .validated()
@@ -764,10 +774,10 @@ pub struct IkCompareArgs {
 #[derive(Debug, Args)]
 pub struct IkGapArgs {
     /// Inverse kinematics measured: tables | tbt | multi (with --pending K).
-    #[arg(long, default_value = "tables")]
+    #[arg(long, default_value_t = planner_default().tbt.ik)]
     pub ik: crate::planner::Ik,
     /// Modules searched together per step by --ik multi, 2..=4.
-    #[arg(long, default_value_t = crate::planner::tbt::DEFAULT_PENDING)]
+    #[arg(long, default_value_t = planner_default().tbt.pending)]
     pub pending: usize,
     /// Random targets per arm, 1..=100000.
     #[arg(long, default_value_t = 200)]

@@ -36,6 +36,10 @@ pub enum CheckMode {
     /// default of every command that plans.
     #[default]
     Certified,
+    /// The certified grid's free verdicts, and the exact checker's on every change the
+    /// grid flags ([`super::Confirmed`]): never misses a collision, and refuses no change
+    /// the exact checker (the audit) passes. As a grid it is the certified one.
+    Exact,
 }
 
 impl CheckMode {
@@ -44,6 +48,7 @@ impl CheckMode {
         match self {
             CheckMode::Paper => "paper",
             CheckMode::Certified => "certified",
+            CheckMode::Exact => "exact",
         }
     }
 }
@@ -54,8 +59,9 @@ impl std::str::FromStr for CheckMode {
         match s {
             "paper" => Ok(CheckMode::Paper),
             "certified" => Ok(CheckMode::Certified),
+            "exact" => Ok(CheckMode::Exact),
             _ => Err(crate::diagnostics::UnknownName {
-                expected: "certified or paper",
+                expected: "certified, exact or paper",
                 found: s.to_owned(),
             }),
         }
@@ -125,7 +131,7 @@ impl<P: Pose> GridChecker<P> {
     ) -> Result<Self, KinematicsError> {
         let table_steps = match mode {
             CheckMode::Paper => steps.max(1),
-            CheckMode::Certified => CERTIFIED_TABLE_STEPS,
+            CheckMode::Certified | CheckMode::Exact => CERTIFIED_TABLE_STEPS,
         };
         Ok(Self {
             counts: CellCounts::new(&grid, &obstacles),
@@ -165,7 +171,7 @@ impl<P: Pose> GridChecker<P> {
                 segments: self.table.steps,
                 inflation_m: vec![0.0; n],
             },
-            CheckMode::Certified => {
+            CheckMode::Certified | CheckMode::Exact => {
                 let v = self.table.body_speed_bounds(from.states(), to.states());
                 let v_max = v.iter().copied().fold(0.0, f64::max);
                 // Within a segment of length 1/N every body point stays within

@@ -33,6 +33,40 @@ impl<P: Pose> ValidityChecker for GridChecker<P> {
     }
 }
 
+/// A grid whose collisions are confirmed by the exact checker (the planner's `--collision
+/// exact`): the grid's free verdicts stand (the certified grid never misses a collision),
+/// and every change it flags is decided by `exact`. So no collision is missed and no
+/// change the exact audit passes is refused; the exact checker runs only on the grid's
+/// positives, where the planner spends its removals.
+pub struct Confirmed<'a> {
+    pub grid: &'a dyn ValidityChecker,
+    pub exact: &'a dyn ValidityChecker,
+}
+
+impl std::fmt::Debug for Confirmed<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Confirmed({} by {})",
+            self.grid.name(),
+            self.exact.name()
+        )
+    }
+}
+
+impl ValidityChecker for Confirmed<'_> {
+    fn check_motion(&self, from: &Code, to: &Code) -> Verdict {
+        match self.grid.check_motion(from, to) {
+            Verdict::Free => Verdict::Free,
+            Verdict::Collision { .. } => self.exact.check_motion(from, to),
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        "exact"
+    }
+}
+
 /// The exact checker as a validity checker. A pose whose body cannot be computed (it
 /// cannot happen between two valid codes of a checked chain) counts as a collision of
 /// module 0: a motion that cannot be verified is not valid.

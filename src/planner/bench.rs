@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 use super::ik::solve;
 use super::motion::{PlanStatus, evaluate};
-use super::options::PlannerOptions;
+use super::options::ValidOptions;
 use super::problem::random_real_problem;
 use super::tbt::TbtOptions;
 use super::{Method, plan};
@@ -167,7 +167,7 @@ impl ProblemSet {
 pub fn run_problem_set<M: Module>(
     chain: &Chain<M>,
     checkers: SetCheckers<'_>,
-    opts: &PlannerOptions,
+    opts: &ValidOptions,
     method: Method,
     set: ProblemSet,
     progress: &(dyn Fn() + Sync),

@@ -16,7 +16,7 @@ use super::bench::{
     IkGap, IkGapSamples, MethodSummary, ProblemRecord, SetCheckers, ik_gap_samples,
     run_problem_set, summarise,
 };
-use super::options::PlannerOptions;
+use super::options::{PlannerOptions, ValidOptions};
 use super::tbt::TbtOptions;
 use crate::collision::{
     CheckMode, ExactChecker, GridChecker, ObstacleField, SetupError, obstacles,
@@ -34,6 +34,8 @@ pub enum ExperimentError {
     Setup(#[from] SetupError),
     #[error("{0}")]
     Kinematics(#[from] KinematicsError),
+    #[error("{0}")]
+    Options(#[from] super::OptionsError),
     #[error("case-study model {file}: {source}")]
     Model {
         file: &'static str,
@@ -114,7 +116,7 @@ pub use crate::progress::{Progress, Silent};
 /// with, the problem seed and whether every change is audited by the exact checker.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SetSpec {
-    pub opts: PlannerOptions,
+    pub opts: ValidOptions,
     pub collision: CheckMode,
     /// Grid cells per axis (default: 4 x modules, the paper's).
     pub cells: Option<usize>,
@@ -193,9 +195,17 @@ where
 {
     let checker = GridChecker::for_field(chain, field, spec.collision, spec.cells)?;
     let exact = ExactChecker::new(chain, &obstacles::shapes(field, &checker.grid))?;
+    let confirmed = crate::collision::Confirmed {
+        grid: &checker,
+        exact: &exact,
+    };
     let tick = || progress.tick();
     let checkers = SetCheckers {
-        planner: &checker,
+        planner: if spec.collision == CheckMode::Exact {
+            &confirmed
+        } else {
+            &checker
+        },
         problems: &exact,
         audit: spec
             .audit
@@ -246,7 +256,7 @@ pub struct Table1 {
     #[serde(default)]
     pub collision: CheckMode,
     #[serde(skip)]
-    opts: PlannerOptions,
+    opts: ValidOptions,
 }
 
 /// Run Table I in the current rayon pool.
@@ -364,7 +374,7 @@ impl Table1 {
             ]
         });
         format!(
-            "Table I: {} random real problems per case (seed {}, drawn with the exact checker), {} precision frames, ramp {}, epsilon {}, IK {}, {} pass(es), the {} checker{}; times are thread CPU time\n\n{}\n\n{}\n\nwall {:.2} s for {} plans on {} threads; planning CPU time summed over plans {:.2} s{}",
+            "Table I: {} random real problems per case (seed {}, drawn with the exact checker), {} precision frames, ramp {}, allowable error {}, IK {}, {} pass(es), the {} checker{}; times are thread CPU time\n\n{}\n\n{}\n\nwall {:.2} s for {} plans on {} threads; planning CPU time summed over plans {:.2} s{}",
             self.problems,
             self.seed,
             o.precision_frames,
@@ -376,6 +386,8 @@ impl Table1 {
             match self.collision {
                 CheckMode::Certified =>
                     " (never misses a collision; --collision paper for the paper's)",
+                CheckMode::Exact =>
+                    " (the certified grid, its collisions confirmed by the exact checker)",
                 CheckMode::Paper => " (the paper's; it can miss a collision between its samples)",
             },
             markdown_table(
@@ -538,10 +550,12 @@ pub fn figure_sets(
         for x in fig.xs() {
             let mut set = *spec;
             set.audit = false;
+            let mut opts = *set.opts;
             match fig {
-                Figure::Ramp => set.opts.ramp = x,
-                Figure::PrecisionFrames => set.opts.precision_frames = x,
+                Figure::Ramp => opts.ramp = x,
+                Figure::PrecisionFrames => opts.precision_frames = x,
             }
+            set.opts = opts.validated()?;
             sets.push(FigSet {
                 case: case.name().to_owned(),
                 x,

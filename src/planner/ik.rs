@@ -14,6 +14,10 @@
 //!   answer is the optimum (exactly for tables of up to 4 096 frames, within 2 % of the
 //!   best distance beyond); with more, the m - k modules above the table are searched
 //!   two-by-two, each of the 64 combinations scored with its best suffix.
+//!
+//! [`table_polish`] is the tables search's exhaustive neighbourhood (every pair of
+//! modules above the table in turn), which the planner runs once on an RFC sub-problem
+//! that ends outside the allowable error.
 
 use rand::Rng;
 
@@ -115,7 +119,6 @@ pub fn table_search<M: Module, R: Rng + ?Sized>(
             evaluations,
         };
     }
-    let n_states = STATES_PER_MODULE as u8;
     // Up to `iterations_per_module x m` steps, as two-by-two; a run of as many steps
     // without improvement as there are modules above the table ends the search early
     // (each step costs 64 table queries, so a converged search should not go on).
@@ -131,44 +134,12 @@ pub fn table_search<M: Module, R: Rng + ?Sized>(
         } else {
             pick_pair(upper, rng)
         };
-        let to_table = |after: usize| {
-            cache.prefix[after + 1]
-                .inverse()
-                .compose(&cache.prefix[table_base])
-        };
-        let mut best: Option<(f64, u8, u8, usize)> = None;
-        let consider = |f: M::Pose, si: u8, sj: u8, best: &mut Option<(f64, u8, u8, usize)>| {
-            if let Some(r) = best_suffix(table, &f, target, false) {
-                let bound = best.map_or(distance - 1e-12, |b| b.0);
-                if r.distance < bound {
-                    *best = Some((r.distance, si, sj, r.index));
-                }
-            }
-        };
-        if i == j {
-            let right = to_table(i);
-            for si in 0..n_states {
-                let f = cache.prefix[i]
-                    .compose(chain.top_from_base(i, si))
-                    .compose(&right);
-                consider(f, si, si, &mut best);
-            }
-            evaluations += STATES_PER_MODULE;
+        let best = pair_step(chain, table, &cache, target, (i, j), table_base, distance);
+        evaluations += if i == j {
+            STATES_PER_MODULE
         } else {
-            let middle = cache.middle(i, j);
-            let right = to_table(j);
-            let ys: [M::Pose; STATES_PER_MODULE] =
-                std::array::from_fn(|sj| chain.top_from_base(j, sj as u8).compose(&right));
-            for si in 0..n_states {
-                let left = cache.prefix[i]
-                    .compose(chain.top_from_base(i, si))
-                    .compose(&middle);
-                for (sj, y) in ys.iter().enumerate() {
-                    consider(left.compose(y), si, sj as u8, &mut best);
-                }
-            }
-            evaluations += STATES_PER_MODULE * STATES_PER_MODULE;
-        }
+            STATES_PER_MODULE * STATES_PER_MODULE
+        };
         stalled += 1;
         if let Some((_, si, sj, index)) = best {
             stalled = 0;
@@ -185,6 +156,132 @@ pub fn table_search<M: Module, R: Rng + ?Sized>(
         if r.distance < distance - 1e-12 {
             set_suffix(&mut code, k, r.index);
             distance = ChainCache::new(chain, &code).tip().distance(target, w);
+        }
+    }
+    TbtResult {
+        code,
+        distance,
+        evaluations,
+    }
+}
+
+/// One step above the table: every state of module `i` (when `i == j`) or every state
+/// pair of modules `i < j`, the rest of the prefix as it is, each scored with its best
+/// suffix (approximate); the best that beats `distance`, as (distance, s_i, s_j, suffix
+/// index).
+fn pair_step<M: Module>(
+    chain: &Chain<M>,
+    table: &FrameIndex<M::Pose>,
+    cache: &ChainCache<M::Pose>,
+    target: &M::Pose,
+    (i, j): (usize, usize),
+    table_base: usize,
+    distance: f64,
+) -> Option<(f64, u8, u8, usize)> {
+    let n_states = STATES_PER_MODULE as u8;
+    let to_table = |after: usize| {
+        cache.prefix[after + 1]
+            .inverse()
+            .compose(&cache.prefix[table_base])
+    };
+    let mut best: Option<(f64, u8, u8, usize)> = None;
+    let consider = |f: M::Pose, si: u8, sj: u8, best: &mut Option<(f64, u8, u8, usize)>| {
+        if let Some(r) = best_suffix(table, &f, target, false) {
+            let bound = best.map_or(distance - 1e-12, |b| b.0);
+            if r.distance < bound {
+                *best = Some((r.distance, si, sj, r.index));
+            }
+        }
+    };
+    if i == j {
+        let right = to_table(i);
+        for si in 0..n_states {
+            let f = cache.prefix[i]
+                .compose(chain.top_from_base(i, si))
+                .compose(&right);
+            consider(f, si, si, &mut best);
+        }
+    } else {
+        let middle = cache.middle(i, j);
+        let right = to_table(j);
+        let ys: [M::Pose; STATES_PER_MODULE] =
+            std::array::from_fn(|sj| chain.top_from_base(j, sj as u8).compose(&right));
+        for si in 0..n_states {
+            let left = cache.prefix[i]
+                .compose(chain.top_from_base(i, si))
+                .compose(&middle);
+            for (sj, y) in ys.iter().enumerate() {
+                consider(left.compose(y), si, sj as u8, &mut best);
+            }
+        }
+    }
+    best
+}
+
+/// Most sweeps of [`table_polish`]: each costs 64 table queries per pair of modules
+/// above the table (91 pairs on a 20-module arm), and a sweep that improves nothing ends
+/// it.
+pub const POLISH_SWEEPS: usize = 3;
+
+/// A deterministic, exhaustive neighbourhood of the `tables` search, for a configuration
+/// the random pairs left just outside the allowable error: every pair of modules above
+/// the table in turn (adjacent ones too), all 64 state combinations each scored with its
+/// best suffix, the first improvement taken, for up to [`POLISH_SWEEPS`] sweeps; then
+/// the exact best suffix. It never worsens the distance. All modules are changeable;
+/// without tables (an arm of at most six modules is searched exactly by the tables
+/// already) it returns `start`.
+pub fn table_polish<M: Module>(
+    chain: &Chain<M>,
+    start: &Code,
+    target: &M::Pose,
+    w_rot_m_per_rad: f64,
+) -> TbtResult {
+    let n = chain.module_count();
+    let tables = chain.suffix_tables(w_rot_m_per_rad);
+    let k = n.min(tables.tables.len());
+    let mut code = start.clone();
+    let mut cache = ChainCache::new(chain, &code);
+    let mut distance = cache.tip().distance(target, w_rot_m_per_rad);
+    let mut evaluations = 0;
+    let Some(table) = tables.table(k).filter(|_| k < n) else {
+        return TbtResult {
+            code,
+            distance,
+            evaluations,
+        };
+    };
+    let table_base = n - k;
+    for _ in 0..POLISH_SWEEPS {
+        let mut improved = false;
+        for i in 0..table_base {
+            for j in i..table_base {
+                let step = pair_step(chain, table, &cache, target, (i, j), table_base, distance);
+                evaluations += if i == j {
+                    STATES_PER_MODULE
+                } else {
+                    STATES_PER_MODULE * STATES_PER_MODULE
+                };
+                if let Some((_, si, sj, index)) = step {
+                    code.set_state(i, si);
+                    code.set_state(j, sj);
+                    set_suffix(&mut code, k, index);
+                    cache = ChainCache::new(chain, &code);
+                    distance = cache.tip().distance(target, w_rot_m_per_rad);
+                    improved = true;
+                }
+            }
+        }
+        if !improved {
+            break;
+        }
+    }
+    if let Some(r) = best_suffix(table, &cache.prefix[table_base], target, true) {
+        evaluations += 1;
+        if r.distance < distance - 1e-12 {
+            set_suffix(&mut code, k, r.index);
+            distance = ChainCache::new(chain, &code)
+                .tip()
+                .distance(target, w_rot_m_per_rad);
         }
     }
     TbtResult {

@@ -2,8 +2,9 @@
 //! decomposition, error measures, random problems, the paper's experiments and their
 //! benchmark harness.
 //!
-//! The front door is [`plan`]: a chain, any [`ValidityChecker`], a [`Problem`], validated
-//! [`PlannerOptions`], a [`Method`] and a seed give a [`Plan`]. Errors I and II are
+//! The front door is [`plan`]: a chain, any [`ValidityChecker`], a [`Problem`],
+//! [`ValidOptions`] (planner options that passed their validation), a [`Method`] and a
+//! seed give a [`Plan`]. Errors I and II are
 //! filled by [`evaluate`] afterwards, so planning time measures planning.
 
 pub mod bench;
@@ -28,7 +29,7 @@ pub use metrics::{DistanceParts, ErrorSampling, PlanErrors};
 pub use motion::{
     Plan, PlanContext, PlanStatus, SubProblemReport, SubSubSolver, evaluate, plan_with_solver,
 };
-pub use options::{OptionsError, PlannerField, PlannerOptions};
+pub use options::{OptionsError, PlannerField, PlannerOptions, ValidOptions};
 pub use problem::{Problem, random_real_problem};
 pub use rfc::{Rfc, rfc_reach};
 pub use tbt::{TbtOptions, TbtResult, two_by_two};
@@ -78,13 +79,13 @@ impl std::str::FromStr for Method {
 }
 
 /// Plan `problem` with `method`; the planner's random choices come from `seed` alone, so
-/// a plan is reproducible whatever thread runs it. `opts` should be validated
-/// ([`PlannerOptions::validate`]); out-of-range values are not re-checked here.
+/// a plan is reproducible whatever thread runs it. `opts` are validated by their type
+/// ([`PlannerOptions::validated`]).
 pub fn plan<M: Module>(
     chain: &Chain<M>,
     checker: &dyn ValidityChecker,
     problem: &Problem<M::Pose>,
-    opts: &PlannerOptions,
+    opts: &ValidOptions,
     method: Method,
     seed: u64,
 ) -> Plan<M::Pose> {
@@ -105,7 +106,7 @@ pub fn plan<M: Module>(
             chain,
             checker,
             problem,
-            opts,
+            &opts.without_polish(),
             &mut Ga {
                 opts: opts.ga,
                 ..Ga::default()

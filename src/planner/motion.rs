@@ -9,7 +9,7 @@ use std::cell::Cell;
 use rand::RngCore;
 
 use super::metrics::{DistanceParts, PlanErrors, plan_errors};
-use super::options::PlannerOptions;
+use super::options::{PlannerOptions, ValidOptions};
 use super::problem::Problem;
 use crate::collision::{ValidityChecker, Verdict};
 use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose};
@@ -94,7 +94,7 @@ pub fn evaluate<M: Module>(
 pub struct PlanContext<'a, M: Module> {
     pub chain: &'a Chain<M>,
     pub checker: &'a dyn ValidityChecker,
-    pub opts: &'a PlannerOptions,
+    pub opts: &'a ValidOptions,
     checks: Cell<usize>,
 }
 
@@ -108,7 +108,7 @@ impl<'a, M: Module> PlanContext<'a, M> {
     pub fn new(
         chain: &'a Chain<M>,
         checker: &'a dyn ValidityChecker,
-        opts: &'a PlannerOptions,
+        opts: &'a ValidOptions,
     ) -> Self {
         Self {
             chain,
@@ -155,11 +155,12 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
     chain: &Chain<M>,
     checker: &dyn ValidityChecker,
     problem: &Problem<M::Pose>,
-    opts: &PlannerOptions,
+    opts: &ValidOptions,
     solver: &mut S,
     rng: &mut dyn RngCore,
 ) -> Plan<M::Pose> {
     let ctx = PlanContext::new(chain, checker, opts);
+    let opts: &PlannerOptions = opts;
     let start_frame = chain.tip(&problem.start);
     let precision = problem.precision_frames(&start_frame, opts.precision_frames);
     let w = opts.tbt.w_rot_m_per_rad;
@@ -196,6 +197,22 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
             let (r, c, l) = solve_sub_problem(&ctx, solver, &current, target, first, rng);
             if ctx.distance(&r, target) < ctx.distance(&reached, target) {
                 (reached, commanded, last_tried) = (r, c, l);
+            }
+        }
+        // A sub-problem that ends outside the allowable error with the tables IK gets one
+        // exhaustive neighbourhood of its end (every pair of modules above the table,
+        // [`super::ik::table_polish`]), commanded when the change there is valid.
+        if opts.polish
+            && opts.tbt.ik == super::Ik::Tables
+            && ctx.distance(&reached, target) > opts.allowable_error
+        {
+            let polished = super::ik::table_polish(chain, &reached, target, w).code;
+            if polished != reached
+                && ctx.distance(&polished, target) < ctx.distance(&reached, target)
+                && ctx.check(&reached, &polished) == Verdict::Free
+            {
+                commanded.push(polished.clone());
+                reached = polished;
             }
         }
         current = reached;

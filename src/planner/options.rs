@@ -1,6 +1,8 @@
 //! Planner settings and their one validation: every front end (flags, scenario files, the
-//! twin's trace) builds a [`PlannerOptions`] and calls [`PlannerOptions::validate`], so
-//! one set of bounds holds everywhere and a bad value is a typed error naming its field.
+//! twin's trace) builds a [`PlannerOptions`] and turns it into [`ValidOptions`] with
+//! [`PlannerOptions::validated`], the only type [`super::plan`] takes, so one set of
+//! bounds holds everywhere, no plan runs on an unchecked value, and a bad value is a
+//! typed error naming its field.
 
 use super::metrics::ErrorSampling;
 use super::tbt::TbtOptions;
@@ -16,6 +18,11 @@ pub const MAX_RAMP: usize = 1000;
 pub const MAX_TBT_ITERATIONS_PER_MODULE: usize = 1000;
 pub const MAX_PASSES: usize = 100;
 pub const MAX_RFC_RESTARTS: usize = 100;
+/// Largest number of sub-problem re-solves, GA population and GA generations: each
+/// multiplies the planning work as the bounds above do.
+pub const MAX_SUB_PROBLEM_RETRIES: usize = 100;
+pub const MAX_GA_POPULATION: usize = 10_000;
+pub const MAX_GA_GENERATIONS: usize = 100_000;
 
 /// Planner settings shared by RFC and GA.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,7 +31,9 @@ pub struct PlannerOptions {
     pub precision_frames: usize,
     /// Increment of the changeable-module count per sub-sub-problem (default: 2).
     pub ramp: usize,
-    /// Allowable error epsilon in the frame metric (default: 0.005).
+    /// Allowable error (the paper's epsilon) in the frame metric, m + w_rot rad (default:
+    /// 0.005). One name everywhere: this field, the scenario key `planner.allowable_error`
+    /// and the flag `--allowable-error`.
     pub allowable_error: f64,
     /// Weight W of a collision in the costs E = D + W C and F = D + W C (default: 10).
     pub collision_weight: f64,
@@ -44,6 +53,11 @@ pub struct PlannerOptions {
     pub retry_error_m: f64,
     /// The GA baseline's settings (paper, section 4.3).
     pub ga: GaOptions,
+    /// With the tables IK, search every pair of modules above the table once more for a
+    /// sub-problem that ends outside the allowable error ([`super::ik::table_polish`])
+    /// (default: true; `--no-polish`). RFC only: [`super::plan`] runs the GA baseline
+    /// without it, as the paper's GA.
+    pub polish: bool,
 }
 
 impl Default for PlannerOptions {
@@ -60,6 +74,7 @@ impl Default for PlannerOptions {
             sub_problem_retries: 2,
             retry_error_m: 0.05,
             ga: GaOptions::default(),
+            polish: true,
         }
     }
 }
@@ -76,6 +91,14 @@ pub enum PlannerField {
     Pending,
     Passes,
     RfcRestarts,
+    SubProblemRetries,
+    RetryError,
+    GaPopulation,
+    GaGenerations,
+    GaElite,
+    GaCrossoverFraction,
+    GaMutationRate,
+    GaStallGenerations,
 }
 
 impl PlannerField {
@@ -84,13 +107,15 @@ impl PlannerField {
         match self {
             PlannerField::PrecisionFrames => "--precision-frames",
             PlannerField::Ramp => "--ramp",
-            PlannerField::AllowableError => "--epsilon",
+            PlannerField::AllowableError => "--allowable-error",
             PlannerField::WRot => "--w-rot",
             PlannerField::CollisionWeight => "--collision-weight",
             PlannerField::TbtIterations => "--tbt-iterations",
             PlannerField::Pending => "--pending",
             PlannerField::Passes => "--passes",
             PlannerField::RfcRestarts => "--rfc-restarts",
+            // Settings no flag sets: their field names.
+            other => other.field_name(),
         }
     }
 
@@ -106,6 +131,31 @@ impl PlannerField {
             PlannerField::Pending => "planner.pending",
             PlannerField::Passes => "planner.passes",
             PlannerField::RfcRestarts => "planner.rfc_restarts",
+            other => other.field_name(),
+        }
+    }
+
+    /// The field of [`PlannerOptions`] (`sub_problem_retries`, `ga.population`), for the
+    /// settings only a library caller sets.
+    pub fn field_name(self) -> &'static str {
+        match self {
+            PlannerField::PrecisionFrames => "precision_frames",
+            PlannerField::Ramp => "ramp",
+            PlannerField::AllowableError => "allowable_error",
+            PlannerField::WRot => "tbt.w_rot_m_per_rad",
+            PlannerField::CollisionWeight => "collision_weight",
+            PlannerField::TbtIterations => "tbt.iterations_per_module",
+            PlannerField::Pending => "tbt.pending",
+            PlannerField::Passes => "passes",
+            PlannerField::RfcRestarts => "rfc_restarts",
+            PlannerField::SubProblemRetries => "sub_problem_retries",
+            PlannerField::RetryError => "retry_error_m",
+            PlannerField::GaPopulation => "ga.population",
+            PlannerField::GaGenerations => "ga.generations",
+            PlannerField::GaElite => "ga.elite",
+            PlannerField::GaCrossoverFraction => "ga.crossover_fraction",
+            PlannerField::GaMutationRate => "ga.mutation_rate",
+            PlannerField::GaStallGenerations => "ga.stall_generations",
         }
     }
 }
@@ -184,12 +234,70 @@ impl PlannerOptions {
         count_in(F::Pending, self.tbt.pending, 2, super::tbt::MAX_PENDING)?;
         count_in(F::Passes, self.passes, 1, MAX_PASSES)?;
         count_in(F::RfcRestarts, self.rfc_restarts, 0, MAX_RFC_RESTARTS)?;
+        count_in(
+            F::SubProblemRetries,
+            self.sub_problem_retries,
+            0,
+            MAX_SUB_PROBLEM_RETRIES,
+        )?;
+        finite_nonneg(F::RetryError, self.retry_error_m)?;
+        let ga = &self.ga;
+        count_in(F::GaPopulation, ga.population, 2, MAX_GA_POPULATION)?;
+        count_in(F::GaGenerations, ga.generations, 1, MAX_GA_GENERATIONS)?;
+        // The elite are copied from the population, so there must be room for them and
+        // for at least one child.
+        count_in(F::GaElite, ga.elite, 0, ga.population - 1)?;
+        unit_interval(F::GaCrossoverFraction, ga.crossover_fraction)?;
+        unit_interval(F::GaMutationRate, ga.mutation_rate)?;
+        count_in(
+            F::GaStallGenerations,
+            ga.stall_generations,
+            1,
+            MAX_GA_GENERATIONS,
+        )?;
         Ok(())
     }
 
-    /// These options, validated.
-    pub fn validated(self) -> Result<Self, OptionsError> {
-        self.validate().map(|()| self)
+    /// These options, validated: the only way to a [`ValidOptions`].
+    pub fn validated(self) -> Result<ValidOptions, OptionsError> {
+        self.validate().map(|()| ValidOptions(self))
+    }
+}
+
+fn unit_interval(field: PlannerField, v: f64) -> Result<(), OptionsError> {
+    if (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(OptionsError {
+            field,
+            expected: "a number in 0..=1".into(),
+            found: crate::diagnostics::Number(v).to_string(),
+        })
+    }
+}
+
+/// Planner options that passed [`PlannerOptions::validate`]. Built only by
+/// [`PlannerOptions::validated`] (and [`Default`], the defaults being valid, a test
+/// says so); read through `Deref`. A change goes back through `validated`:
+/// `PlannerOptions { ramp: 4, ..*opts }.validated()`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ValidOptions(PlannerOptions);
+
+impl ValidOptions {
+    /// The same options without the tables polish (a flag no bound depends on): the GA
+    /// baseline runs so, as the paper's GA.
+    pub fn without_polish(self) -> Self {
+        ValidOptions(PlannerOptions {
+            polish: false,
+            ..self.0
+        })
+    }
+}
+
+impl std::ops::Deref for ValidOptions {
+    type Target = PlannerOptions;
+    fn deref(&self) -> &PlannerOptions {
+        &self.0
     }
 }
 
@@ -235,6 +343,53 @@ mod tests {
             ..PlannerOptions::default()
         };
         assert_eq!(passes.validate().unwrap_err().field, PlannerField::Passes);
+    }
+
+    #[test]
+    fn the_settings_no_flag_sets_are_checked_too() {
+        let d = PlannerOptions::default();
+        let retry = PlannerOptions {
+            retry_error_m: -1.0,
+            ..d
+        };
+        assert_eq!(
+            retry.validate().unwrap_err().to_string(),
+            "retry_error_m: expected a number in 0..=1000, found -1"
+        );
+        let retries = PlannerOptions {
+            sub_problem_retries: MAX_SUB_PROBLEM_RETRIES + 1,
+            ..d
+        };
+        assert_eq!(
+            retries.validate().unwrap_err().field,
+            PlannerField::SubProblemRetries
+        );
+        let ga = |ga: GaOptions| PlannerOptions { ga, ..d }.validate().unwrap_err();
+        assert_eq!(
+            ga(GaOptions {
+                elite: d.ga.population,
+                ..d.ga
+            })
+            .to_string(),
+            "ga.elite: expected at most 9, found 10"
+        );
+        assert_eq!(
+            ga(GaOptions {
+                mutation_rate: f64::NAN,
+                ..d.ga
+            })
+            .to_string(),
+            "ga.mutation_rate: expected a number in 0..=1, found NaN"
+        );
+        assert_eq!(
+            ga(GaOptions {
+                population: 1,
+                ..d.ga
+            })
+            .to_string(),
+            "ga.population: expected at least 2, found 1"
+        );
+        assert_eq!(*ValidOptions::default(), PlannerOptions::default());
     }
 }
 

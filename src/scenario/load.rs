@@ -8,7 +8,7 @@ use super::schema::{Scenario, Target};
 use crate::collision::{Grid, obstacles};
 use crate::kinematics::Code;
 use crate::model::{Arm, Model};
-use crate::planner::PlannerOptions;
+use crate::planner::ValidOptions;
 
 /// A scenario that failed to load; one line naming file, place and problem.
 #[derive(Debug, thiserror::Error)]
@@ -29,7 +29,7 @@ pub struct Loaded {
     pub model: Model,
     pub start: Code,
     /// The `[planner]` table as validated planner options.
-    pub opts: PlannerOptions,
+    pub opts: ValidOptions,
 }
 
 fn err(path: &Path, at: String, message: impl Into<String>) -> ScenarioError {

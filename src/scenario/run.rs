@@ -189,20 +189,32 @@ where
         }
     };
     let opts = l.opts;
-    let exact = if p.exact_audit {
+    let plans_exact = p.collision_mode == crate::collision::CheckMode::Exact;
+    let exact = if p.exact_audit || plans_exact {
         Some(ExactChecker::new(chain, &shapes)?)
     } else {
         None
+    };
+    let confirmed = exact.as_ref().map(|e| crate::collision::Confirmed {
+        grid: &checker,
+        exact: e,
+    });
+    let planner_checker: &dyn crate::collision::ValidityChecker = match &confirmed {
+        Some(c) if plans_exact => c,
+        _ => &checker,
     };
     let problem = Problem { start, target };
     let mut outcomes = Vec::new();
     let mut first_sequence = None;
     for method in p.method.methods() {
         let t0 = std::time::Instant::now();
-        let mut plan = plan(chain, &checker, &problem, &opts, method, p.seed);
+        let mut plan = plan(chain, planner_checker, &problem, &opts, method, p.seed);
         let seconds = t0.elapsed().as_secs_f64();
         evaluate(chain, &mut plan, &opts)?;
-        let exact_free = exact.as_ref().map(|e| sequence_is_free(e, &plan.sequence));
+        let exact_free = exact
+            .as_ref()
+            .filter(|_| p.exact_audit)
+            .map(|e| sequence_is_free(e, &plan.sequence));
         on_plan(&checker, &plan, method)?;
         if first_sequence.is_none() {
             rerun_log::log_plan(rec, chain, &checker, &plan, &s.name)?;

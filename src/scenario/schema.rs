@@ -101,7 +101,7 @@ pub struct PlannerSection {
     pub precision_frames: usize,
     /// Changeable-module increment, 1..=1000 (default: 2).
     pub ramp: usize,
-    /// Allowable error epsilon in the frame metric, 0..=1000 (default: 0.005).
+    /// Allowable error (the paper's epsilon) in the frame metric, 0..=1000 (default: 0.005).
     pub allowable_error: f64,
     /// Angle weight of the frame distance, 0..=1000 m/rad (default: 0.05).
     pub w_rot_m_per_rad: f64,
@@ -117,7 +117,8 @@ pub struct PlannerSection {
     pub pending: usize,
     /// Seed of the planner (default: 1).
     pub seed: u64,
-    /// certified (the default: never misses a collision) | paper (the paper's checker).
+    /// certified (the default: never misses a collision) | exact (the certified grid, its
+    /// collisions confirmed by the exact checker) | paper (the paper's checker).
     pub collision_mode: CheckMode,
     /// Grid cells per axis, at most 256 in 3D and 1024 in 2D (default: 4 x modules,
     /// capped there).

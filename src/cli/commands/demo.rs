@@ -11,7 +11,7 @@ use crate::cli::outln;
 use crate::collision::{CheckMode, ObstacleField, obstacles};
 use crate::kinematics::Code;
 use crate::model::{Arm, FkReport};
-use crate::planner::{Method, PlannerOptions, evaluate, plan, random_real_problem};
+use crate::planner::{Method, ValidOptions, evaluate, plan, random_real_problem};
 use crate::telemetry::{plot, rerun_log};
 use crate::twin::replay::run_transition;
 
@@ -36,7 +36,7 @@ pub fn run(args: &DemoArgs) -> Result<(), Failure> {
     let checker = grid_checker(chain, ("crosses", &field), CheckMode::default(), None)?;
     let (problem, goal) = random_real_problem(chain, &checker, 1)
         .ok_or_else(|| Failure::run("no real problem: 88...8 collides with the crosses"))?;
-    let opts = PlannerOptions::default();
+    let opts = ValidOptions::default();
     let mut plan = plan(chain, &checker, &problem, &opts, Method::Rfc, 1);
     evaluate(chain, &mut plan, &opts).map_err(Failure::run)?;
     outln!(

@@ -55,8 +55,18 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
             let tables = c.suffix_tables(opts.tbt.w_rot_m_per_rad);
             eprintln!("IK tables: {} frames built in {:.3} s", tables.frames(), tables.build_seconds);
         }
+        // --collision exact: the grid's collisions confirmed by the exact checker.
+        let exact = (args.planner.collision == crate::collision::CheckMode::Exact)
+            .then(|| crate::collision::ExactChecker::new(c, &obstacles::shapes(&field, &checker.grid)))
+            .transpose()
+            .map_err(Failure::run)?;
+        let confirmed = exact.as_ref().map(|e| crate::collision::Confirmed { grid: &checker, exact: e });
+        let planner_checker: &dyn crate::collision::ValidityChecker = match &confirmed {
+            Some(c) => c,
+            None => &checker,
+        };
         let t0 = std::time::Instant::now();
-        let mut plan = plan(c, &checker, &problem, &opts, args.method, args.seed);
+        let mut plan = plan(c, planner_checker, &problem, &opts, args.method, args.seed);
         let seconds = t0.elapsed().as_secs_f64();
         evaluate(c, &mut plan, &opts).map_err(Failure::run)?;
         let rec = super::open_recorder(&args.record, &format!("recordings/plan_{name}_{}.rrd", args.method))?;

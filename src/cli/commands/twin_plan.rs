@@ -23,7 +23,7 @@ pub fn trace(args: &TwinTraceArgs) -> Result<(), Failure> {
     }
     let spec = TraceSpec {
         ramp: args.ramp,
-        epsilon_m: args.epsilon,
+        allowable_error_m: args.allowable_error,
         seed: args.seed,
     };
     let rec = open_recorder(

@@ -267,7 +267,7 @@ pub fn static_sweep(
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TraceSpec {
     pub ramp: usize,
-    pub epsilon_m: f64,
+    pub allowable_error_m: f64,
     pub seed: u64,
 }
 
@@ -313,7 +313,7 @@ pub fn trace(
         let opts = PlannerOptions {
             precision_frames: n,
             ramp: spec.ramp,
-            allowable_error: spec.epsilon_m,
+            allowable_error: spec.allowable_error_m,
             tbt: TbtOptions {
                 w_rot_m_per_rad: 0.0,
                 ..TbtOptions::default()
@@ -365,9 +365,9 @@ pub fn trace_markdown(from: &Code, to: &Code, spec: &TraceSpec, rows: &[TraceRow
         ]
     });
     format!(
-        "Tracing the line from the end-frame origin of {from} to that of {to} (RFC, obstacle-free, ramp {}, epsilon {} m)\n{}",
+        "Tracing the line from the end-frame origin of {from} to that of {to} (RFC, obstacle-free, ramp {}, allowable error {} m)\n{}",
         spec.ramp,
-        spec.epsilon_m,
+        spec.allowable_error_m,
         markdown_table(
             &[
                 "precision frames",
