@@ -222,15 +222,63 @@ fn pair_step<M: Module>(
 /// above the table (91 pairs on a 20-module arm), and a sweep that improves nothing ends
 /// it.
 pub const POLISH_SWEEPS: usize = 3;
+/// Kicks of [`table_polish`] after its sweeps: each sets [`POLISH_KICK_MODULES`] random
+/// modules above the table to random states and runs the `tables` search from there.
+pub const POLISH_KICKS: usize = 32;
+pub const POLISH_KICK_MODULES: usize = 3;
 
 /// A deterministic, exhaustive neighbourhood of the `tables` search, for a configuration
 /// the random pairs left just outside the allowable error: every pair of modules above
 /// the table in turn (adjacent ones too), all 64 state combinations each scored with its
 /// best suffix, the first improvement taken, for up to [`POLISH_SWEEPS`] sweeps; then
-/// the exact best suffix. It never worsens the distance. All modules are changeable;
-/// without tables (an arm of at most six modules is searched exactly by the tables
-/// already) it returns `start`.
-pub fn table_polish<M: Module>(
+/// the exact best suffix. A configuration that is a local optimum of every pair move is
+/// then kicked (an iterated local search): up to [`POLISH_KICKS`] times, a few random
+/// modules above the table take random states and the `tables` search runs from there;
+/// a better end is kept, and the kicks stop once the distance is at most `stop_at_m`.
+/// It never worsens the distance. All modules are changeable; without tables (an arm of
+/// at most six modules is searched exactly by the tables already) it returns `start`.
+pub fn table_polish<M: Module, R: Rng + ?Sized>(
+    chain: &Chain<M>,
+    start: &Code,
+    target: &M::Pose,
+    opts: &TbtOptions,
+    stop_at_m: f64,
+    rng: &mut R,
+) -> TbtResult {
+    let mut best = pair_sweeps(chain, start, target, opts.w_rot_m_per_rad);
+    let n = chain.module_count();
+    let k = n.min(chain.suffix_tables(opts.w_rot_m_per_rad).tables.len());
+    if k >= n {
+        return best;
+    }
+    let all: Vec<usize> = (0..n).collect();
+    let tables_opts = TbtOptions {
+        ik: Ik::Tables,
+        ..*opts
+    };
+    for _ in 0..POLISH_KICKS {
+        if best.distance <= stop_at_m {
+            break;
+        }
+        let mut kicked = best.code.clone();
+        for _ in 0..POLISH_KICK_MODULES {
+            let m = rng.random_range(0..n - k);
+            kicked.set_state(m, rng.random_range(0..STATES_PER_MODULE as u8));
+        }
+        let r = table_search(chain, &kicked, target, &all, &tables_opts, rng);
+        best.evaluations += r.evaluations;
+        if r.distance < best.distance {
+            best = TbtResult {
+                evaluations: best.evaluations,
+                ..r
+            };
+        }
+    }
+    best
+}
+
+/// The pair sweeps and exact suffix of [`table_polish`].
+fn pair_sweeps<M: Module>(
     chain: &Chain<M>,
     start: &Code,
     target: &M::Pose,

@@ -206,7 +206,15 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
             && opts.tbt.ik == super::Ik::Tables
             && ctx.distance(&reached, target) > opts.allowable_error
         {
-            let polished = super::ik::table_polish(chain, &reached, target, w).code;
+            let polished = super::ik::table_polish(
+                chain,
+                &reached,
+                target,
+                &opts.tbt,
+                opts.allowable_error,
+                &mut *rng,
+            )
+            .code;
             if polished != reached
                 && ctx.distance(&polished, target) < ctx.distance(&reached, target)
                 && ctx.check(&reached, &polished) == Verdict::Free
