@@ -16,8 +16,9 @@
 //!   two-by-two, each of the 64 combinations scored with its best suffix.
 //!
 //! [`table_polish`] is the tables search's exhaustive neighbourhood (every pair of
-//! modules above the table in turn), which the planner runs once on an RFC sub-problem
-//! that ends outside the allowable error.
+//! modules above the table in turn) followed by random kicks (an iterated local search),
+//! which the planner runs once on an RFC sub-problem that ends outside the allowable
+//! error.
 
 use rand::Rng;
 
