@@ -4,7 +4,7 @@
 //! real problems and the plan audits take `&dyn ValidityChecker`, so the paper's grid,
 //! the certified grid and the exact checker are interchangeable.
 
-use super::checker::{GridChecker, Verdict};
+use super::checker::{CheckMode, GridChecker, Verdict};
 use super::exact::ExactChecker;
 use crate::kinematics::{Code, Module, Pose};
 
@@ -33,37 +33,54 @@ impl<P: Pose> ValidityChecker for GridChecker<P> {
     }
 }
 
-/// A grid whose collisions are confirmed by the exact checker (the planner's `--collision
-/// exact`): the grid's free verdicts stand (the certified grid never misses a collision),
-/// and every change it flags is decided by `exact`. So no collision is missed and no
-/// change the exact audit passes is refused; the exact checker runs only on the grid's
-/// positives, where the planner spends its removals.
+/// The planner's checker: a grid, its collisions confirmed by the exact checker when
+/// there is one (the planner's `--collision exact`). The grid's free verdicts stand (the
+/// certified grid never misses a collision), and every change it flags is decided by
+/// `exact`. So no collision is missed and no change the exact audit passes is refused;
+/// the exact checker runs only on the grid's positives, where the planner spends its
+/// removals. Without `exact` it is the grid.
 pub struct Confirmed<'a> {
     pub grid: &'a dyn ValidityChecker,
-    pub exact: &'a dyn ValidityChecker,
+    pub exact: Option<&'a dyn ValidityChecker>,
+}
+
+impl<'a> Confirmed<'a> {
+    /// The checker a planner in `mode` plans with: `grid` confirmed by `exact` when `mode`
+    /// is [`CheckMode::Exact`] (which needs `exact`), else `grid` alone.
+    pub fn for_mode(
+        mode: CheckMode,
+        grid: &'a dyn ValidityChecker,
+        exact: Option<&'a dyn ValidityChecker>,
+    ) -> Self {
+        Self {
+            grid,
+            exact: exact.filter(|_| mode == CheckMode::Exact),
+        }
+    }
 }
 
 impl std::fmt::Debug for Confirmed<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "Confirmed({} by {})",
-            self.grid.name(),
-            self.exact.name()
-        )
+        match self.exact {
+            Some(e) => write!(f, "Confirmed({} by {})", self.grid.name(), e.name()),
+            None => write!(f, "Confirmed({})", self.grid.name()),
+        }
     }
 }
 
 impl ValidityChecker for Confirmed<'_> {
     fn check_motion(&self, from: &Code, to: &Code) -> Verdict {
-        match self.grid.check_motion(from, to) {
-            Verdict::Free => Verdict::Free,
-            Verdict::Collision { .. } => self.exact.check_motion(from, to),
+        match (self.grid.check_motion(from, to), self.exact) {
+            (Verdict::Collision { .. }, Some(exact)) => exact.check_motion(from, to),
+            (verdict, _) => verdict,
         }
     }
 
     fn name(&self) -> &'static str {
-        "exact"
+        match self.exact {
+            Some(_) => "exact",
+            None => self.grid.name(),
+        }
     }
 }
 

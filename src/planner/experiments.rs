@@ -195,17 +195,10 @@ where
 {
     let checker = GridChecker::for_field(chain, field, spec.collision, spec.cells)?;
     let exact = ExactChecker::new(chain, &obstacles::shapes(field, &checker.grid))?;
-    let confirmed = crate::collision::Confirmed {
-        grid: &checker,
-        exact: &exact,
-    };
+    let planner = crate::collision::Confirmed::for_mode(spec.collision, &checker, Some(&exact));
     let tick = || progress.tick();
     let checkers = SetCheckers {
-        planner: if spec.collision == CheckMode::Exact {
-            &confirmed
-        } else {
-            &checker
-        },
+        planner: &planner,
         problems: &exact,
         audit: spec
             .audit

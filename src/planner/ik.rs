@@ -135,28 +135,70 @@ pub fn table_search<M: Module, R: Rng + ?Sized>(
         } else {
             pick_pair(upper, rng)
         };
-        let best = pair_step(chain, table, &cache, target, (i, j), table_base, distance);
-        evaluations += if i == j {
-            STATES_PER_MODULE
-        } else {
-            STATES_PER_MODULE * STATES_PER_MODULE
-        };
+        let (best, step_evaluations) =
+            pair_step(chain, table, &cache, target, (i, j), table_base, distance);
+        evaluations += step_evaluations;
         stalled += 1;
-        if let Some((_, si, sj, index)) = best {
+        if let Some(step) = best {
             stalled = 0;
-            code.set_state(i, si);
-            code.set_state(j, sj);
-            set_suffix(&mut code, k, index);
-            cache = ChainCache::new(chain, &code);
-            distance = cache.tip().distance(target, w);
+            (cache, distance) = take_step(chain, &mut code, k, (i, j), step, target, w);
         }
     }
-    // The exact best suffix of the final prefix.
+    with_exact_suffix(
+        chain,
+        table,
+        k,
+        code,
+        &cache,
+        target,
+        w,
+        distance,
+        evaluations,
+    )
+}
+
+/// Modules `i` and `j` to the step's states and the table's modules to its suffix; the
+/// prefix products and the distance to `target` of the result.
+fn take_step<M: Module>(
+    chain: &Chain<M>,
+    code: &mut Code,
+    k: usize,
+    (i, j): (usize, usize),
+    (_, si, sj, index): (f64, u8, u8, usize),
+    target: &M::Pose,
+    w_rot_m_per_rad: f64,
+) -> (ChainCache<M::Pose>, f64) {
+    code.set_state(i, si);
+    code.set_state(j, sj);
+    set_suffix(code, k, index);
+    let cache = ChainCache::new(chain, code);
+    let distance = cache.tip().distance(target, w_rot_m_per_rad);
+    (cache, distance)
+}
+
+/// The end of a tables search: the exact best suffix of `code`'s prefix (`cache` its
+/// products, `distance` its distance), taken when it is closer, counted as one more
+/// evaluation.
+#[allow(clippy::too_many_arguments)]
+fn with_exact_suffix<M: Module>(
+    chain: &Chain<M>,
+    table: &FrameIndex<M::Pose>,
+    k: usize,
+    mut code: Code,
+    cache: &ChainCache<M::Pose>,
+    target: &M::Pose,
+    w_rot_m_per_rad: f64,
+    mut distance: f64,
+    mut evaluations: usize,
+) -> TbtResult {
+    let table_base = chain.module_count() - k;
     if let Some(r) = best_suffix(table, &cache.prefix[table_base], target, true) {
         evaluations += 1;
         if r.distance < distance - 1e-12 {
             set_suffix(&mut code, k, r.index);
-            distance = ChainCache::new(chain, &code).tip().distance(target, w);
+            distance = ChainCache::new(chain, &code)
+                .tip()
+                .distance(target, w_rot_m_per_rad);
         }
     }
     TbtResult {
@@ -169,7 +211,7 @@ pub fn table_search<M: Module, R: Rng + ?Sized>(
 /// One step above the table: every state of module `i` (when `i == j`) or every state
 /// pair of modules `i < j`, the rest of the prefix as it is, each scored with its best
 /// suffix (approximate); the best that beats `distance`, as (distance, s_i, s_j, suffix
-/// index).
+/// index), and the evaluations made (8 or 64).
 fn pair_step<M: Module>(
     chain: &Chain<M>,
     table: &FrameIndex<M::Pose>,
@@ -178,7 +220,7 @@ fn pair_step<M: Module>(
     (i, j): (usize, usize),
     table_base: usize,
     distance: f64,
-) -> Option<(f64, u8, u8, usize)> {
+) -> (Option<(f64, u8, u8, usize)>, usize) {
     let n_states = STATES_PER_MODULE as u8;
     let to_table = |after: usize| {
         cache.prefix[after + 1]
@@ -202,6 +244,7 @@ fn pair_step<M: Module>(
                 .compose(&right);
             consider(f, si, si, &mut best);
         }
+        (best, STATES_PER_MODULE)
     } else {
         let middle = cache.middle(i, j);
         let right = to_table(j);
@@ -215,8 +258,8 @@ fn pair_step<M: Module>(
                 consider(left.compose(y), si, sj as u8, &mut best);
             }
         }
+        (best, STATES_PER_MODULE * STATES_PER_MODULE)
     }
-    best
 }
 
 /// Most sweeps of [`table_polish`]: each costs 64 table queries per pair of modules
@@ -246,12 +289,18 @@ pub fn table_polish<M: Module, R: Rng + ?Sized>(
     stop_at_m: f64,
     rng: &mut R,
 ) -> TbtResult {
-    let mut best = pair_sweeps(chain, start, target, opts.w_rot_m_per_rad);
+    let w = opts.w_rot_m_per_rad;
     let n = chain.module_count();
-    let k = n.min(chain.suffix_tables(opts.w_rot_m_per_rad).tables.len());
-    if k >= n {
-        return best;
-    }
+    let tables = chain.suffix_tables(w);
+    let k = n.min(tables.tables.len());
+    let Some(table) = tables.table(k).filter(|_| k < n) else {
+        return TbtResult {
+            code: start.clone(),
+            distance: chain.tip(start).distance(target, w),
+            evaluations: 0,
+        };
+    };
+    let mut best = pair_sweeps(chain, table, k, start, target, w);
     let all: Vec<usize> = (0..n).collect();
     let tables_opts = TbtOptions {
         ik: Ik::Tables,
@@ -278,44 +327,30 @@ pub fn table_polish<M: Module, R: Rng + ?Sized>(
     best
 }
 
-/// The pair sweeps and exact suffix of [`table_polish`].
+/// The pair sweeps and exact suffix of [`table_polish`] with the `k`-module `table`.
 fn pair_sweeps<M: Module>(
     chain: &Chain<M>,
+    table: &FrameIndex<M::Pose>,
+    k: usize,
     start: &Code,
     target: &M::Pose,
     w_rot_m_per_rad: f64,
 ) -> TbtResult {
-    let n = chain.module_count();
-    let tables = chain.suffix_tables(w_rot_m_per_rad);
-    let k = n.min(tables.tables.len());
+    let table_base = chain.module_count() - k;
     let mut code = start.clone();
     let mut cache = ChainCache::new(chain, &code);
     let mut distance = cache.tip().distance(target, w_rot_m_per_rad);
     let mut evaluations = 0;
-    let Some(table) = tables.table(k).filter(|_| k < n) else {
-        return TbtResult {
-            code,
-            distance,
-            evaluations,
-        };
-    };
-    let table_base = n - k;
     for _ in 0..POLISH_SWEEPS {
         let mut improved = false;
         for i in 0..table_base {
             for j in i..table_base {
-                let step = pair_step(chain, table, &cache, target, (i, j), table_base, distance);
-                evaluations += if i == j {
-                    STATES_PER_MODULE
-                } else {
-                    STATES_PER_MODULE * STATES_PER_MODULE
-                };
-                if let Some((_, si, sj, index)) = step {
-                    code.set_state(i, si);
-                    code.set_state(j, sj);
-                    set_suffix(&mut code, k, index);
-                    cache = ChainCache::new(chain, &code);
-                    distance = cache.tip().distance(target, w_rot_m_per_rad);
+                let (step, step_evaluations) =
+                    pair_step(chain, table, &cache, target, (i, j), table_base, distance);
+                evaluations += step_evaluations;
+                if let Some(step) = step {
+                    (cache, distance) =
+                        take_step(chain, &mut code, k, (i, j), step, target, w_rot_m_per_rad);
                     improved = true;
                 }
             }
@@ -324,18 +359,15 @@ fn pair_sweeps<M: Module>(
             break;
         }
     }
-    if let Some(r) = best_suffix(table, &cache.prefix[table_base], target, true) {
-        evaluations += 1;
-        if r.distance < distance - 1e-12 {
-            set_suffix(&mut code, k, r.index);
-            distance = ChainCache::new(chain, &code)
-                .tip()
-                .distance(target, w_rot_m_per_rad);
-        }
-    }
-    TbtResult {
+    with_exact_suffix(
+        chain,
+        table,
+        k,
         code,
+        &cache,
+        target,
+        w_rot_m_per_rad,
         distance,
         evaluations,
-    }
+    )
 }

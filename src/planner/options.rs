@@ -199,13 +199,14 @@ fn count_in(field: PlannerField, v: usize, lo: usize, hi: usize) -> Result<(), O
 /// trivially done.
 pub const MAX_WEIGHT: f64 = 1e3;
 
-fn finite_nonneg(field: PlannerField, v: f64) -> Result<(), OptionsError> {
-    if v.is_finite() && (0.0..=MAX_WEIGHT).contains(&v) {
+/// `v` in `0..=hi` (NaN and infinities are not).
+fn number_in(field: PlannerField, v: f64, hi: f64) -> Result<(), OptionsError> {
+    if (0.0..=hi).contains(&v) {
         Ok(())
     } else {
         Err(OptionsError {
             field,
-            expected: "a number in 0..=1000".into(),
+            expected: format!("a number in 0..={hi}"),
             found: crate::diagnostics::Number(v).to_string(),
         })
     }
@@ -222,9 +223,9 @@ impl PlannerOptions {
             MAX_PRECISION_FRAMES,
         )?;
         count_in(F::Ramp, self.ramp, 1, MAX_RAMP)?;
-        finite_nonneg(F::AllowableError, self.allowable_error)?;
-        finite_nonneg(F::WRot, self.tbt.w_rot_m_per_rad)?;
-        finite_nonneg(F::CollisionWeight, self.collision_weight)?;
+        number_in(F::AllowableError, self.allowable_error, MAX_WEIGHT)?;
+        number_in(F::WRot, self.tbt.w_rot_m_per_rad, MAX_WEIGHT)?;
+        number_in(F::CollisionWeight, self.collision_weight, MAX_WEIGHT)?;
         count_in(
             F::TbtIterations,
             self.tbt.iterations_per_module,
@@ -240,15 +241,15 @@ impl PlannerOptions {
             0,
             MAX_SUB_PROBLEM_RETRIES,
         )?;
-        finite_nonneg(F::RetryError, self.retry_error_m)?;
+        number_in(F::RetryError, self.retry_error_m, MAX_WEIGHT)?;
         let ga = &self.ga;
         count_in(F::GaPopulation, ga.population, 2, MAX_GA_POPULATION)?;
         count_in(F::GaGenerations, ga.generations, 1, MAX_GA_GENERATIONS)?;
         // The elite are copied from the population, so there must be room for them and
         // for at least one child.
         count_in(F::GaElite, ga.elite, 0, ga.population - 1)?;
-        unit_interval(F::GaCrossoverFraction, ga.crossover_fraction)?;
-        unit_interval(F::GaMutationRate, ga.mutation_rate)?;
+        number_in(F::GaCrossoverFraction, ga.crossover_fraction, 1.0)?;
+        number_in(F::GaMutationRate, ga.mutation_rate, 1.0)?;
         count_in(
             F::GaStallGenerations,
             ga.stall_generations,
@@ -261,18 +262,6 @@ impl PlannerOptions {
     /// These options, validated: the only way to a [`ValidOptions`].
     pub fn validated(self) -> Result<ValidOptions, OptionsError> {
         self.validate().map(|()| ValidOptions(self))
-    }
-}
-
-fn unit_interval(field: PlannerField, v: f64) -> Result<(), OptionsError> {
-    if (0.0..=1.0).contains(&v) {
-        Ok(())
-    } else {
-        Err(OptionsError {
-            field,
-            expected: "a number in 0..=1".into(),
-            found: crate::diagnostics::Number(v).to_string(),
-        })
     }
 }
 

@@ -195,20 +195,19 @@ where
     } else {
         None
     };
-    let confirmed = exact.as_ref().map(|e| crate::collision::Confirmed {
-        grid: &checker,
-        exact: e,
-    });
-    let planner_checker: &dyn crate::collision::ValidityChecker = match &confirmed {
-        Some(c) if plans_exact => c,
-        _ => &checker,
-    };
+    let planner_checker = crate::collision::Confirmed::for_mode(
+        p.collision_mode,
+        &checker,
+        exact
+            .as_ref()
+            .map(|e| e as &dyn crate::collision::ValidityChecker),
+    );
     let problem = Problem { start, target };
     let mut outcomes = Vec::new();
     let mut first_sequence = None;
     for method in p.method.methods() {
         let t0 = std::time::Instant::now();
-        let mut plan = plan(chain, planner_checker, &problem, &opts, method, p.seed);
+        let mut plan = plan(chain, &planner_checker, &problem, &opts, method, p.seed);
         let seconds = t0.elapsed().as_secs_f64();
         evaluate(chain, &mut plan, &opts)?;
         let exact_free = exact

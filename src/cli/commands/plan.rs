@@ -60,13 +60,13 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
             .then(|| crate::collision::ExactChecker::new(c, &obstacles::shapes(&field, &checker.grid)))
             .transpose()
             .map_err(Failure::run)?;
-        let confirmed = exact.as_ref().map(|e| crate::collision::Confirmed { grid: &checker, exact: e });
-        let planner_checker: &dyn crate::collision::ValidityChecker = match &confirmed {
-            Some(c) => c,
-            None => &checker,
-        };
+        let planner_checker = crate::collision::Confirmed::for_mode(
+            args.planner.collision,
+            &checker,
+            exact.as_ref().map(|e| e as &dyn crate::collision::ValidityChecker),
+        );
         let t0 = std::time::Instant::now();
-        let mut plan = plan(c, planner_checker, &problem, &opts, args.method, args.seed);
+        let mut plan = plan(c, &planner_checker, &problem, &opts, args.method, args.seed);
         let seconds = t0.elapsed().as_secs_f64();
         evaluate(c, &mut plan, &opts).map_err(Failure::run)?;
         let rec = super::open_recorder(&args.record, &format!("recordings/plan_{name}_{}.rrd", args.method))?;

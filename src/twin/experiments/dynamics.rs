@@ -99,16 +99,8 @@ pub fn dynamics_study(
         let checker = GridChecker::for_field(chain, &field, spec.set.collision, spec.set.cells)?;
         let shapes = obstacles::shapes(&field, &checker.grid);
         let exact = ExactChecker::new(chain, &shapes)?;
-        let confirmed = crate::collision::Confirmed {
-            grid: &checker,
-            exact: &exact,
-        };
-        let planner_checker: &dyn crate::collision::ValidityChecker =
-            if spec.set.collision == crate::collision::CheckMode::Exact {
-                &confirmed
-            } else {
-                &checker
-            };
+        let planner_checker =
+            crate::collision::Confirmed::for_mode(spec.set.collision, &checker, Some(&exact));
         let scene = (!shapes.is_empty()).then(|| Arc::new(ContactScene::new(&model, &shapes)));
         for method in [Method::Rfc, Method::Ga] {
             let indices: Vec<usize> = spec.set.shard.indices(spec.set.problems).collect();
@@ -120,7 +112,7 @@ pub fn dynamics_study(
                         let t0 = cpu_time::ThreadTime::now();
                         let mut p = plan(
                             chain,
-                            planner_checker,
+                            &planner_checker,
                             &problem,
                             &opts,
                             method,
