@@ -668,6 +668,11 @@ pub struct BenchTwinArgs {
     /// need more, docs/twin-fidelity.md).
     #[arg(long, value_name = "PASSES", default_value_t = 1)]
     pub converged_pgs: usize,
+    /// Warm-start the `--converged` run's joint impulses from the previous substep
+    /// (rapier's `warmstart_joints`): Gauss-Seidel over a long chain then carries its
+    /// impulses across substeps instead of restarting them (docs/twin-fidelity.md).
+    #[arg(long)]
+    pub converged_warmstart: bool,
     /// Also compare the flags' settings with themselves under gravity changed by this
     /// many parts per million, 1..=10000, on the same transitions: the model's own
     /// response to a change no measurement could see (1 ppm of g is 3 m of height), the

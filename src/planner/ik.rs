@@ -278,29 +278,42 @@ pub const POLISH_KICK_MODULES: usize = 3;
 /// the exact best suffix. A configuration that is a local optimum of every pair move is
 /// then kicked (an iterated local search): up to [`POLISH_KICKS`] times, a few random
 /// modules above the table take random states and the `tables` search runs from there;
-/// a better end is kept, and the kicks stop once the distance is at most `stop_at_m`.
-/// It never worsens the distance. All modules are changeable; without tables (an arm of
-/// at most six modules is searched exactly by the tables already) it returns `start`.
+/// the kicks stop once the distance is at most `stop_at_m`.
+///
+/// Only configurations `valid` accepts are kept (the planner passes "the change from
+/// `start` there is collision-free"; `|_| true` polishes without obstacles): a closer
+/// end `valid` refuses is not taken, and the kicks start from the best end kept. It is
+/// asked only about ends closer than the best kept, so it runs at most once per sweep
+/// result and kick. The result is never farther than `start`. All modules are
+/// changeable; without tables (an arm of at most six modules is searched exactly by the
+/// tables already) it returns `start`.
 pub fn table_polish<M: Module, R: Rng + ?Sized>(
     chain: &Chain<M>,
     start: &Code,
     target: &M::Pose,
     opts: &TbtOptions,
     stop_at_m: f64,
+    valid: &mut dyn FnMut(&Code) -> bool,
     rng: &mut R,
 ) -> TbtResult {
     let w = opts.w_rot_m_per_rad;
     let n = chain.module_count();
+    let unchanged = |evaluations| TbtResult {
+        code: start.clone(),
+        distance: chain.tip(start).distance(target, w),
+        evaluations,
+    };
     let tables = chain.suffix_tables(w);
     let k = n.min(tables.tables.len());
     let Some(table) = tables.table(k).filter(|_| k < n) else {
-        return TbtResult {
-            code: start.clone(),
-            distance: chain.tip(start).distance(target, w),
-            evaluations: 0,
-        };
+        return unchanged(0);
     };
-    let mut best = pair_sweeps(chain, table, k, start, target, w);
+    let swept = pair_sweeps(chain, table, k, start, target, w);
+    let mut best = if swept.code != *start && valid(&swept.code) {
+        swept
+    } else {
+        unchanged(swept.evaluations)
+    };
     let all: Vec<usize> = (0..n).collect();
     let tables_opts = TbtOptions {
         ik: Ik::Tables,
@@ -317,7 +330,7 @@ pub fn table_polish<M: Module, R: Rng + ?Sized>(
         }
         let r = table_search(chain, &kicked, target, &all, &tables_opts, rng);
         best.evaluations += r.evaluations;
-        if r.distance < best.distance {
+        if r.distance < best.distance && valid(&r.code) {
             best = TbtResult {
                 evaluations: best.evaluations,
                 ..r

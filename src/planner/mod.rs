@@ -106,7 +106,7 @@ pub fn plan<M: Module>(
             chain,
             checker,
             problem,
-            &opts.without_polish(),
+            &opts.for_baseline(),
             &mut Ga {
                 opts: opts.ga,
                 ..Ga::default()

@@ -185,42 +185,19 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
         let checks_before = ctx.checks();
         let before = current.clone();
         let (mut reached, mut commanded, mut last_tried) =
-            solve_sub_problem(&ctx, solver, &current, target, 2, rng);
-        // A sub-problem that ends lost (farther than `retry_error_m`, typically a greedy
-        // early change into a pocket between obstacles) is solved again from its start,
-        // its ramp starting at more changeable modules; the closest attempt is kept.
+            solve_and_polish(&ctx, solver, &current, target, 2, rng);
+        // A sub-problem that ends outside the allowable error (and farther than
+        // `retry_error_m`) is solved again from its start, its ramp starting at more
+        // changeable modules each time (a greedy early change can lead into a pocket
+        // between obstacles); the closest attempt is kept.
         for retry in 1..=opts.sub_problem_retries {
-            if ctx.distance(&reached, target) <= opts.retry_error_m {
+            if ctx.distance(&reached, target) <= opts.allowable_error.max(opts.retry_error_m) {
                 break;
             }
             let first = 2 + retry * chain.module_count() / (opts.sub_problem_retries + 1);
-            let (r, c, l) = solve_sub_problem(&ctx, solver, &current, target, first, rng);
+            let (r, c, l) = solve_and_polish(&ctx, solver, &current, target, first, rng);
             if ctx.distance(&r, target) < ctx.distance(&reached, target) {
                 (reached, commanded, last_tried) = (r, c, l);
-            }
-        }
-        // A sub-problem that ends outside the allowable error with the tables IK gets one
-        // exhaustive neighbourhood of its end (every pair of modules above the table,
-        // [`super::ik::table_polish`]), commanded when the change there is valid.
-        if opts.polish
-            && opts.tbt.ik == super::Ik::Tables
-            && ctx.distance(&reached, target) > opts.allowable_error
-        {
-            let polished = super::ik::table_polish(
-                chain,
-                &reached,
-                target,
-                &opts.tbt,
-                opts.allowable_error,
-                &mut *rng,
-            )
-            .code;
-            if polished != reached
-                && ctx.distance(&polished, target) < ctx.distance(&reached, target)
-                && ctx.check(&reached, &polished) == Verdict::Free
-            {
-                commanded.push(polished.clone());
-                reached = polished;
             }
         }
         current = reached;
@@ -254,6 +231,46 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
         before: befores,
         commanded: commanded_all,
     }
+}
+
+/// [`solve_sub_problem`], then, when it ends outside the allowable error with the tables
+/// IK, the polish: an exhaustive neighbourhood of its end and random kicks from there
+/// ([`super::ik::table_polish`]), keeping only ends the change to is valid; the closest
+/// such end is commanded. (Also accepting ends reached from earlier configurations of
+/// the sub-problem's path, dropping what came after, turned no failure of seed 17's
+/// Table I into a success: 2D crosses stayed at 96 %, 3D crosses went from 94 to 93 %.)
+fn solve_and_polish<M: Module, S: SubSubSolver<M>>(
+    ctx: &PlanContext<'_, M>,
+    solver: &mut S,
+    start: &Code,
+    target: &M::Pose,
+    first_changeable: usize,
+    rng: &mut dyn RngCore,
+) -> (Code, Vec<Code>, usize) {
+    let opts = ctx.opts;
+    let (reached, mut commanded, last_tried) =
+        solve_sub_problem(ctx, solver, start, target, first_changeable, rng);
+    if !opts.polish
+        || opts.tbt.ik != super::Ik::Tables
+        || ctx.distance(&reached, target) <= opts.allowable_error
+    {
+        return (reached, commanded, last_tried);
+    }
+    let polished = super::ik::table_polish(
+        ctx.chain,
+        &reached,
+        target,
+        &opts.tbt,
+        opts.allowable_error,
+        &mut |c: &Code| ctx.check(&reached, c) == Verdict::Free,
+        &mut *rng,
+    )
+    .code;
+    if polished == reached {
+        return (reached, commanded, last_tried);
+    }
+    commanded.push(polished.clone());
+    (polished, commanded, last_tried)
 }
 
 /// One sub-problem (the paper's inner loop over 2, 2 + ramp, ... changeable modules,

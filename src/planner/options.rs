@@ -24,6 +24,12 @@ pub const MAX_SUB_PROBLEM_RETRIES: usize = 100;
 pub const MAX_GA_POPULATION: usize = 10_000;
 pub const MAX_GA_GENERATIONS: usize = 100_000;
 
+/// A sub-problem ending farther than this from its precision frame is lost (one nominal
+/// module length): the GA baseline re-solves only those.
+pub const LOST_SUB_PROBLEM_M: f64 = 0.05;
+/// Re-solves of a lost sub-problem the GA baseline makes at most.
+pub const BASELINE_SUB_PROBLEM_RETRIES: usize = 2;
+
 /// Planner settings shared by RFC and GA.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlannerOptions {
@@ -46,15 +52,19 @@ pub struct PlannerOptions {
     /// Extra RFC attempts from random configurations when an attempt finds no closer
     /// collision-free change (default: 2; 0 = the paper).
     pub rfc_restarts: usize,
-    /// Re-solves of a sub-problem that ends farther than `retry_error_m` (default: 2).
+    /// Re-solves of a sub-problem that ends outside the allowable error and farther than
+    /// `retry_error_m`, each from the sub-problem's start with the ramp starting at more
+    /// changeable modules (default: 6). They cost time only on sub-problems that failed.
     pub sub_problem_retries: usize,
-    /// Distance beyond which a sub-problem counts as lost and is re-solved (default:
-    /// 0.05, one nominal module length).
+    /// Distance a sub-problem must end beyond (besides outside the allowable error) to be
+    /// re-solved (default: 0, every sub-problem outside the allowable error;
+    /// [`LOST_SUB_PROBLEM_M`] re-solves only lost ones, as the GA baseline does).
     pub retry_error_m: f64,
     /// The GA baseline's settings (paper, section 4.3).
     pub ga: GaOptions,
-    /// With the tables IK, search every pair of modules above the table once more for a
-    /// sub-problem that ends outside the allowable error ([`super::ik::table_polish`])
+    /// With the tables IK, search the end of a sub-problem that ends outside the
+    /// allowable error once more (every pair of modules above the table, then random
+    /// kicks, [`super::ik::table_polish`]), keeping only ends the change to is valid
     /// (default: true; `--no-polish`). RFC only: [`super::plan`] runs the GA baseline
     /// without it, as the paper's GA.
     pub polish: bool,
@@ -71,8 +81,8 @@ impl Default for PlannerOptions {
             sampling: ErrorSampling::default(),
             passes: super::Ik::default().default_passes(),
             rfc_restarts: DEFAULT_RFC_RESTARTS,
-            sub_problem_retries: 2,
-            retry_error_m: 0.05,
+            sub_problem_retries: 6,
+            retry_error_m: 0.0,
             ga: GaOptions::default(),
             polish: true,
         }
@@ -273,11 +283,14 @@ impl PlannerOptions {
 pub struct ValidOptions(PlannerOptions);
 
 impl ValidOptions {
-    /// The same options without the tables polish (a flag no bound depends on): the GA
-    /// baseline runs so, as the paper's GA.
-    pub fn without_polish(self) -> Self {
+    /// The options the GA baseline runs with, as the paper's GA: no tables polish, and
+    /// only lost sub-problems (farther than [`LOST_SUB_PROBLEM_M`]) re-solved, at most
+    /// [`BASELINE_SUB_PROBLEM_RETRIES`] times (both only narrow what passed validation).
+    pub fn for_baseline(self) -> Self {
         ValidOptions(PlannerOptions {
             polish: false,
+            retry_error_m: self.0.retry_error_m.max(LOST_SUB_PROBLEM_M),
+            sub_problem_retries: self.0.sub_problem_retries.min(BASELINE_SUB_PROBLEM_RETRIES),
             ..self.0
         })
     }

@@ -33,6 +33,7 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         static_codes: args.static_codes,
         compare: args.compare,
         converged: args.converged.map(|n| (n, args.converged_pgs)),
+        converged_warmstart: args.converged_warmstart,
         sensitivity_ppm: args.sensitivity,
         shard: args.shard.unwrap_or(crate::shard::Shard::WHOLE),
     };

@@ -139,6 +139,10 @@ pub struct ConvergedCheck {
     /// The rapier world's floating-point type in the build that ran it: f32 or f64.
     #[serde(default = "f32_name")]
     pub precision: String,
+    /// Whether the converged run warm-started its joint impulses from the previous
+    /// substep (rapier's `warmstart_joints`; off in results written before the flag).
+    #[serde(default)]
+    pub warmstart_joints: bool,
     pub flags: FidelityComparison,
     /// The other engine's defaults (results written before the reduced engine was the
     /// default call it the reference).
@@ -152,13 +156,8 @@ impl BenchTwin {
         let mut settings = Vec::new();
         let mut transitions = Vec::new();
         let mut compared = false;
-        type Converged = (
-            usize,
-            usize,
-            String,
-            Vec<TransitionDelta>,
-            Vec<TransitionDelta>,
-        );
+        // The first part's converged check (its settings) with every part's transitions.
+        type Converged = (ConvergedCheck, Vec<TransitionDelta>, Vec<TransitionDelta>);
         let mut converged: Option<Converged> = None;
         let mut sensitivity: Option<(usize, Vec<TransitionDelta>)> = None;
         let (mut flags_row, mut other_row, mut other) = (None, None, None);
@@ -178,17 +177,9 @@ impl BenchTwin {
                     .extend(c.comparison.transitions);
             }
             if let Some(c) = p.converged {
-                let entry = converged.get_or_insert_with(|| {
-                    (
-                        c.solver_iterations,
-                        c.pgs_iterations,
-                        c.precision,
-                        vec![],
-                        vec![],
-                    )
-                });
-                entry.3.extend(c.flags.transitions);
-                entry.4.extend(c.other.transitions);
+                let entry = converged.get_or_insert_with(|| (c.clone(), vec![], vec![]));
+                entry.1.extend(c.flags.transitions);
+                entry.2.extend(c.other.transitions);
             }
         }
         settings.sort_by_key(|r| r.index);
@@ -198,15 +189,11 @@ impl BenchTwin {
             other_row,
             other,
             comparison: compared.then(|| FidelityComparison::from_transitions(transitions)),
-            converged: converged.map(
-                |(solver_iterations, pgs_iterations, precision, flags, other)| ConvergedCheck {
-                    solver_iterations,
-                    pgs_iterations,
-                    precision,
-                    flags: FidelityComparison::from_transitions(flags),
-                    other: FidelityComparison::from_transitions(other),
-                },
-            ),
+            converged: converged.map(|(c, flags, other)| ConvergedCheck {
+                flags: FidelityComparison::from_transitions(flags),
+                other: FidelityComparison::from_transitions(other),
+                ..c
+            }),
             sensitivity: sensitivity.map(|(gravity_ppm, t)| SensitivityCheck {
                 gravity_ppm,
                 comparison: FidelityComparison::from_transitions(t),
@@ -601,6 +588,8 @@ pub struct BenchTwinSpec {
     pub compare: usize,
     /// The converged rapier run: solver iterations and PGS passes.
     pub converged: Option<(usize, usize)>,
+    /// The converged run warm-starts its joint impulses (`--converged-warmstart`).
+    pub converged_warmstart: bool,
     /// Gravity raised by this many parts per million for the sensitivity check.
     pub sensitivity_ppm: Option<usize>,
     pub shard: crate::shard::Shard,
@@ -738,6 +727,7 @@ pub fn bench_twin(
             progress.stage("converged");
             let fine = TwinSettings {
                 gravity_m_per_s2: base.gravity_m_per_s2,
+                warmstart_joints: spec.converged_warmstart,
                 ..TwinSettings::rapier(iterations, pgs)
             };
             // The converged run, hundreds of times a candidate's cost, runs once per
@@ -759,6 +749,7 @@ pub fn bench_twin(
                 solver_iterations: iterations,
                 pgs_iterations: pgs,
                 precision: RAPIER_PRECISION.to_owned(),
+                warmstart_joints: spec.converged_warmstart,
                 flags,
                 other,
             })
@@ -836,10 +827,15 @@ impl BenchTwin {
                 )
             };
             out += &format!(
-                "\nagainst {} x {} solver iterations of rapier in {} (the converged model; the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) | transitions diverged |\n|---|---|---|---|---|---|\n{}\n{}\n",
+                "\nagainst {} x {} solver iterations of rapier in {}{} (the converged model; the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) | transitions diverged |\n|---|---|---|---|---|---|\n{}\n{}\n",
                 c.solver_iterations,
                 c.pgs_iterations,
                 c.precision,
+                if c.warmstart_joints {
+                    ", joints warm-started"
+                } else {
+                    ""
+                },
                 line("the flags'", &c.flags),
                 line("the other engine's defaults", &c.other)
             );
