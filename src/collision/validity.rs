@@ -21,6 +21,14 @@ pub trait ValidityChecker: Sync {
 
     /// Short name for reports (`paper`, `certified`, `exact`).
     fn name(&self) -> &'static str;
+
+    /// The change judged by a checker that refuses no change the exact checker passes,
+    /// where this one can say so (a certified grid with the exact checker beside it, see
+    /// [`Confirmed`]); the planner asks it only where the plain verdicts left a
+    /// sub-problem outside the allowable error. By default the plain verdict.
+    fn check_motion_escalated(&self, from: &Code, to: &Code) -> Verdict {
+        self.check_motion(from, to)
+    }
 }
 
 impl<P: Pose> ValidityChecker for GridChecker<P> {
@@ -42,11 +50,16 @@ impl<P: Pose> ValidityChecker for GridChecker<P> {
 pub struct Confirmed<'a> {
     pub grid: &'a dyn ValidityChecker,
     pub exact: Option<&'a dyn ValidityChecker>,
+    /// The exact checker that confirms the grid's collisions only in
+    /// [`ValidityChecker::check_motion_escalated`] (the certified mode's planner).
+    pub escalation: Option<&'a dyn ValidityChecker>,
 }
 
 impl<'a> Confirmed<'a> {
     /// The checker a planner in `mode` plans with: `grid` confirmed by `exact` when `mode`
-    /// is [`CheckMode::Exact`] (which needs `exact`), else `grid` alone.
+    /// is [`CheckMode::Exact`] (which needs `exact`), else `grid` alone; in
+    /// [`CheckMode::Certified`] `exact` confirms the grid's collisions where the planner
+    /// escalates (the re-solves of a sub-problem that ended outside the allowable error).
     pub fn for_mode(
         mode: CheckMode,
         grid: &'a dyn ValidityChecker,
@@ -55,6 +68,7 @@ impl<'a> Confirmed<'a> {
         Self {
             grid,
             exact: exact.filter(|_| mode == CheckMode::Exact),
+            escalation: exact.filter(|_| mode == CheckMode::Certified),
         }
     }
 }
@@ -80,6 +94,13 @@ impl ValidityChecker for Confirmed<'_> {
         match self.exact {
             Some(_) => "exact",
             None => self.grid.name(),
+        }
+    }
+
+    fn check_motion_escalated(&self, from: &Code, to: &Code) -> Verdict {
+        match (self.check_motion(from, to), self.escalation) {
+            (Verdict::Collision { .. }, Some(exact)) => exact.check_motion(from, to),
+            (verdict, _) => verdict,
         }
     }
 }

@@ -96,6 +96,9 @@ pub struct PlanContext<'a, M: Module> {
     pub checker: &'a dyn ValidityChecker,
     pub opts: &'a ValidOptions,
     checks: Cell<usize>,
+    /// Judge changes by [`ValidityChecker::check_motion_escalated`] (set for the
+    /// re-solves of a sub-problem that ended outside the allowable error).
+    escalated: Cell<bool>,
 }
 
 impl<M: Module> std::fmt::Debug for PlanContext<'_, M> {
@@ -115,13 +118,18 @@ impl<'a, M: Module> PlanContext<'a, M> {
             checker,
             opts,
             checks: Cell::new(0),
+            escalated: Cell::new(false),
         }
     }
 
     /// `ColDet(from, to)`, counted.
     pub fn check(&self, from: &Code, to: &Code) -> Verdict {
         self.checks.set(self.checks.get() + 1);
-        self.checker.check_motion(from, to)
+        if self.escalated.get() {
+            self.checker.check_motion_escalated(from, to)
+        } else {
+            self.checker.check_motion(from, to)
+        }
     }
 
     pub fn checks(&self) -> usize {
@@ -190,16 +198,22 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
         // `retry_error_m`) is solved again from its start, its ramp starting at more
         // changeable modules each time (a greedy early change can lead into a pocket
         // between obstacles); the closest attempt is kept.
+        // The re-solves judge changes by the checker's escalated verdicts (the certified
+        // grid's collisions confirmed by the exact checker, where there is one): a pocket
+        // the inflated sweep closes is often the only way to the frame.
         for retry in 1..=opts.sub_problem_retries {
             if ctx.distance(&reached, target) <= opts.allowable_error.max(opts.retry_error_m) {
                 break;
             }
+            // (Not the GA baseline's re-solves, which run without the polish: the paper's.)
+            ctx.escalated.set(opts.polish);
             let first = 2 + retry * chain.module_count() / (opts.sub_problem_retries + 1);
             let (r, c, l) = solve_and_polish(&ctx, solver, &current, target, first, rng);
             if ctx.distance(&r, target) < ctx.distance(&reached, target) {
                 (reached, commanded, last_tried) = (r, c, l);
             }
         }
+        ctx.escalated.set(false);
         current = reached;
         let error = DistanceParts::between(&chain.tip(&current), target, w);
         subs.push(SubProblemReport {
