@@ -82,12 +82,22 @@ impl std::fmt::Debug for Confirmed<'_> {
     }
 }
 
+/// `verdict` on `from -> to`, a collision in it decided by `by` when there is one.
+fn confirmed_by(
+    verdict: Verdict,
+    by: Option<&dyn ValidityChecker>,
+    from: &Code,
+    to: &Code,
+) -> Verdict {
+    match (verdict, by) {
+        (Verdict::Collision { .. }, Some(exact)) => exact.check_motion(from, to),
+        (verdict, _) => verdict,
+    }
+}
+
 impl ValidityChecker for Confirmed<'_> {
     fn check_motion(&self, from: &Code, to: &Code) -> Verdict {
-        match (self.grid.check_motion(from, to), self.exact) {
-            (Verdict::Collision { .. }, Some(exact)) => exact.check_motion(from, to),
-            (verdict, _) => verdict,
-        }
+        confirmed_by(self.grid.check_motion(from, to), self.exact, from, to)
     }
 
     fn name(&self) -> &'static str {
@@ -98,10 +108,7 @@ impl ValidityChecker for Confirmed<'_> {
     }
 
     fn check_motion_escalated(&self, from: &Code, to: &Code) -> Verdict {
-        match (self.check_motion(from, to), self.escalation) {
-            (Verdict::Collision { .. }, Some(exact)) => exact.check_motion(from, to),
-            (verdict, _) => verdict,
-        }
+        confirmed_by(self.check_motion(from, to), self.escalation, from, to)
     }
 }
 
