@@ -18,12 +18,13 @@ use crate::collision::ValidityChecker;
 use crate::kinematics::{Chain, Code, KinematicsError, Module, Pose, STATES_PER_MODULE};
 
 /// CPU seconds of one plan, for saying the work before it starts (not for results):
-/// 25 ms a plan at 20 modules (Table I's 800 plans, RFC and GA, took 16.7 s), growing as
+/// 100 ms a plan at 20 modules (Table I's 800 plans, RFC and GA, took 58-121 s of CPU on
+/// seeds 1, 9, 17 and 25; the certified checker's escalated re-solves dominate), growing as
 /// the obstacle-free plan does, about n^1.7 (docs/scaling.md: 0.10 s at 20 VGT modules,
 /// 3.6 s at 200), and linearly in the sub-problems (precision frames after the first).
 pub fn estimated_plan_cpu_s(modules: usize, precision_frames: usize) -> f64 {
     let n = (modules.max(1) as f64 / 20.0).max(1.0);
-    0.025 * n.powf(1.7) * precision_frames.saturating_sub(1).max(1) as f64
+    0.1 * n.powf(1.7) * precision_frames.saturating_sub(1).max(1) as f64
 }
 
 /// One planned problem, with what anyone needs to re-check it.

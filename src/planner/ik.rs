@@ -12,7 +12,7 @@
 //!   the base of module n - k the best suffix is the table's nearest frame to
 //!   F^-1 target, because the metric is invariant under rigid motions. With m <= 6 the
 //!   answer is the optimum (exactly for tables of up to 4 096 frames, within 2 % of the
-//!   best distance beyond); with more, the m - k modules above the table are searched
+//!   best distance beyond, unless no entry comes within 0.05 of the frame); with more, the m - k modules above the table are searched
 //!   two-by-two, each of the 64 combinations scored with its best suffix.
 //!
 //! [`table_polish`] is the tables search's exhaustive neighbourhood (every pair of
@@ -61,9 +61,17 @@ const EXACT_TABLE_FRAMES: usize = 4096;
 const RELATIVE_SLACK: f64 = 0.02;
 /// Feature neighbours re-ranked at most in a large table.
 const MAX_CANDIDATES: usize = 128;
+/// Beyond this distance (frame metric, m + w rad) from the approximate neighbour a large
+/// table is not searched further: the query lies outside the table's frames, where the
+/// k-d tree can prune little (measured on Table I's 262 144-frame tables: 1.6 ms a
+/// query beyond 0.1 against 35 us below 0.005, the queries beyond 0.05 taking three
+/// quarters of the planner's CPU time) and the closer entry would not reach the frame
+/// anyway (ten times the default allowable error): the planner then moves more modules.
+const FAR_QUERY: f64 = 0.05;
 
 /// The best suffix for a frame `f` at the base of the table's first module: exact (up
-/// to the slack above) when `exact`, else the approximate neighbour.
+/// to the slack above, and not beyond [`FAR_QUERY`]) when `exact`, else the
+/// approximate neighbour.
 fn best_suffix<P: Pose>(table: &FrameIndex<P>, f: &P, target: &P, exact: bool) -> Option<Nearest> {
     let relative = f.inverse().compose(target);
     if !exact {
@@ -73,6 +81,9 @@ fn best_suffix<P: Pose>(table: &FrameIndex<P>, f: &P, target: &P, exact: bool) -
         return table.nearest_exact(&relative);
     }
     let rough = table.nearest_approx(&relative)?;
+    if rough.distance > FAR_QUERY {
+        return Some(rough);
+    }
     table.nearest_within(&relative, RELATIVE_SLACK * rough.distance, MAX_CANDIDATES)
 }
 

@@ -205,8 +205,7 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
             if ctx.distance(&reached, target) <= opts.allowable_error.max(opts.retry_error_m) {
                 break;
             }
-            // (Not the GA baseline's re-solves, which run without the polish: the paper's.)
-            ctx.escalated.set(opts.polish);
+            ctx.escalated.set(opts.escalate_resolves);
             let first = 2 + retry * chain.module_count() / (opts.sub_problem_retries + 1);
             let (r, c, l) = solve_and_polish(&ctx, solver, &current, target, first, rng);
             if ctx.distance(&r, target) < ctx.distance(&reached, target) {

@@ -68,6 +68,12 @@ pub struct PlannerOptions {
     /// (default: true; `--no-polish`). RFC only: [`super::plan`] runs the GA baseline
     /// without it, as the paper's GA.
     pub polish: bool,
+    /// Judge the changes of a sub-problem's re-solves by the checker's escalated
+    /// verdict ([`crate::collision::ValidityChecker::check_motion_escalated`]: the
+    /// certified grid's collisions confirmed by the exact checker), where a pocket the
+    /// inflated sweep closes is often the only way to the frame (default: true; the GA
+    /// baseline runs without it, and checkers without an escalation ignore it).
+    pub escalate_resolves: bool,
 }
 
 impl Default for PlannerOptions {
@@ -85,6 +91,7 @@ impl Default for PlannerOptions {
             retry_error_m: 0.0,
             ga: GaOptions::default(),
             polish: true,
+            escalate_resolves: true,
         }
     }
 }
@@ -285,10 +292,12 @@ pub struct ValidOptions(PlannerOptions);
 impl ValidOptions {
     /// The options the GA baseline runs with, as the paper's GA: no tables polish, and
     /// only lost sub-problems (farther than [`LOST_SUB_PROBLEM_M`]) re-solved, at most
-    /// [`BASELINE_SUB_PROBLEM_RETRIES`] times (both only narrow what passed validation).
+    /// [`BASELINE_SUB_PROBLEM_RETRIES`] times, by the plain verdict (all only narrow
+    /// what passed validation).
     pub fn for_baseline(self) -> Self {
         ValidOptions(PlannerOptions {
             polish: false,
+            escalate_resolves: false,
             retry_error_m: self.0.retry_error_m.max(LOST_SUB_PROBLEM_M),
             sub_problem_retries: self.0.sub_problem_retries.min(BASELINE_SUB_PROBLEM_RETRIES),
             ..self.0

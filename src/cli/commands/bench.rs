@@ -50,12 +50,13 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
         args.audit,
         args.shard,
     )?;
+    // Every argument is checked before the work is announced.
+    let pool = pool(args.threads)?;
     super::announce_work(
         args.no_budget,
         plans_cpu_s(8 * spec.shard.indices(args.problems).count()),
         &format!("bench table1, 8 x {} plans", args.problems),
     )?;
-    let pool = pool(args.threads)?;
     let table = {
         let bar = Bar::new(8 * args.problems, "table1");
         pool.install(|| ex::table1(&spec, &bar))
@@ -84,12 +85,12 @@ pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
     let problems = args.problems.unwrap_or(fig.default_problems());
     let spec = set_spec(&args.planner, problems, args.seed, false, args.shard)?;
     let plans = 2 * fig.xs().len() * spec.shard.indices(problems).count();
+    let pool = pool(args.threads)?;
     super::announce_work(
         args.no_budget,
         plans_cpu_s(plans),
         &format!("bench {}, {plans} plans", fig.stem()),
     )?;
-    let pool = pool(args.threads)?;
     let sets = {
         let bar = Bar::new(2 * fig.xs().len() * problems, fig.stem());
         pool.install(|| ex::figure_sets(fig, &spec, &bar))
@@ -174,6 +175,7 @@ pub fn ik_compare(args: &crate::cli::args::IkCompareArgs) -> Result<(), Failure>
     for &k in &args.pending {
         count_in("--pending", k, 2, crate::planner::tbt::MAX_PENDING)?;
     }
+    let pool = super::pool(args.threads)?;
     // About 5 ms a target with --pending 3,4 on one thread (the README's run), 1 ms a
     // search and arm.
     super::announce_work(
@@ -186,8 +188,7 @@ pub fn ik_compare(args: &crate::cli::args::IkCompareArgs) -> Result<(), Failure>
     searches.extend(args.pending.iter().map(|&k| (crate::planner::Ik::Multi, k)));
     let rows = {
         let bar = Bar::new(2 * searches.len(), "ik-compare");
-        super::pool(args.threads)?
-            .install(|| ikc::ik_compare(args.targets, args.seed, &searches, &bar))
+        pool.install(|| ikc::ik_compare(args.targets, args.seed, &searches, &bar))
             .map_err(Failure::run)?
     };
     outln!(

@@ -30,6 +30,7 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     // own cost).
     let plans = twin_ex::dynamics_work(&spec) as f64;
     let n = inputs.arm().module_count();
+    let pool = pool(args.threads)?;
     announce_work(
         args.no_budget,
         plans * 15.0 * commanding.longest_change_s() * 2.0 * settings.cpu_s_per_simulated_s(n),
@@ -37,8 +38,7 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     )?;
     let study = {
         let bar = Bar::new(twin_ex::dynamics_work(&spec), "bench dynamics");
-        pool(args.threads)?
-            .install(|| twin_ex::dynamics_study(&inputs, &spec, &bar))
+        pool.install(|| twin_ex::dynamics_study(&inputs, &spec, &bar))
             .map_err(Failure::run)?
     };
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {

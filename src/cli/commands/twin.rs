@@ -122,6 +122,7 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     let shard = args.shard.unwrap_or(crate::shard::Shard::WHOLE);
     let set = ex::CodeSet::new(model.chain().module_count(), stride);
     let total = shard.indices(set.len()).count();
+    let pool = pool(args.threads)?;
     announce_work(
         args.files.no_budget,
         total as f64 * args.settle_s * settings.cpu_s_per_simulated_s(model.chain().module_count()),
@@ -134,8 +135,7 @@ pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
     let t0 = std::time::Instant::now();
     let mut sweep = {
         let bar = Bar::new(total, "twin static");
-        pool(args.threads)?
-            .install(|| ex::static_sweep(&model, &set, args.settle_s, shard, &bar))
+        pool.install(|| ex::static_sweep(&model, &set, args.settle_s, shard, &bar))
             .map_err(Failure::run)?
     };
     sweep.settings = Some(settings.json());
