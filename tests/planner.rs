@@ -441,6 +441,40 @@ fn the_table_ik_finds_the_exhaustive_optimum_on_four_modules() {
 }
 
 #[test]
+fn the_table_ik_is_within_its_slack_of_the_exhaustive_optimum_on_five_and_six_modules() {
+    // Five- and six-module arms search 32 768- and 262 144-frame tables to within 2 % of
+    // the best entry (not exactly), and not at all beyond 0.1 from the leaf neighbour:
+    // on targets within about 0.015 of a configuration neither shortcut may lose the
+    // optimum by more than the slack.
+    use dahm::planner::experiments::ik_gap_study_samples;
+    let arms = ik_gap_study_samples(
+        60,
+        3,
+        dahm::planner::Ik::Tables,
+        3,
+        dahm::shard::Shard::WHOLE,
+        &dahm::progress::Silent,
+    )
+    .unwrap();
+    let mut checked = 0;
+    for arm in arms.iter().filter(|a| a.modules >= 5) {
+        for s in &arm.samples {
+            assert!(
+                s.tbt <= s.optimum * 1.02 + 1e-12,
+                "{}{} target {}: {} against the optimum {}",
+                arm.kind,
+                arm.modules,
+                s.index,
+                s.tbt,
+                s.optimum
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 4 * 60);
+}
+
+#[test]
 fn the_multi_module_search_plans_and_its_pending_count_is_bounded() {
     // --ik multi --pending 3 plans Table I's first 2D problem among the crosses within
     // the allowable error; --pending 2 is two-by-two itself (the same plan); --pending

@@ -12,7 +12,7 @@
 //!   the base of module n - k the best suffix is the table's nearest frame to
 //!   F^-1 target, because the metric is invariant under rigid motions. With m <= 6 the
 //!   answer is the optimum (exactly for tables of up to 4 096 frames, within 2 % of the
-//!   best distance beyond, unless no entry comes within 0.05 of the frame); with more, the m - k modules above the table are searched
+//!   best distance beyond, unless the leaf neighbour is farther than 0.1); with more, the m - k modules above the table are searched
 //!   two-by-two, each of the 64 combinations scored with its best suffix.
 //!
 //! [`table_polish`] is the tables search's exhaustive neighbourhood (every pair of
@@ -64,10 +64,12 @@ const MAX_CANDIDATES: usize = 128;
 /// Beyond this distance (frame metric, m + w rad) from the approximate neighbour a large
 /// table is not searched further: the query lies outside the table's frames, where the
 /// k-d tree can prune little (measured on Table I's 262 144-frame tables: 1.6 ms a
-/// query beyond 0.1 against 35 us below 0.005, the queries beyond 0.05 taking three
-/// quarters of the planner's CPU time) and the closer entry would not reach the frame
-/// anyway (ten times the default allowable error): the planner then moves more modules.
-const FAR_QUERY: f64 = 0.05;
+/// query beyond 0.1 against 35 us below 0.005, the far queries taking three quarters of
+/// the planner's CPU time) and the closer entry would not reach the frame anyway (twenty
+/// times the default allowable error): the planner then moves more modules. The leaf
+/// neighbour can be several times farther than the nearest entry: at 0.05 some ik-gap
+/// targets within 0.015 of a table frame lost their optimum, at 0.1 none did.
+const FAR_QUERY: f64 = 0.1;
 
 /// The best suffix for a frame `f` at the base of the table's first module: exact (up
 /// to the slack above, and not beyond [`FAR_QUERY`]) when `exact`, else the
