@@ -49,10 +49,19 @@ impl<P: Pose> ValidityChecker for GridChecker<P> {
 /// removals. Without `exact` it is the grid.
 pub struct Confirmed<'a> {
     pub grid: &'a dyn ValidityChecker,
-    pub exact: Option<&'a dyn ValidityChecker>,
-    /// The exact checker that confirms the grid's collisions only in
-    /// [`ValidityChecker::check_motion_escalated`] (the certified mode's planner).
-    pub escalation: Option<&'a dyn ValidityChecker>,
+    /// Which of the grid's collisions the exact checker decides.
+    pub confirmation: Confirmation<'a>,
+}
+
+/// Where [`Confirmed`] puts the grid's collisions to the exact checker.
+#[derive(Clone, Copy)]
+pub enum Confirmation<'a> {
+    /// Nowhere: the grid alone.
+    None,
+    /// Every verdict ([`CheckMode::Exact`]).
+    Always(&'a dyn ValidityChecker),
+    /// Only [`ValidityChecker::check_motion_escalated`] (the certified mode's planner).
+    Escalated(&'a dyn ValidityChecker),
 }
 
 impl<'a> Confirmed<'a> {
@@ -65,50 +74,67 @@ impl<'a> Confirmed<'a> {
         grid: &'a dyn ValidityChecker,
         exact: Option<&'a dyn ValidityChecker>,
     ) -> Self {
-        Self {
-            grid,
-            exact: exact.filter(|_| mode == CheckMode::Exact),
-            escalation: exact.filter(|_| mode == CheckMode::Certified),
+        let confirmation = match (mode, exact) {
+            (CheckMode::Exact, Some(e)) => Confirmation::Always(e),
+            (CheckMode::Certified, Some(e)) => Confirmation::Escalated(e),
+            _ => Confirmation::None,
+        };
+        Self { grid, confirmation }
+    }
+}
+
+impl std::fmt::Debug for Confirmation<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Confirmation::None => write!(f, "None"),
+            Confirmation::Always(e) => write!(f, "Always({})", e.name()),
+            Confirmation::Escalated(e) => write!(f, "Escalated({})", e.name()),
         }
     }
 }
 
 impl std::fmt::Debug for Confirmed<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.exact {
-            Some(e) => write!(f, "Confirmed({} by {})", self.grid.name(), e.name()),
-            None => write!(f, "Confirmed({})", self.grid.name()),
-        }
+        write!(
+            f,
+            "Confirmed({}, {:?})",
+            self.grid.name(),
+            self.confirmation
+        )
     }
 }
 
-/// `verdict` on `from -> to`, a collision in it decided by `by` when there is one.
-fn confirmed_by(
-    verdict: Verdict,
-    by: Option<&dyn ValidityChecker>,
-    from: &Code,
-    to: &Code,
-) -> Verdict {
-    match (verdict, by) {
-        (Verdict::Collision { .. }, Some(exact)) => exact.check_motion(from, to),
-        (verdict, _) => verdict,
+/// `verdict` on `from -> to`, a collision in it decided by `by`.
+fn confirmed_by(verdict: Verdict, by: &dyn ValidityChecker, from: &Code, to: &Code) -> Verdict {
+    match verdict {
+        Verdict::Collision { .. } => by.check_motion(from, to),
+        verdict => verdict,
     }
 }
 
 impl ValidityChecker for Confirmed<'_> {
     fn check_motion(&self, from: &Code, to: &Code) -> Verdict {
-        confirmed_by(self.grid.check_motion(from, to), self.exact, from, to)
+        let verdict = self.grid.check_motion(from, to);
+        match self.confirmation {
+            Confirmation::Always(by) => confirmed_by(verdict, by, from, to),
+            Confirmation::None | Confirmation::Escalated(_) => verdict,
+        }
     }
 
     fn name(&self) -> &'static str {
-        match self.exact {
-            Some(_) => "exact",
-            None => self.grid.name(),
+        match self.confirmation {
+            Confirmation::Always(_) => "exact",
+            Confirmation::None | Confirmation::Escalated(_) => self.grid.name(),
         }
     }
 
     fn check_motion_escalated(&self, from: &Code, to: &Code) -> Verdict {
-        confirmed_by(self.check_motion(from, to), self.escalation, from, to)
+        match self.confirmation {
+            Confirmation::Escalated(by) => {
+                confirmed_by(self.grid.check_motion(from, to), by, from, to)
+            }
+            _ => self.check_motion(from, to),
+        }
     }
 }
 

@@ -192,8 +192,7 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
     for (idx, target) in precision.iter().enumerate().skip(1) {
         let checks_before = ctx.checks();
         let before = current.clone();
-        let (mut reached, mut commanded, mut last_tried) =
-            solve_and_polish(&ctx, solver, &current, target, 2, rng);
+        let mut end = solve_and_polish(&ctx, solver, &current, target, 2, rng);
         // A sub-problem that ends outside the allowable error (and farther than
         // `retry_error_m`) is solved again from its start, its ramp starting at more
         // changeable modules each time (a greedy early change can lead into a pocket
@@ -202,23 +201,28 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
         // grid's collisions confirmed by the exact checker, where there is one): a pocket
         // the inflated sweep closes is often the only way to the frame.
         for retry in 1..=opts.sub_problem_retries {
-            if ctx.distance(&reached, target) <= opts.allowable_error.max(opts.retry_error_m) {
+            if ctx.distance(&end.reached, target) <= opts.allowable_error.max(opts.retry_error_m) {
                 break;
             }
             ctx.escalated.set(opts.escalate_resolves);
             let first = 2 + retry * chain.module_count() / (opts.sub_problem_retries + 1);
-            let (r, c, l) = solve_and_polish(&ctx, solver, &current, target, first, rng);
-            if ctx.distance(&r, target) < ctx.distance(&reached, target) {
-                (reached, commanded, last_tried) = (r, c, l);
+            let again = solve_and_polish(&ctx, solver, &current, target, first, rng);
+            if ctx.distance(&again.reached, target) < ctx.distance(&end.reached, target) {
+                end = again;
             }
         }
         ctx.escalated.set(false);
+        let SubProblemEnd {
+            reached,
+            commanded,
+            changeable_modules,
+        } = end;
         current = reached;
         let error = DistanceParts::between(&chain.tip(&current), target, w);
         subs.push(SubProblemReport {
             precision_frame: idx + 1,
             error,
-            changeable_modules: last_tried,
+            changeable_modules,
             collision_checks: ctx.checks() - checks_before,
             commanded: commanded.iter().map(Code::to_string).collect(),
             within_allowable_error: error.distance <= opts.allowable_error,
@@ -246,6 +250,17 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
     }
 }
 
+/// Where one attempt at a sub-problem ended.
+struct SubProblemEnd {
+    /// The configuration reached.
+    reached: Code,
+    /// The configurations commanded on the way, in order (none when nothing closer was
+    /// found; else the last is `reached`).
+    commanded: Vec<Code>,
+    /// The last changeable-module count tried.
+    changeable_modules: usize,
+}
+
 /// [`solve_sub_problem`], then, when it ends outside the allowable error with the tables
 /// IK, the polish: an exhaustive neighbourhood of its end and random kicks from there
 /// ([`super::ik::table_polish`]), keeping only ends the change to is valid; the closest
@@ -259,36 +274,35 @@ fn solve_and_polish<M: Module, S: SubSubSolver<M>>(
     target: &M::Pose,
     first_changeable: usize,
     rng: &mut dyn RngCore,
-) -> (Code, Vec<Code>, usize) {
+) -> SubProblemEnd {
     let opts = ctx.opts;
-    let (reached, mut commanded, last_tried) =
-        solve_sub_problem(ctx, solver, start, target, first_changeable, rng);
+    let mut end = solve_sub_problem(ctx, solver, start, target, first_changeable, rng);
     if !opts.polish
         || opts.tbt.ik != super::Ik::Tables
-        || ctx.distance(&reached, target) <= opts.allowable_error
+        || ctx.distance(&end.reached, target) <= opts.allowable_error
     {
-        return (reached, commanded, last_tried);
+        return end;
     }
+    let reached = &end.reached;
     let polished = super::ik::table_polish(
         ctx.chain,
-        &reached,
+        reached,
         target,
         &opts.tbt,
         opts.allowable_error,
-        &mut |c: &Code| ctx.check(&reached, c) == Verdict::Free,
+        &mut |c: &Code| ctx.check(reached, c) == Verdict::Free,
         &mut *rng,
     )
     .code;
-    if polished == reached {
-        return (reached, commanded, last_tried);
+    if polished != end.reached {
+        end.commanded.push(polished.clone());
+        end.reached = polished;
     }
-    commanded.push(polished.clone());
-    (polished, commanded, last_tried)
+    end
 }
 
 /// One sub-problem (the paper's inner loop over 2, 2 + ramp, ... changeable modules,
-/// repeated for `passes`): the configuration reached, the ones commanded, and the last
-/// changeable-module count tried.
+/// repeated for `passes`).
 fn solve_sub_problem<M: Module, S: SubSubSolver<M>>(
     ctx: &PlanContext<'_, M>,
     solver: &mut S,
@@ -296,7 +310,7 @@ fn solve_sub_problem<M: Module, S: SubSubSolver<M>>(
     target: &M::Pose,
     first_changeable: usize,
     rng: &mut dyn RngCore,
-) -> (Code, Vec<Code>, usize) {
+) -> SubProblemEnd {
     let opts = ctx.opts;
     let n = ctx.chain.module_count();
     let ramp = opts.ramp.max(1);
@@ -304,7 +318,7 @@ fn solve_sub_problem<M: Module, S: SubSubSolver<M>>(
     let mut commanded = Vec::new();
     let mut last_tried = 2.min(n);
     // One pass is the paper's sub-problem: 2, 2 + ramp, ... changeable modules. Further
-    // passes (option, default 1) restart the ramp from the improved configuration
+    // passes (option; default 3 with the tables IK, 1 with two-by-two) restart the ramp from the improved configuration
     // while the previous pass improved it.
     for _pass in 0..opts.passes.max(1) {
         let pass_start = ctx.distance(&current, target);
@@ -334,7 +348,11 @@ fn solve_sub_problem<M: Module, S: SubSubSolver<M>>(
             break;
         }
     }
-    (current, commanded, last_tried)
+    SubProblemEnd {
+        reached: current,
+        commanded,
+        changeable_modules: last_tried,
+    }
 }
 
 impl<P> Plan<P> {
