@@ -14,6 +14,42 @@ pub struct UnknownName {
     pub found: String,
 }
 
+/// `name()`, `Display` and `FromStr` of a fieldless enum whose variants files and flags
+/// name: `named_choices!(Method, "rfc or ga", { Method::Rfc => "rfc", Method::Ga => "ga" })`.
+/// Parsing refuses any other name with [`UnknownName`] listing `expected`.
+#[macro_export]
+macro_rules! named_choices {
+    ($ty:ty, $expected:literal, { $($variant:path => $name:literal),+ $(,)? }) => {
+        impl $ty {
+            /// The name files and flags use.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $($variant => $name,)+
+                }
+            }
+        }
+
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+
+        impl std::str::FromStr for $ty {
+            type Err = $crate::diagnostics::UnknownName;
+            fn from_str(s: &str) -> Result<Self, Self::Err> {
+                match s {
+                    $($name => Ok($variant),)+
+                    _ => Err($crate::diagnostics::UnknownName {
+                        expected: $expected,
+                        found: s.to_owned(),
+                    }),
+                }
+            }
+        }
+    };
+}
+
 /// `line L, column C: message` of a TOML parse error in `text` (no source excerpt; the
 /// message on one line).
 pub fn toml_error(text: &str, e: &toml::de::Error) -> String {

@@ -42,37 +42,11 @@ pub enum CheckMode {
     Exact,
 }
 
-impl CheckMode {
-    /// The name files and flags use.
-    pub fn name(self) -> &'static str {
-        match self {
-            CheckMode::Paper => "paper",
-            CheckMode::Certified => "certified",
-            CheckMode::Exact => "exact",
-        }
-    }
-}
-
-impl std::str::FromStr for CheckMode {
-    type Err = crate::diagnostics::UnknownName;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "paper" => Ok(CheckMode::Paper),
-            "certified" => Ok(CheckMode::Certified),
-            "exact" => Ok(CheckMode::Exact),
-            _ => Err(crate::diagnostics::UnknownName {
-                expected: "certified, exact or paper",
-                found: s.to_owned(),
-            }),
-        }
-    }
-}
-
-impl std::fmt::Display for CheckMode {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named_choices!(CheckMode, "certified, exact or paper", {
+    CheckMode::Paper => "paper",
+    CheckMode::Certified => "certified",
+    CheckMode::Exact => "exact",
+});
 
 /// Result of one check.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

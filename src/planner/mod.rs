@@ -35,7 +35,6 @@ pub use rfc::{Rfc, rfc_reach};
 pub use tbt::{TbtOptions, TbtResult, two_by_two};
 
 use crate::collision::ValidityChecker;
-use crate::diagnostics::UnknownName;
 use crate::kinematics::{Chain, Module};
 
 /// Which planner solves the sub-sub-problems.
@@ -48,35 +47,10 @@ pub enum Method {
     Ga,
 }
 
-impl Method {
-    /// The name files and flags use (`rfc`, `ga`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Rfc => "rfc",
-            Method::Ga => "ga",
-        }
-    }
-}
-
-impl std::fmt::Display for Method {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Method {
-    type Err = UnknownName;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "rfc" => Ok(Method::Rfc),
-            "ga" => Ok(Method::Ga),
-            _ => Err(UnknownName {
-                expected: "rfc or ga",
-                found: s.to_owned(),
-            }),
-        }
-    }
-}
+crate::named_choices!(Method, "rfc or ga", {
+    Method::Rfc => "rfc",
+    Method::Ga => "ga",
+});
 
 /// Plan `problem` with `method`; the planner's random choices come from `seed` alone, so
 /// a plan is reproducible whatever thread runs it. `opts` are validated by their type

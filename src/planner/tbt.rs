@@ -261,37 +261,13 @@ impl Ik {
             Ik::Tables => 3,
         }
     }
-
-    /// The name files and flags use (`tbt`, `tables`, `multi`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Ik::TwoByTwo => "tbt",
-            Ik::Tables => "tables",
-            Ik::Multi => "multi",
-        }
-    }
 }
 
-impl std::fmt::Display for Ik {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Ik {
-    type Err = crate::diagnostics::UnknownName;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "tbt" => Ok(Ik::TwoByTwo),
-            "tables" => Ok(Ik::Tables),
-            "multi" => Ok(Ik::Multi),
-            _ => Err(crate::diagnostics::UnknownName {
-                expected: "tbt, tables or multi",
-                found: s.to_owned(),
-            }),
-        }
-    }
-}
+crate::named_choices!(Ik, "tbt, tables or multi", {
+    Ik::TwoByTwo => "tbt",
+    Ik::Tables => "tables",
+    Ik::Multi => "multi",
+});
 
 #[cfg(test)]
 mod tests {

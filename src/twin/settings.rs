@@ -38,34 +38,10 @@ pub enum Engine {
     Rapier,
 }
 
-impl Engine {
-    pub fn name(self) -> &'static str {
-        match self {
-            Engine::Reduced => "reduced",
-            Engine::Rapier => "rapier",
-        }
-    }
-}
-
-impl std::fmt::Display for Engine {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Engine {
-    type Err = crate::diagnostics::UnknownName;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "reduced" => Ok(Engine::Reduced),
-            "rapier" => Ok(Engine::Rapier),
-            _ => Err(crate::diagnostics::UnknownName {
-                expected: "reduced or rapier",
-                found: s.to_owned(),
-            }),
-        }
-    }
-}
+crate::named_choices!(Engine, "reduced or rapier", {
+    Engine::Reduced => "reduced",
+    Engine::Rapier => "rapier",
+});
 
 /// The floating-point type of the rapier world: `f32` (rapier3d), or `f64` in a build
 /// with the `f64-physics` feature (rapier3d-f64). Beyond about 64 substeps per 1 ms
