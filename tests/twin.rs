@@ -248,6 +248,32 @@ fn the_paper_observations_on_333_to_666_emerge() {
     assert_paper_observations(&transition("333", "666", 2.5));
 }
 
+/// On a change the reflection that swaps legs 1 and 3 keeps, the reduced engine gives
+/// mirror-image cylinders equal figures; the check refuses a change or an arm that is not
+/// symmetric (a state with legs 1 and 3 apart, or one cylinder's flows changed).
+#[test]
+fn the_mirror_check_finds_no_defect_in_the_reduced_engine_and_refuses_asymmetric_arms() {
+    use dahm::twin::replay::{mirror_defect, mirror_pairs};
+    let (from, to): (Code, Code) = ("333".parse().unwrap(), "666".parse().unwrap());
+    let run = transition("333", "666", 2.5);
+    let model = inputs().model(&TwinSettings::default()).unwrap();
+    let d = mirror_defect(&model, &from, &to, &run).expect("333 -> 666 is mirror-symmetric");
+    assert_eq!(d.pairs, 3);
+    assert!(d.max_dev < 1e-9, "{} of stroke", d.max_dev);
+    assert!(d.start_delay_s < 1e-9 && d.starts_in_one_only == 0, "{d:?}");
+    // 548 -> 125 moves legs 1 and 3 of a module differently.
+    let other: Code = "548".parse().unwrap();
+    assert!(mirror_pairs(&model, &[&other]).is_none());
+    // One cylinder's exhaust throttled: the arm is no longer symmetric.
+    let mut flows = inputs().flows().to_vec();
+    flows[0].rod_out_m3_per_s_pa *= 0.5;
+    let throttled = inputs()
+        .model_with(&flows, &TwinSettings::default())
+        .unwrap();
+    assert!(mirror_pairs(&throttled, &[&from, &to]).is_none());
+    assert!(mirror_pairs(&model, &[&from, &to]).is_some());
+}
+
 /// The paper's three observations on 333 -> 666.
 fn assert_paper_observations(run: &TransitionRun) {
     let dev = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].max_dev;

@@ -63,6 +63,115 @@ pub struct TransitionRun {
     pub final_tip_error_rad: f64,
 }
 
+/// How far a run's figures for mirror-image cylinders differ, on a change whose arm and
+/// commands are symmetric under the reflection that swaps legs 1 and 3 of every module
+/// ([`mirror_defect`]). The model gives mirror images equal figures, so whatever differs
+/// is the engine's error: at least half of it lies on one of the two cylinders, with no
+/// reference run needed. This is how an unconverged rapier world shows itself (its
+/// Gauss-Seidel sweeps the joints in an order the reflection does not keep).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MirrorDefect {
+    /// Mirror-image cylinder pairs compared (one per module).
+    pub pairs: usize,
+    /// Largest difference of max deviation within a pair, fraction of stroke.
+    pub max_dev: f64,
+    /// Largest difference of start delay within a pair where both start, s.
+    pub start_delay_s: f64,
+    /// Pairs of which one cylinder starts and the other does not.
+    pub starts_in_one_only: usize,
+}
+
+/// The mirror-image pairs of `model` (module, cylinder of leg 1, cylinder of leg 3) if
+/// the arm, assembled in each of `codes`, is symmetric under the reflection through the
+/// base's z axis and the first module's second leg, and legs 1 and 3 of every module have
+/// the same state in every code and the same flow settings; None otherwise. Positions of
+/// every barrel and rod are compared to 1e-9 m.
+pub fn mirror_pairs(model: &TwinModel, codes: &[&Code]) -> Option<Vec<(usize, usize, usize)>> {
+    let cylinders = model.cylinders();
+    let mut pairs = Vec::new();
+    for (i, c) in cylinders.iter().enumerate().filter(|(_, c)| c.leg == 0) {
+        let j = cylinders
+            .iter()
+            .position(|d| d.module == c.module && d.leg == 2)?;
+        if cylinders[j].flow != c.flow {
+            return None;
+        }
+        pairs.push((c.module, i, j));
+    }
+    let leg2 = cylinders.iter().find(|c| c.module == 0 && c.leg == 1)?;
+    for code in codes {
+        if (0..code.len()).any(|k| {
+            let b = actuator_bits(code.state(k));
+            b[0] != b[2]
+        }) {
+            return None;
+        }
+        let poses = model.link_poses(code).ok()?;
+        let base = poses.first()?.translation.vector;
+        let anchor = poses[leg2.barrel].translation.vector - base;
+        let normal = nalgebra::Vector3::z().cross(&anchor);
+        let normal = normal.try_normalize(1e-12)?;
+        let reflect = |p: nalgebra::Vector3<f64>| p - 2.0 * (p - base).dot(&normal) * normal;
+        let at = |link: usize| poses[link].translation.vector;
+        for &(_, i, j) in &pairs {
+            let (a, b) = (&cylinders[i], &cylinders[j]);
+            if (reflect(at(a.barrel)) - at(b.barrel)).norm() > 1e-9
+                || (reflect(at(a.rod)) - at(b.rod)).norm() > 1e-9
+            {
+                return None;
+            }
+        }
+    }
+    Some(pairs)
+}
+
+/// The mirror defect of `run`, a change `from -> to` of `model` ([`MirrorDefect`]), or
+/// None when the change or the arm is not mirror-symmetric ([`mirror_pairs`]).
+pub fn mirror_defect(
+    model: &TwinModel,
+    from: &Code,
+    to: &Code,
+    run: &TransitionRun,
+) -> Option<MirrorDefect> {
+    let pairs = mirror_pairs(model, &[from, to])?;
+    let mut d = MirrorDefect {
+        pairs: pairs.len(),
+        max_dev: 0.0,
+        start_delay_s: 0.0,
+        starts_in_one_only: 0,
+    };
+    for (_, i, j) in pairs {
+        let (a, b) = (run.cylinders.get(i)?, run.cylinders.get(j)?);
+        d.max_dev = d.max_dev.max((a.max_dev - b.max_dev).abs());
+        match (a.start_delay_s, b.start_delay_s) {
+            (Some(x), Some(y)) => d.start_delay_s = d.start_delay_s.max((x - y).abs()),
+            (None, None) => {}
+            _ => d.starts_in_one_only += 1,
+        }
+    }
+    Some(d)
+}
+
+impl MirrorDefect {
+    /// One line for the transition report.
+    pub fn line(&self) -> String {
+        format!(
+            "mirror check: legs 1 and 3 of each of the {} modules are mirror images in this arm and change; their figures differ by at most {:.2} points of stroke and {:.1} ms{} (the model gives them equal figures: the engine's own error is at least half that)",
+            self.pairs,
+            self.max_dev * 100.0,
+            self.start_delay_s * 1e3,
+            if self.starts_in_one_only > 0 {
+                format!(
+                    ", and in {} pair(s) one cylinder starts and the other does not",
+                    self.starts_in_one_only
+                )
+            } else {
+                String::new()
+            }
+        )
+    }
+}
+
 /// Constant-speed ideal of a cylinder: `l0 -> l1` in `stroke_time_s` from the command.
 fn ideal(l0: f64, l1: f64, t: f64, stroke_time_s: f64) -> f64 {
     l0 + (l1 - l0) * (t / stroke_time_s).clamp(0.0, 1.0)

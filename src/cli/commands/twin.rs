@@ -95,15 +95,20 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         crate::telemetry::plot::plot_cylinders(path, &run).map_err(Failure::run)?;
         eprintln!("plot: {}", path.display());
     }
+    let mirror = crate::twin::replay::mirror_defect(twin.model(), &from, &to, &run);
     if args.json {
         let mut j = run.json(args.series);
         j["settings"] = settings.json();
+        j["mirror_defect"] = serde_json::to_value(mirror).map_err(Failure::run)?;
         if let Some(e) = &ensemble {
             j["ensemble"] = serde_json::to_value(e).map_err(Failure::run)?;
         }
         print_json(&j)?;
     } else {
         outln!("{}", run.markdown());
+        if let Some(m) = &mirror {
+            outln!("{}", m.line());
+        }
         if let Some(e) = &ensemble {
             outln!("\n{}", e.markdown());
         }
