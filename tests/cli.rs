@@ -1368,3 +1368,67 @@ fn every_json_result_says_where_it_came_from() {
         p["settings_hash"]
     );
 }
+
+#[test]
+fn twin_schedule_prints_the_schedule_and_refuses_bad_requests() {
+    let out = dahm_ok(&[
+        "twin",
+        "schedule",
+        "--from",
+        "548",
+        "--to",
+        "125",
+        "--max-evaluations",
+        "30",
+        "--json",
+    ]);
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["provenance"]["command"], "twin schedule");
+    assert_eq!(
+        (j["from"].as_str(), j["to"].as_str()),
+        (Some("548"), Some("125"))
+    );
+    // 548 -> 125 moves 4 of the 9 cylinders; the others keep offset 0.
+    let moving: Vec<u64> = j["moving"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    assert_eq!(moving.len(), 4);
+    let offsets = j["with"]["offsets_s"].as_array().unwrap();
+    assert_eq!(offsets.len(), 9);
+    for (i, o) in offsets.iter().enumerate() {
+        if !moving.contains(&(i as u64)) {
+            assert_eq!(o.as_f64(), Some(0.0), "cylinder {i}");
+        }
+    }
+    let (without, with) = (
+        j["without"]["spread"].as_f64().unwrap(),
+        j["with"]["spread"].as_f64().unwrap(),
+    );
+    assert!(with < without, "{with} vs {without}");
+    assert!(j["evaluations"].as_u64().unwrap() <= 30);
+    assert_eq!(j["settings"]["engine"], "reduced");
+    for (args, needles) in [
+        (vec!["--from", "548"], vec!["--to"]),
+        (vec!["--from", "548", "--to", "1259"], vec!["--to"]),
+        (vec![], vec!["--from A --to B", "--compare N"]),
+        (
+            vec!["--from", "548", "--to", "125", "--max-offset-ms", "0"],
+            vec!["--max-offset-ms"],
+        ),
+        (
+            vec!["--from", "548", "--to", "125", "--max-evaluations", "5"],
+            vec!["--max-evaluations", "10"],
+        ),
+        (
+            vec!["--compare", "2", "--from", "548", "--to", "125"],
+            vec!["--compare"],
+        ),
+    ] {
+        let mut a = vec!["twin", "schedule"];
+        a.extend(args.iter());
+        assert_bad_input(&dahm(&a), &format!("{args:?}"), &needles);
+    }
+}

@@ -274,6 +274,94 @@ fn the_mirror_check_finds_no_defect_in_the_reduced_engine_and_refuses_asymmetric
     assert!(mirror_pairs(&model, &[&from, &to]).is_some());
 }
 
+/// The spread of a change from its series: the largest difference of stroke fraction
+/// between two moving cylinders at one step (computed here independently of
+/// `twin::schedule`).
+fn spread_of(run: &TransitionRun) -> f64 {
+    let moving: Vec<usize> = (0..run.cylinders.len())
+        .filter(|&i| run.cylinders[i].moves)
+        .collect();
+    (0..run.times_s.len())
+        .map(|k| {
+            let f: Vec<f64> = moving
+                .iter()
+                .map(|&i| {
+                    // The first sample is one step into the constant-speed line.
+                    let (first, l1) = (run.ideal_m[i][0], *run.ideal_m[i].last().unwrap());
+                    let a = run.times_s[0] / run.stroke_time_s;
+                    let l0 = (first - a * l1) / (1.0 - a);
+                    (run.lengths_m[i][k] - l0) / (l1 - l0)
+                })
+                .collect();
+            f.iter().fold(f64::MIN, |a, &b| a.max(b)) - f.iter().fold(f64::MAX, |a, &b| a.min(b))
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn a_valve_schedule_keeps_the_cylinders_of_333_to_666_closer_together() {
+    use dahm::twin::schedule::{ScheduleOptions, schedule};
+    let model = inputs().model(&TwinSettings::default()).unwrap();
+    let (from, to): (Code, Code) = ("333".parse().unwrap(), "666".parse().unwrap());
+    let options = ScheduleOptions {
+        max_evaluations: 120,
+        ..ScheduleOptions::default()
+    };
+    let s = schedule(&model, &from, &to, inputs().stroke_time_s(), &options).unwrap();
+    // 333 -> 666 moves every cylinder; unscheduled, module 1's cylinder 2 starts last.
+    assert_eq!(s.moving, (0..9).collect::<Vec<_>>());
+    assert!(s.without.offsets_s.iter().all(|&o| o == 0.0));
+    // The unscheduled spread is the one the plain transition's series gives (to the
+    // series' step: both sample every 1 ms step).
+    let run = transition("333", "666", 2.5);
+    let plain = spread_of(&run);
+    assert!(
+        (s.without.spread - plain).abs() < 1e-9,
+        "{} vs {plain}",
+        s.without.spread
+    );
+    assert!(s.without.spread > 0.3, "{}", s.without.spread);
+    // The schedule cuts it, within its bounds: the earliest valve at the command, none
+    // later than 400 ms, every offset on the 1 ms step, and within the budget of runs.
+    assert!(
+        s.with.spread < 0.8 * s.without.spread,
+        "{} vs {}",
+        s.with.spread,
+        s.without.spread
+    );
+    let least = s.with.offsets_s.iter().fold(f64::MAX, |a, &b| a.min(b));
+    assert_eq!(least, 0.0);
+    for &o in &s.with.offsets_s {
+        assert!((0.0..=0.4 + 1e-12).contains(&o), "{o}");
+        assert!(((o * 1e3).round() - o * 1e3).abs() < 1e-9, "{o}");
+    }
+    assert!(s.evaluations <= 120, "{}", s.evaluations);
+    // Module 1's cylinder 2 (the last to start) is not delayed behind the others.
+    assert!(s.with.offsets_s[1] <= s.with.offsets_s[0]);
+    // Mirror-image legs get mirror-image offsets (the model is symmetric).
+    for m in 0..3 {
+        assert_eq!(
+            s.with.offsets_s[3 * m],
+            s.with.offsets_s[3 * m + 2],
+            "module {}",
+            m + 1
+        );
+    }
+    // A change of one cylinder has nothing to keep together.
+    let one = schedule(
+        &model,
+        &"333".parse().unwrap(),
+        &"334".parse().unwrap(),
+        1.0,
+        &options,
+    );
+    let one = one.unwrap();
+    assert_eq!(
+        (one.moving.len(), one.with.spread, one.evaluations),
+        (1, 0.0, 1)
+    );
+}
+
 /// The paper's three observations on 333 -> 666.
 fn assert_paper_observations(run: &TransitionRun) {
     let dev = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].max_dev;

@@ -210,6 +210,12 @@ pub enum TwinCommand {
     /// path beside the constant-speed ones, how far the module frames leave the
     /// constant-speed motion, the executed duration, and whether the motion collides.
     Execute(TwinExecuteArgs),
+    /// A valve schedule for a change: when each valve switches (one offset per valve after
+    /// the command), found with the twin so that the moving cylinders keep together; the
+    /// spread (largest difference of stroke fraction between two moving cylinders at one
+    /// instant) with and without it. With --compare N instead of --from/--to: the 3 named
+    /// and N random changes `dahm bench twin` compares, and their median spreads.
+    Schedule(TwinScheduleArgs),
     /// Can the cylinders hold the arm? The axial force each cylinder needs to hold the
     /// arm at rest in random configurations, against what the supply pressure gives it.
     Hold(TwinHoldArgs),
@@ -273,6 +279,32 @@ impl CommandingArgs {
             }
         })
     }
+}
+
+#[derive(Debug, Args)]
+pub struct TwinScheduleArgs {
+    #[command(flatten)]
+    pub files: TwinModelArgs,
+    /// Start configuration (with --to).
+    #[arg(long, requires = "to", conflicts_with = "compare")]
+    pub from: Option<String>,
+    /// Commanded configuration (with --from).
+    #[arg(long, requires = "from")]
+    pub to: Option<String>,
+    /// Instead of one change: 111 -> 888, 888 -> 111, 333 -> 666 (on the arm's module
+    /// count) and this many random changes of seed 1, as `dahm bench twin --compare`
+    /// draws them, 0..=1000.
+    #[arg(long)]
+    pub compare: Option<usize>,
+    /// No valve switches later than this after the change's command, 1..=5000 ms.
+    #[arg(long, default_value_t = 400.0)]
+    pub max_offset_ms: f64,
+    /// At most this many runs of the change per search, 10..=100000.
+    #[arg(long, default_value_t = 2000)]
+    pub max_evaluations: usize,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -658,11 +690,17 @@ pub struct BenchTwinArgs {
     #[arg(long, default_value_t = 20)]
     pub compare: usize,
     /// Also compare the flags' settings and the other engine's defaults each with the
-    /// rapier engine at this many solver iterations, 8..=1024, on the same transitions:
-    /// how far each is from the converged model. Past 64, build with `--features
-    /// f64-physics`: rapier3d's f32 world stops converging there.
+    /// converged model: the `--converged-engine` at this many solver iterations (rapier)
+    /// or substeps (reduced), 8..=1024, on the same transitions. Past 64, rapier needs a
+    /// build with `--features f64-physics`: rapier3d's f32 world stops converging there.
     #[arg(long, value_name = "ITERATIONS")]
     pub converged: Option<usize>,
+    /// What solves the `--converged` run: rapier (its impulse world, the default;
+    /// converged on the prototype at 256 x 16 in f64) or reduced (the reduced engine's own
+    /// discretisation refined, for arms where rapier's Gauss-Seidel does not converge in
+    /// reach, e.g. 20 modules; docs/twin-fidelity.md).
+    #[arg(long, value_name = "ENGINE", default_value_t = crate::twin::Engine::Rapier)]
+    pub converged_engine: crate::twin::Engine,
     /// PGS passes per solver iteration of the `--converged` run, 1..=64 (rapier in f64
     /// converges on every compared transition of the prototype at 256 x 16; longer arms
     /// need more, docs/twin-fidelity.md).
@@ -984,7 +1022,7 @@ impl Cli {
                 }
                 TwinCommand::Audit(a) => extra.extend(record(&a.record)),
                 TwinCommand::Static(a) => file(&mut out, "--json", &a.json),
-                TwinCommand::Hold(_) => {}
+                TwinCommand::Hold(_) | TwinCommand::Schedule(_) => {}
                 TwinCommand::Execute(a) => extra.extend(record(&a.record)),
             },
             Some(Command::Bench(b)) => match b {

@@ -12,7 +12,7 @@
 //!   and `experiments` (the studies behind `dahm bench twin` and `dahm twin …`).
 //!
 //! Files import downward only: settings ← model ← contacts ← engine ← {reduced, rapier}
-//! ← state ← replay ← experiments.
+//! ← state ← replay ← schedule ← experiments.
 
 pub mod contacts;
 mod engine;
@@ -25,6 +25,7 @@ mod rapier;
 mod recursive;
 mod reduced;
 pub mod replay;
+pub mod schedule;
 pub mod settings;
 pub mod state;
 

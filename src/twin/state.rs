@@ -151,6 +151,15 @@ impl Twin {
         }
     }
 
+    /// Command cylinder `i`'s valve (model order) towards its state in `code` now, the
+    /// others as they are (a valve schedule switches them one by one).
+    pub fn command_cylinder(&mut self, i: usize, code: &Code) {
+        let now = self.time_s;
+        let p = *self.model.params();
+        let spec = &self.model.cylinders()[i];
+        self.cylinders[i].command(&p, valve_for(code, spec.module, spec.leg), now);
+    }
+
     /// Advance one rigid-body step: the chambers over the step at the current piston
     /// positions, then the arm under the pressure and viscous forces with each
     /// cylinder's dry friction bounding its motion. A step whose result is not finite, or

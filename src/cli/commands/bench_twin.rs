@@ -21,6 +21,13 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         count_in("--converged", n, 8, 1024)?;
     }
     count_in("--converged-pgs", args.converged_pgs, 1, 64)?;
+    if args.converged_engine == crate::twin::Engine::Reduced
+        && (args.converged_pgs != 1 || args.converged_warmstart)
+    {
+        return Err(Failure::bad(
+            "--converged-pgs and --converged-warmstart: rapier's settings; the reduced engine's converged run takes only --converged SUBSTEPS",
+        ));
+    }
     if let Some(n) = args.sensitivity {
         count_in("--sensitivity", n, 1, 10_000)?;
     }
@@ -33,6 +40,7 @@ pub fn twin(args: &BenchTwinArgs) -> Result<(), Failure> {
         static_codes: args.static_codes,
         compare: args.compare,
         converged: args.converged.map(|n| (n, args.converged_pgs)),
+        converged_engine: args.converged_engine,
         converged_warmstart: args.converged_warmstart,
         sensitivity_ppm: args.sensitivity,
         shard: args.shard.unwrap_or(crate::shard::Shard::WHOLE),

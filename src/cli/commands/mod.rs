@@ -15,6 +15,7 @@ mod shared;
 mod twin;
 mod twin_execute;
 mod twin_plan;
+mod twin_schedule;
 
 pub(crate) use budget::{announce_work, check_work};
 pub(crate) use shared::*;
@@ -50,6 +51,7 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Twin(TwinCommand::Trace(args))) => twin_plan::trace(&args),
         Some(Command::Twin(TwinCommand::Audit(args))) => twin_plan::audit(&args),
         Some(Command::Twin(TwinCommand::Hold(args))) => twin_plan::hold(&args),
+        Some(Command::Twin(TwinCommand::Schedule(args))) => twin_schedule::schedule(&args),
         Some(Command::Twin(TwinCommand::Execute(args))) => twin_execute::execute(&args),
         Some(Command::Scenario(ScenarioCommand::Schema)) => scenario::schema(),
         Some(Command::Scenario(ScenarioCommand::Check { file })) => scenario::check(&file),

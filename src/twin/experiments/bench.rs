@@ -131,8 +131,11 @@ fn f32_name() -> String {
 /// The flags' settings and the other engine's defaults, each against a converged run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ConvergedCheck {
-    /// Solver iterations and PGS passes of the converged rapier run (otherwise the rapier
-    /// engine's defaults).
+    /// What solved the converged run (results written before the choice: rapier).
+    #[serde(default = "legacy_engine")]
+    pub engine: Engine,
+    /// Solver iterations (the reduced engine's substeps) and PGS passes of the converged
+    /// run (otherwise that engine's defaults).
     pub solver_iterations: usize,
     #[serde(default = "one")]
     pub pgs_iterations: usize,
@@ -586,8 +589,10 @@ pub struct BenchTwinSpec {
     pub static_codes: Option<usize>,
     /// Random transitions compared beside the three named ones.
     pub compare: usize,
-    /// The converged rapier run: solver iterations and PGS passes.
+    /// The converged run: solver iterations (substeps) and PGS passes.
     pub converged: Option<(usize, usize)>,
+    /// What solves the converged run (`--converged-engine`).
+    pub converged_engine: Engine,
     /// The converged run warm-starts its joint impulses (`--converged-warmstart`).
     pub converged_warmstart: bool,
     /// Gravity raised by this many parts per million for the sensitivity check.
@@ -690,8 +695,8 @@ pub fn bench_twin_cpu_s(inputs: &TwinInputs, spec: &BenchTwinSpec) -> f64 {
     let compared = spec.shard.indices(3 + spec.compare).count() as f64;
     let run = 2.5 * inputs.stroke_time_s();
     let mut per_transition = base.cpu_s_per_simulated_s(n) + other.cpu_s_per_simulated_s(n);
-    if let Some((it, pgs)) = spec.converged {
-        per_transition += TwinSettings::rapier(it, pgs).cpu_s_per_simulated_s(n)
+    if let Some(fine) = converged_settings(spec) {
+        per_transition += fine.cpu_s_per_simulated_s(n)
             + base.cpu_s_per_simulated_s(n)
             + other.cpu_s_per_simulated_s(n);
     }
@@ -699,6 +704,25 @@ pub fn bench_twin_cpu_s(inputs: &TwinInputs, spec: &BenchTwinSpec) -> f64 {
         per_transition += 2.0 * base.cpu_s_per_simulated_s(n);
     }
     rows + compared * run * per_transition
+}
+
+/// The converged run's settings (`--converged`), with the flags' gravity.
+fn converged_settings(spec: &BenchTwinSpec) -> Option<TwinSettings> {
+    let (iterations, pgs) = spec.converged?;
+    let fine = match spec.converged_engine {
+        Engine::Rapier => TwinSettings {
+            warmstart_joints: spec.converged_warmstart,
+            ..TwinSettings::rapier(iterations, pgs)
+        },
+        Engine::Reduced => TwinSettings {
+            solver_iterations: iterations,
+            ..TwinSettings::of(Engine::Reduced)
+        },
+    };
+    Some(TwinSettings {
+        gravity_m_per_s2: spec.settings.gravity_m_per_s2,
+        ..fine
+    })
 }
 
 /// Run the study `spec` names on `inputs` (one twin per run; timings on one thread).
@@ -722,14 +746,9 @@ pub fn bench_twin(
     let rows = solver_sweep(inputs, &settings, spec.repeats, &codes, shard, progress)?;
     progress.stage("engines");
     let comparison = compare_fidelity(inputs, base, other, spec.compare, 1, shard, progress)?;
-    let converged = match spec.converged {
-        Some((iterations, pgs)) => {
+    let converged = match converged_settings(spec) {
+        Some(fine) => {
             progress.stage("converged");
-            let fine = TwinSettings {
-                gravity_m_per_s2: base.gravity_m_per_s2,
-                warmstart_joints: spec.converged_warmstart,
-                ..TwinSettings::rapier(iterations, pgs)
-            };
             // The converged run, hundreds of times a candidate's cost, runs once per
             // transition for both candidates.
             let mut both = compare_several(
@@ -746,10 +765,15 @@ pub fn bench_twin(
                 unreachable!("compare_several returns one comparison per candidate")
             };
             Some(ConvergedCheck {
-                solver_iterations: iterations,
-                pgs_iterations: pgs,
-                precision: RAPIER_PRECISION.to_owned(),
-                warmstart_joints: spec.converged_warmstart,
+                engine: fine.engine,
+                solver_iterations: fine.solver_iterations,
+                pgs_iterations: fine.pgs_iterations,
+                precision: match fine.engine {
+                    Engine::Rapier => RAPIER_PRECISION,
+                    Engine::Reduced => "f64",
+                }
+                .to_owned(),
+                warmstart_joints: fine.warmstart_joints,
                 flags,
                 other,
             })
@@ -826,16 +850,25 @@ impl BenchTwin {
                     f.diverged
                 )
             };
+            let what = match c.engine {
+                Engine::Rapier => format!(
+                    "{} x {} solver iterations of rapier in {}{}",
+                    c.solver_iterations,
+                    c.pgs_iterations,
+                    c.precision,
+                    if c.warmstart_joints {
+                        ", joints warm-started"
+                    } else {
+                        ""
+                    }
+                ),
+                Engine::Reduced => format!(
+                    "the reduced engine at {} substeps per step (its own discretisation refined)",
+                    c.solver_iterations
+                ),
+            };
             out += &format!(
-                "\nagainst {} x {} solver iterations of rapier in {}{} (the converged model; the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) | transitions diverged |\n|---|---|---|---|---|---|\n{}\n{}\n",
-                c.solver_iterations,
-                c.pgs_iterations,
-                c.precision,
-                if c.warmstart_joints {
-                    ", joints warm-started"
-                } else {
-                    ""
-                },
+                "\nagainst {what} (the converged model; the same transitions):\n| settings | worst max dev difference (% of stroke) | worst start delay difference (ms) | median max dev difference | median start delay difference (ms) | transitions diverged |\n|---|---|---|---|---|---|\n{}\n{}\n",
                 line("the flags'", &c.flags),
                 line("the other engine's defaults", &c.other)
             );
