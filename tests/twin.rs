@@ -1128,6 +1128,164 @@ fn a_plan_executed_in_the_twin_is_measured_against_the_constant_speed_motion() {
 }
 
 #[test]
+fn a_plan_scheduled_by_the_twin_carries_its_valve_offsets_and_executes_with_them() {
+    let dir = std::env::temp_dir().join(format!("dahm_schedule_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = prototype_plan(&dir);
+    let scheduled = dir.join("scheduled.json");
+    let cache = dir.join("cache");
+    let schedule = |extra: &[&str]| {
+        let mut args = vec![
+            "twin",
+            "schedule",
+            "--plan",
+            plan.to_str().unwrap(),
+            "-o",
+            scheduled.to_str().unwrap(),
+            "--max-evaluations",
+            "40",
+        ];
+        args.extend(extra);
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dahm"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .env("DAHM_CACHE_DIR", &cache)
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let first = schedule(&[]);
+    let original: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&plan).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&scheduled).unwrap()).unwrap();
+    // The plan as it was, its own provenance kept, and one offset per cylinder for every
+    // change of every sub-problem, in whole ms within the search's bounds.
+    assert_eq!(v["sequence"], original["sequence"]);
+    assert_eq!(v["provenance"], original["provenance"]);
+    assert_eq!(
+        v["valve_schedules"]["provenance"]["command"],
+        "twin schedule"
+    );
+    let subs = original["sub_problems"].as_array().unwrap();
+    let offsets = v["valve_offsets_ms"].as_array().unwrap();
+    assert_eq!(offsets.len(), subs.len());
+    let mut changes = 0;
+    for (o, sub) in offsets.iter().zip(subs) {
+        let o = o.as_array().unwrap();
+        assert_eq!(o.len(), sub["commanded"].as_array().unwrap().len());
+        for change in o {
+            let c: Vec<f64> = change
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            assert_eq!(c.len(), 9);
+            assert!(
+                c.iter()
+                    .all(|&x| (0.0..=400.0).contains(&x) && x.fract() == 0.0),
+                "{c:?}"
+            );
+            assert!(c.contains(&0.0));
+            changes += 1;
+        }
+    }
+    assert!(changes >= 2);
+    assert!(
+        first.contains(&format!("{changes} changes scheduled (0 from the cache)")),
+        "{first}"
+    );
+    // The second time every schedule comes from the cache, and the file is the same.
+    let again = schedule(&[]);
+    assert!(
+        again.contains(&format!("({changes} from the cache)")),
+        "{again}"
+    );
+    let v2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&scheduled).unwrap()).unwrap();
+    assert_eq!(v2["valve_offsets_ms"], v["valve_offsets_ms"]);
+    assert!(schedule(&["--no-cache"]).contains("(0 from the cache)"));
+
+    // Executed with its schedules, the plan runs its valves at the offsets it carries.
+    let run = |schedule: &str| -> serde_json::Value {
+        let out = crate::cli::dahm_ok(&[
+            "twin",
+            "execute",
+            "--plan",
+            scheduled.to_str().unwrap(),
+            "--schedule",
+            schedule,
+            "--json",
+            "--no-record",
+        ]);
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let (none, twin) = (run("none"), run("twin"));
+    assert_eq!(none["valve_offsets_ms"], serde_json::Value::Null);
+    assert_eq!(twin["valve_offsets_ms"], v["valve_offsets_ms"]);
+    assert_eq!(twin["schedule"], "twin");
+    // The valves switch later, so the executed motion differs, but the plan still ends
+    // where it did (the prototype arrives within the settle time either way).
+    let e1 = |v: &serde_json::Value| {
+        v["execution"]["errors_twin"]["error1"]["distance"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(
+        (e1(&none) - e1(&twin)).abs() < 5e-4,
+        "{} vs {}",
+        e1(&none),
+        e1(&twin)
+    );
+    assert_ne!(
+        none["execution"]["max_deviation_at_time_s"],
+        twin["execution"]["max_deviation_at_time_s"]
+    );
+
+    // A schedule of the wrong shape, or a negative offset, is refused naming the entry.
+    for (bad, needle) in [
+        (serde_json::json!([]), "valve_offsets_ms"),
+        (serde_json::json!([[[0.0]]]), "valve_offsets_ms"),
+    ] {
+        let mut w = v.clone();
+        w["valve_offsets_ms"] = bad;
+        let f = dir.join("bad.json");
+        std::fs::write(&f, w.to_string()).unwrap();
+        let out = crate::cli::dahm(&[
+            "twin",
+            "execute",
+            "--plan",
+            f.to_str().unwrap(),
+            "--no-record",
+        ]);
+        crate::cli::assert_bad_input(&out, "bad schedule", &["bad.json", needle]);
+    }
+    let mut w = v.clone();
+    w["valve_offsets_ms"][0][0][4] = serde_json::json!(-3.0);
+    let f = dir.join("negative.json");
+    std::fs::write(&f, w.to_string()).unwrap();
+    let out = crate::cli::dahm(&[
+        "twin",
+        "execute",
+        "--plan",
+        f.to_str().unwrap(),
+        "--no-record",
+    ]);
+    crate::cli::assert_bad_input(
+        &out,
+        "negative offset",
+        &["negative.json", "valve_offsets_ms[0][0][4]", "0 to 5000 ms"],
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn table1_under_dynamics_executes_every_plan_the_same_on_one_thread_and_in_shards() {
     let dir = std::env::temp_dir().join(format!("dahm_dynamics_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -237,6 +237,17 @@ pub struct TwinExecuteArgs {
     pub cells: Option<usize>,
     #[command(flatten)]
     pub commanding: CommandingArgs,
+    /// Valve timing: none (every valve of a change switches at its command, as the
+    /// planner assumes) or twin (each change's valve schedule: the plan file's
+    /// `valve_offsets_ms` when it has them, else searched with the twin as `dahm twin
+    /// schedule` does, and cached).
+    #[arg(long, default_value = "none", value_parser = ["none", "twin"])]
+    pub schedule: String,
+    /// With --schedule twin: at most this many runs of a change per search, 10..=100000.
+    #[arg(long, default_value_t = 2000)]
+    pub schedule_evaluations: usize,
+    #[command(flatten)]
+    pub cache: ScheduleCacheArgs,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -281,12 +292,22 @@ impl CommandingArgs {
     }
 }
 
+/// Where valve schedules are kept between runs.
+#[derive(Debug, Clone, Args)]
+pub struct ScheduleCacheArgs {
+    /// Search every schedule again instead of reading those found before (kept in
+    /// $DAHM_CACHE_DIR, else $XDG_CACHE_HOME/dahm, else ~/.cache/dahm; one file per arm,
+    /// calibration, settings, search and change).
+    #[arg(long)]
+    pub no_cache: bool,
+}
+
 #[derive(Debug, Args)]
 pub struct TwinScheduleArgs {
     #[command(flatten)]
     pub files: TwinModelArgs,
     /// Start configuration (with --to).
-    #[arg(long, requires = "to", conflicts_with = "compare")]
+    #[arg(long, requires = "to", conflicts_with_all = ["compare", "plan"])]
     pub from: Option<String>,
     /// Commanded configuration (with --from).
     #[arg(long, requires = "from")]
@@ -294,8 +315,18 @@ pub struct TwinScheduleArgs {
     /// Instead of one change: 111 -> 888, 888 -> 111, 333 -> 666 (on the arm's module
     /// count) and this many random changes of seed 1, as `dahm bench twin --compare`
     /// draws them, 0..=1000.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "plan")]
     pub compare: Option<usize>,
+    /// Instead of one change: every change of a plan file (`dahm plan --json`), written
+    /// with its schedules (field `valve_offsets_ms`) to --output, for `dahm twin execute
+    /// --schedule twin` or a rig's valves.
+    #[arg(long, requires = "output")]
+    pub plan: Option<PathBuf>,
+    /// Where --plan's scheduled plan goes.
+    #[arg(long, short = 'o', requires = "plan")]
+    pub output: Option<PathBuf>,
+    #[command(flatten)]
+    pub cache: ScheduleCacheArgs,
     /// No valve switches later than this after the change's command, 1..=5000 ms.
     #[arg(long, default_value_t = 400.0)]
     pub max_offset_ms: f64,
@@ -1022,7 +1053,8 @@ impl Cli {
                 }
                 TwinCommand::Audit(a) => extra.extend(record(&a.record)),
                 TwinCommand::Static(a) => file(&mut out, "--json", &a.json),
-                TwinCommand::Hold(_) | TwinCommand::Schedule(_) => {}
+                TwinCommand::Hold(_) => {}
+                TwinCommand::Schedule(a) => file(&mut out, "--output", &a.output),
                 TwinCommand::Execute(a) => extra.extend(record(&a.record)),
             },
             Some(Command::Bench(b)) => match b {

@@ -54,7 +54,18 @@ pub struct PlanFile {
     pub w_rot_m_per_rad: f64,
     /// Error II's samples per commanded change and per trajectory segment.
     pub sampling: crate::planner::metrics::ErrorSampling,
+    /// Valve schedules (`dahm twin schedule --plan`), aligned with `commanded`: each
+    /// change's switching offset per cylinder after its command, s (the file holds ms).
+    pub valve_offsets_s: Option<Vec<Vec<Vec<f64>>>>,
 }
+
+/// The plan-file field that holds valve schedules: per sub-problem, per change, per
+/// cylinder (module-major, leg-minor), the valve's switching offset after the change's
+/// command, ms.
+pub const VALVE_OFFSETS_FIELD: &str = "valve_offsets_ms";
+
+/// The latest switching offset a plan file may hold, ms.
+pub const MAX_VALVE_OFFSET_MS: f64 = 5000.0;
 
 /// A plan file that cannot be replayed; one line naming the file and the entry.
 #[derive(Debug, thiserror::Error)]
@@ -186,13 +197,63 @@ pub fn read_plan(path: &Path, modules: usize, arm: &str) -> Result<PlanFile, Pla
         per_change: count("samples_per_change")?,
         per_segment: count("samples_per_segment")?,
     };
+    let valve_offsets_s = match json.get(VALVE_OFFSETS_FIELD) {
+        None | Some(serde_json::Value::Null) => None,
+        Some(v) => Some(
+            valve_offsets(v, &commanded, 3 * modules)
+                .map_err(|(field, expected)| fail(field, expected))?,
+        ),
+    };
     Ok(PlanFile {
         sequence,
         commanded,
         precision_frames,
         w_rot_m_per_rad,
         sampling,
+        valve_offsets_s,
     })
+}
+
+/// The valve offsets of a plan file (ms in the file, s returned), checked against the
+/// sub-problems' changes and the arm's cylinders; or the entry at fault and what it
+/// should be.
+fn valve_offsets(
+    v: &serde_json::Value,
+    commanded: &[Vec<Code>],
+    cylinders: usize,
+) -> Result<Vec<Vec<Vec<f64>>>, (String, &'static str)> {
+    let shape = "one list per sub-problem, one list per change in it, one offset per cylinder";
+    let subs = v
+        .as_array()
+        .filter(|s| s.len() == commanded.len())
+        .ok_or_else(|| (VALVE_OFFSETS_FIELD.to_owned(), shape))?;
+    let mut out = Vec::with_capacity(subs.len());
+    for (i, (sub, codes)) in subs.iter().zip(commanded).enumerate() {
+        let field = format!("{VALVE_OFFSETS_FIELD}[{i}]");
+        let changes = sub
+            .as_array()
+            .filter(|c| c.len() == codes.len())
+            .ok_or_else(|| (field.clone(), shape))?;
+        let mut these = Vec::with_capacity(changes.len());
+        for (j, change) in changes.iter().enumerate() {
+            let field = format!("{field}[{j}]");
+            let offsets = change
+                .as_array()
+                .filter(|o| o.len() == cylinders)
+                .ok_or_else(|| (field.clone(), "one offset per cylinder of this arm, ms"))?;
+            let mut ms = Vec::with_capacity(cylinders);
+            for (k, o) in offsets.iter().enumerate() {
+                let value = o
+                    .as_f64()
+                    .filter(|x| x.is_finite() && (0.0..=MAX_VALVE_OFFSET_MS).contains(x))
+                    .ok_or_else(|| (format!("{field}[{k}]"), "an offset from 0 to 5000 ms"))?;
+                ms.push(value * 1e-3);
+            }
+            these.push(ms);
+        }
+        out.push(these);
+    }
+    Ok(out)
 }
 
 fn read_json(path: &Path) -> Result<serde_json::Value, PlanFileError> {

@@ -84,6 +84,10 @@ pub struct PlannedMotion<'a> {
     pub precision_frames: &'a [Isometry3<f64>],
     pub w_rot_m_per_rad: f64,
     pub sampling: ErrorSampling,
+    /// Valve schedules (`twin::schedule`), aligned with `commanded`: each change's
+    /// switching offset per cylinder after its command, s (None: every valve switches at
+    /// the command).
+    pub valve_offsets_s: Option<&'a [Vec<Vec<f64>>]>,
 }
 
 /// The executed motion's first overlap with an obstacle.
@@ -150,10 +154,28 @@ pub fn execute_plan(
     let mut first_collision = None;
     let mut max_penetration = 0.0_f64;
     let mut previous = plan.start.clone();
-    for cmds in plan.commanded {
+    let cylinders = model.cylinders().len();
+    for (si, cmds) in plan.commanded.iter().enumerate() {
         let mut path = vec![twin.tip()];
-        for code in cmds {
-            twin.command(code);
+        for (ci, code) in cmds.iter().enumerate() {
+            let offsets = plan
+                .valve_offsets_s
+                .and_then(|o| o.get(si))
+                .and_then(|o| o.get(ci))
+                .filter(|o| o.len() == cylinders);
+            let mut switched = vec![false; cylinders];
+            let mut switch = |twin: &mut Twin, elapsed_s: f64| match offsets {
+                None => twin.command(code),
+                Some(o) => {
+                    for i in 0..cylinders {
+                        if !switched[i] && o[i] <= elapsed_s + 0.5 * dt {
+                            twin.command_cylinder(i, code);
+                            switched[i] = true;
+                        }
+                    }
+                }
+            };
+            switch(twin, 0.0);
             let commanded_at = twin.time_s();
             let ends = commanded_lengths_m(twin, code);
             let (mut k, mut still) = (0usize, 0usize);
@@ -163,6 +185,9 @@ pub fn execute_plan(
             let mut ideal: Vec<Isometry3<f64>> = Vec::new();
             let mut held = false;
             loop {
+                if k > 0 && offsets.is_some() {
+                    switch(twin, k as f64 * dt);
+                }
                 twin.step()?;
                 k += 1;
                 let t = twin.time_s();
@@ -218,6 +243,10 @@ pub fn execute_plan(
                 if done {
                     break;
                 }
+            }
+            // A valve the change ended before switching switches now.
+            if offsets.is_some() {
+                switch(twin, f64::INFINITY);
             }
             previous = code.clone();
         }

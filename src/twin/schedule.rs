@@ -419,3 +419,86 @@ impl ScheduleStudy {
         )
     }
 }
+
+/// Schedules found before, kept on disk: one JSON file per arm, calibration, settings,
+/// search options and change (a search costs hundreds of runs of the change; a plan
+/// repeats changes, and so do studies).
+#[derive(Debug, Clone)]
+pub struct ScheduleCache {
+    /// Where the files go (None: no cache).
+    dir: Option<std::path::PathBuf>,
+    /// What the schedules depend on besides the change and the search (the model's
+    /// files, flows and settings, the dahm version), as JSON.
+    identity: serde_json::Value,
+}
+
+impl ScheduleCache {
+    /// A cache in `dir` for schedules of the inputs `identity` describes.
+    pub fn new(dir: Option<std::path::PathBuf>, identity: serde_json::Value) -> Self {
+        Self { dir, identity }
+    }
+
+    /// No cache: every schedule is searched.
+    pub fn none() -> Self {
+        Self::new(None, serde_json::Value::Null)
+    }
+
+    fn path(
+        &self,
+        from: &Code,
+        to: &Code,
+        stroke_time_s: f64,
+        options: &ScheduleOptions,
+    ) -> Option<std::path::PathBuf> {
+        let dir = self.dir.as_ref()?;
+        let key = serde_json::json!({
+            "identity": self.identity,
+            "options": options,
+            "stroke_time_s": stroke_time_s,
+            "from": from.to_string(),
+            "to": to.to_string(),
+        });
+        let hash = crate::provenance::settings_hash(&key);
+        Some(dir.join(format!("schedule-{hash}.json")))
+    }
+
+    /// The schedule of `from -> to` ([`schedule`]), read from the cache when it holds
+    /// it, searched and stored otherwise; and whether it was read. A cache file that
+    /// cannot be read or does not match is searched again and replaced; a cache that
+    /// cannot be written is skipped (the schedule is the same either way).
+    pub fn schedule(
+        &self,
+        model: &Arc<TwinModel>,
+        from: &Code,
+        to: &Code,
+        stroke_time_s: f64,
+        options: &ScheduleOptions,
+    ) -> Result<(ValveSchedule, bool), TwinError> {
+        let path = self.path(from, to, stroke_time_s, options);
+        if let Some(p) = &path
+            && let Ok(text) = std::fs::read_to_string(p)
+            && let Ok(s) = serde_json::from_str::<ValveSchedule>(&text)
+            && s.from == from.to_string()
+            && s.to == to.to_string()
+            && s.with.offsets_s.len() == model.cylinders().len()
+            && s.options == *options
+        {
+            return Ok((s, true));
+        }
+        let s = schedule(model, from, to, stroke_time_s, options)?;
+        if let (Some(p), Ok(text)) = (&path, serde_json::to_string(&s)) {
+            let _ = store(p, &text);
+        }
+        Ok((s, false))
+    }
+}
+
+/// Write `text` to `path` through a temporary sibling (a reader never sees half a file).
+fn store(path: &std::path::Path, text: &str) -> std::io::Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, path)
+}

@@ -200,3 +200,42 @@ pub(crate) fn twin_inputs_with(
     .map_err(Failure::bad)?;
     Ok((inputs, settings))
 }
+
+/// Where valve schedules are cached: $DAHM_CACHE_DIR, else $XDG_CACHE_HOME/dahm, else
+/// ~/.cache/dahm (None with --no-cache or without any of them).
+pub(crate) fn schedule_cache(
+    args: &crate::cli::args::ScheduleCacheArgs,
+    files: &crate::cli::args::TwinModelArgs,
+    inputs: &TwinInputs,
+    settings: &TwinSettings,
+) -> Result<crate::twin::schedule::ScheduleCache, Failure> {
+    use crate::twin::schedule::ScheduleCache;
+    if args.no_cache {
+        return Ok(ScheduleCache::none());
+    }
+    let var = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    let dir = var("DAHM_CACHE_DIR")
+        .or_else(|| var("XDG_CACHE_HOME").map(|d| d.join("dahm")))
+        .or_else(|| var("HOME").map(|d| d.join(".cache").join("dahm")));
+    // What a schedule depends on besides its change and search: the arm's URDF (its
+    // bytes), the pneumatics and flows as loaded, the settings and the engine's version.
+    let urdf = std::fs::read(&files.model)
+        .map_err(|e| Failure::bad(format!("{}: cannot read: {e}", files.model.display())))?;
+    let identity = serde_json::json!({
+        "urdf_sha256": crate::provenance::settings_hash(&serde_json::Value::String(
+            String::from_utf8_lossy(&urdf).into_owned()
+        )),
+        "pneumatics": inputs.pneumatics(),
+        "flows": inputs.flows(),
+        "settings": settings.json(),
+        "dahm_version": env!("CARGO_PKG_VERSION"),
+    });
+    Ok(ScheduleCache::new(
+        dir.map(|d| d.join("schedules")),
+        identity,
+    ))
+}

@@ -2,7 +2,7 @@
 //! `twin::execution`), printed, as JSON, and recorded.
 
 use super::{announce_work, finish_recorder, grid_checker, open_recorder, parse_obstacles};
-use super::{print_json, twin_inputs};
+use super::{count_in, print_json, schedule_cache, twin_inputs};
 use crate::cli::Failure;
 use crate::cli::args::TwinExecuteArgs;
 use crate::cli::outln;
@@ -43,6 +43,44 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
     let shapes = obstacles::shapes(&field, &checker.grid);
     let model = inputs.model(&settings).map_err(Failure::run)?;
     let scene = (!shapes.is_empty()).then(|| ContactScene::new(&model, &shapes));
+    // Valve schedules: the plan file's, else searched (and cached) change by change.
+    let offsets = match args.schedule.as_str() {
+        "twin" => {
+            count_in(
+                "--schedule-evaluations",
+                args.schedule_evaluations,
+                10,
+                100_000,
+            )?;
+            match &plan.valve_offsets_s {
+                Some(o) => Some(o.clone()),
+                None => {
+                    let options = crate::twin::schedule::ScheduleOptions {
+                        max_evaluations: args.schedule_evaluations,
+                        ..Default::default()
+                    };
+                    let cache = schedule_cache(&args.cache, &args.files, &inputs, &settings)?;
+                    let bar = super::Bar::new(changes, "valve schedules");
+                    let mut previous = plan.sequence[0].clone();
+                    let mut all = Vec::with_capacity(plan.commanded.len());
+                    for codes in &plan.commanded {
+                        let mut these = Vec::with_capacity(codes.len());
+                        for code in codes {
+                            let (s, _) = cache
+                                .schedule(&model, &previous, code, inputs.stroke_time_s(), &options)
+                                .map_err(Failure::run)?;
+                            these.push(s.with.offsets_s);
+                            previous = code.clone();
+                            crate::planner::experiments::Progress::tick(&bar);
+                        }
+                        all.push(these);
+                    }
+                    Some(all)
+                }
+            }
+        }
+        _ => None,
+    };
     let mut twin = Twin::new(model, &plan.sequence[0]).map_err(Failure::run)?;
     let rec = open_recorder(&args.record, "recordings/twin_execute.rrd")?;
     log_scene(&rec, &checker.grid, &checker.obstacles, &shapes).map_err(Failure::run)?;
@@ -52,6 +90,7 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
         precision_frames: &plan.precision_frames,
         w_rot_m_per_rad: plan.w_rot_m_per_rad,
         sampling: plan.sampling,
+        valve_offsets_s: offsets.as_deref(),
     };
     let report = {
         let mut sink = TwinRecorder::new(&rec, twin.settings().dt_s);
@@ -63,10 +102,13 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
             "settings": settings.json(),
             "plan": args.plan.display().to_string(),
             "obstacles": args.obstacles,
+            "schedule": args.schedule,
+            "valve_offsets_ms": offsets.as_ref().map(|o| o.iter().map(|s| s.iter().map(|c| c.iter().map(|x| (x * 1e3).round()).collect::<Vec<f64>>()).collect::<Vec<_>>()).collect::<Vec<_>>()),
             "execution": report,
         }))?;
     } else {
-        outln!("{}", markdown(&report, shapes.len(), &settings.describe()));
+        let described = format!("{}; valve timing: {}", settings.describe(), args.schedule);
+        outln!("{}", markdown(&report, shapes.len(), &described));
     }
     if let Some(path) = finish_recorder(rec)? {
         eprintln!("recording: {}", path.display());

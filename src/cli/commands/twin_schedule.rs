@@ -1,7 +1,7 @@
 //! `dahm twin schedule`: a valve schedule for one change, or for the changes `dahm bench
 //! twin` compares (library code in `twin::schedule`), printed as tables, with JSON.
 
-use super::{Bar, announce_work, count_in, parse_code, print_json, twin_inputs};
+use super::{Bar, announce_work, count_in, parse_code, print_json, schedule_cache, twin_inputs};
 use crate::cli::Failure;
 use crate::cli::args::TwinScheduleArgs;
 use crate::cli::outln;
@@ -26,15 +26,29 @@ pub fn schedule(args: &TwinScheduleArgs) -> Result<(), Failure> {
         ..ScheduleOptions::default()
     };
     let n = inputs.arm().module_count();
-    let changes = match (&args.from, &args.to, args.compare) {
-        (Some(from), Some(to), None) => vec![(
+    let plan = match &args.plan {
+        Some(path) => Some(
+            crate::planner::plan_file::read_plan(path, n, inputs.arm().name())
+                .map_err(Failure::bad)?,
+        ),
+        None => None,
+    };
+    let changes = match (&args.from, &args.to, args.compare, &plan) {
+        (Some(from), Some(to), None, None) => vec![(
             parse_code(inputs.arm(), "--from", from)?,
             parse_code(inputs.arm(), "--to", to)?,
         )],
-        (None, None, Some(k)) => compared_transitions(n, count_in("--compare", k, 0, 1000)?, 1),
+        (None, None, Some(k), None) => {
+            compared_transitions(n, count_in("--compare", k, 0, 1000)?, 1)
+        }
+        (None, None, None, Some(p)) => p
+            .sequence
+            .windows(2)
+            .map(|w| (w[0].clone(), w[1].clone()))
+            .collect(),
         _ => {
             return Err(Failure::bad(
-                "expected --from A --to B, or --compare N (the changes dahm bench twin compares)",
+                "expected --from A --to B, --compare N (the changes dahm bench twin compares) or --plan PLAN.json --output FILE",
             ));
         }
     };
@@ -61,6 +75,34 @@ pub fn schedule(args: &TwinScheduleArgs) -> Result<(), Failure> {
         );
     }
     let model = inputs.model(&settings).map_err(Failure::run)?;
+    let cache = schedule_cache(&args.cache, &args.files, &inputs, &settings)?;
+    if let (Some(plan), Some(path), Some(output)) = (&plan, &args.plan, &args.output) {
+        let bar = Bar::new(changes.len(), "twin schedule");
+        let mut found = Vec::with_capacity(changes.len());
+        let mut cached = 0;
+        for (from, to) in &changes {
+            let (s, hit) = cache
+                .schedule(&model, from, to, stroke_time, &options)
+                .map_err(Failure::run)?;
+            cached += usize::from(hit);
+            found.push(s);
+            bar.tick();
+        }
+        drop(bar);
+        write_scheduled_plan(path, output, plan, &found, &settings, stroke_time, &options)?;
+        let without: Vec<f64> = found.iter().map(|s| s.without.spread).collect();
+        let with: Vec<f64> = found.iter().map(|s| s.with.spread).collect();
+        outln!(
+            "{} changes scheduled ({cached} from the cache): median spread {:.1} points of stroke without, {:.1} with; largest {:.1} without, {:.1} with",
+            found.len(),
+            schedule::median(&without) * 100.0,
+            schedule::median(&with) * 100.0,
+            without.iter().fold(0.0_f64, |a, &b| a.max(b)) * 100.0,
+            with.iter().fold(0.0_f64, |a, &b| a.max(b)) * 100.0,
+        );
+        eprintln!("scheduled plan: {}", output.display());
+        return Ok(());
+    }
     if args.compare.is_none() {
         let (from, to) = &changes[0];
         let s =
@@ -89,4 +131,47 @@ pub fn schedule(args: &TwinScheduleArgs) -> Result<(), Failure> {
         outln!("{}", study.markdown());
     }
     Ok(())
+}
+
+/// The plan file at `path` with every change's valve offsets (ms) added as
+/// `valve_offsets_ms`, and how they were found as `valve_schedules`, written to `output`.
+fn write_scheduled_plan(
+    path: &std::path::Path,
+    output: &std::path::Path,
+    plan: &crate::planner::plan_file::PlanFile,
+    found: &[schedule::ValveSchedule],
+    settings: &crate::twin::TwinSettings,
+    stroke_time_s: f64,
+    options: &ScheduleOptions,
+) -> Result<(), Failure> {
+    use crate::planner::plan_file::VALVE_OFFSETS_FIELD;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Failure::bad(format!("{}: cannot read: {e}", path.display())))?;
+    let mut json: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| Failure::bad(format!("{}: not JSON: {e}", path.display())))?;
+    let mut changes = found.iter();
+    let offsets: Vec<Vec<Vec<f64>>> = plan
+        .commanded
+        .iter()
+        .map(|codes| {
+            codes
+                .iter()
+                .filter_map(|_| changes.next())
+                .map(|s| s.with.offsets_s.iter().map(|o| (o * 1e3).round()).collect())
+                .collect()
+        })
+        .collect();
+    json[VALVE_OFFSETS_FIELD] = serde_json::to_value(offsets).map_err(Failure::run)?;
+    json["valve_schedules"] = serde_json::json!({
+        "what": "per sub-problem, per change, per cylinder (module-major, leg-minor): the valve's switching offset after the change's command, ms (dahm twin schedule)",
+        "settings": settings.json(),
+        "stroke_time_s": stroke_time_s,
+        "options": options,
+        "spread_without": found.iter().map(|s| s.without.spread).collect::<Vec<_>>(),
+        "spread_with": found.iter().map(|s| s.with.spread).collect::<Vec<_>>(),
+        "provenance": crate::provenance::Provenance::current(),
+    });
+    // The plan keeps its own provenance; the schedules' is theirs.
+    let json = crate::provenance::with_provenance(json);
+    super::write_json(output, &json)
 }

@@ -127,6 +127,7 @@ pub fn dynamics_study(
                             precision_frames: &p.precision_frames,
                             w_rot_m_per_rad: opts.tbt.w_rot_m_per_rad,
                             sampling: opts.sampling,
+                            valve_offsets_s: None,
                         };
                         let run = execute_plan(
                             &mut twin,
