@@ -362,6 +362,56 @@ fn a_valve_schedule_keeps_the_cylinders_of_333_to_666_closer_together() {
     );
 }
 
+#[test]
+fn the_timing_model_predicts_the_prototype_closer_than_the_constant_speed_line() {
+    use dahm::twin::timing::fit;
+    let model = inputs().model(&TwinSettings::default()).unwrap();
+    let stroke_time = inputs().stroke_time_s();
+    let f = fit(&model, stroke_time, 60, 20, 1, &|| {}).unwrap();
+    assert_eq!(
+        (f.fit_changes, f.test_changes, f.held_out.len()),
+        (60, 20, 20)
+    );
+    // Both directions were seen, with loads on both sides of zero under gravity.
+    for d in [&f.model.extend, &f.model.retract] {
+        assert!(d.samples > 50, "{d:?}");
+        assert!(d.ratio_range[0] < 0.0 && d.ratio_range[1] > 0.0, "{d:?}");
+    }
+    // On changes it was not fitted on, the model is closer to the twin than the
+    // constant-speed line, in the largest and the median length error and start delay.
+    assert!(
+        f.bound.commanded < f.constant_speed_bound.commanded,
+        "{f:?}"
+    );
+    assert!(
+        f.median.commanded < 0.7 * f.constant_speed_median.commanded,
+        "{f:?}"
+    );
+    assert!(
+        f.median.start_s < 0.5 * f.constant_speed_median.start_s,
+        "{f:?}"
+    );
+    // The bound is the largest held-out error, and no held-out change exceeds it.
+    for (_, _, e) in &f.held_out {
+        assert!(e.commanded <= f.bound.commanded && e.start_s <= f.bound.start_s);
+    }
+    // A prediction: cylinders the change does not command stay; the others leave their
+    // start after the predicted delay and arrive at their ends.
+    let (from, to): (Code, Code) = ("333".parse().unwrap(), "334".parse().unwrap());
+    let p = f.model.predict(&model, &from, &to).unwrap();
+    let moving: Vec<usize> = (0..9).filter(|&i| p.start_s[i].is_some()).collect();
+    // The last digit is module 3; its state 3 -> 4 extends leg 3.
+    assert_eq!(moving, vec![8]);
+    let (l0, l1) = p.ends_m[8];
+    assert!(l1 > l0);
+    let (a, b) = (p.start_s[8].unwrap(), p.arrival_s[8].unwrap());
+    assert!(0.0 <= a && a < b, "{a} {b}");
+    assert_eq!(p.length_m(8, 0.0), l0);
+    assert!((p.length_m(8, b + 0.1) - l1).abs() < 1e-12);
+    assert_eq!(p.length_m(0, 0.5), p.ends_m[0].0);
+    assert!((p.duration_s() - b).abs() < 1e-12);
+}
+
 /// The paper's three observations on 333 -> 666.
 fn assert_paper_observations(run: &TransitionRun) {
     let dev = |m: usize, c: usize| run.cylinders[3 * (m - 1) + (c - 1)].max_dev;

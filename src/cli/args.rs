@@ -216,6 +216,10 @@ pub enum TwinCommand {
     /// instant) with and without it. With --compare N instead of --from/--to: the 3 named
     /// and N random changes `dahm bench twin` compares, and their median spreads.
     Schedule(TwinScheduleArgs),
+    /// Fit a timing model from the twin (each commanded cylinder's start delay and
+    /// arrival as quadratics in its load ratios, per direction) on random changes, and
+    /// measure it on others: how far its predicted lengths are from the twin's.
+    Timing(TwinTimingArgs),
     /// Can the cylinders hold the arm? The axial force each cylinder needs to hold the
     /// arm at rest in random configurations, against what the supply pressure gives it.
     Hold(TwinHoldArgs),
@@ -333,6 +337,27 @@ pub struct TwinScheduleArgs {
     /// At most this many runs of the change per search, 10..=100000.
     #[arg(long, default_value_t = 2000)]
     pub max_evaluations: usize,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct TwinTimingArgs {
+    #[command(flatten)]
+    pub files: TwinModelArgs,
+    /// Random changes the model is fitted on (seed --seed), 10..=100000.
+    #[arg(long, default_value_t = 200)]
+    pub fit: usize,
+    /// Other random changes it is measured on (seed --seed + 1), 1..=100000.
+    #[arg(long, default_value_t = 100)]
+    pub test: usize,
+    /// Seed of the fitted changes.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the fitted model and its errors as JSON to this file.
+    #[arg(long, short = 'o')]
+    pub output: Option<PathBuf>,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -1054,6 +1079,7 @@ impl Cli {
                 TwinCommand::Audit(a) => extra.extend(record(&a.record)),
                 TwinCommand::Static(a) => file(&mut out, "--json", &a.json),
                 TwinCommand::Hold(_) => {}
+                TwinCommand::Timing(a) => file(&mut out, "--output", &a.output),
                 TwinCommand::Schedule(a) => file(&mut out, "--output", &a.output),
                 TwinCommand::Execute(a) => extra.extend(record(&a.record)),
             },

@@ -12,7 +12,7 @@
 //!   and `experiments` (the studies behind `dahm bench twin` and `dahm twin …`).
 //!
 //! Files import downward only: settings ← model ← contacts ← engine ← {reduced, rapier}
-//! ← state ← replay ← schedule ← experiments.
+//! ← state ← replay ← schedule ← timing ← experiments.
 
 pub mod contacts;
 mod engine;
@@ -28,6 +28,7 @@ pub mod replay;
 pub mod schedule;
 pub mod settings;
 pub mod state;
+pub mod timing;
 
 pub use engine::CylinderReading;
 pub use model::{ArmCollider, ColliderShape, LegShape, TwinCylinder, TwinError, TwinModel};

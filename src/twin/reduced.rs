@@ -190,6 +190,19 @@ impl ReducedArm {
             .holding_forces_n(model, &self.poses, &self.rates, g)
     }
 
+    /// Each coordinate's effective mass at rest as the arm stands, kg: 1 / (M^-1)_ii, the
+    /// mass a force on that cylinder alone accelerates (the others free).
+    pub(super) fn effective_masses_kg(&mut self, model: &TwinModel) -> Result<Vec<f64>, TwinError> {
+        self.ensure_dense(model);
+        self.refresh_rates(model);
+        self.dynamics(model, None)?;
+        let Some(chol) = self.work.mass.clone().cholesky() else {
+            return Err(TwinError::MassMatrix(self.q_m.clone()));
+        };
+        let w = chol.inverse();
+        Ok((0..self.q_m.len()).map(|i| 1.0 / w[(i, i)]).collect())
+    }
+
     /// Each module's rates at the current assemblies, into `rates`.
     fn refresh_rates(&mut self, model: &TwinModel) {
         self.rates.clear();

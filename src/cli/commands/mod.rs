@@ -52,6 +52,7 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
         Some(Command::Twin(TwinCommand::Audit(args))) => twin_plan::audit(&args),
         Some(Command::Twin(TwinCommand::Hold(args))) => twin_plan::hold(&args),
         Some(Command::Twin(TwinCommand::Schedule(args))) => twin_schedule::schedule(&args),
+        Some(Command::Twin(TwinCommand::Timing(args))) => twin_schedule::timing(&args),
         Some(Command::Twin(TwinCommand::Execute(args))) => twin_execute::execute(&args),
         Some(Command::Scenario(ScenarioCommand::Schema)) => scenario::schema(),
         Some(Command::Scenario(ScenarioCommand::Check { file })) => scenario::check(&file),

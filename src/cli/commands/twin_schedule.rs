@@ -1,9 +1,10 @@
-//! `dahm twin schedule`: a valve schedule for one change, or for the changes `dahm bench
-//! twin` compares (library code in `twin::schedule`), printed as tables, with JSON.
+//! `dahm twin schedule`: a valve schedule for one change, the changes `dahm bench twin`
+//! compares, or a plan (library code in `twin::schedule`); and `dahm twin timing`, the
+//! timing model fitted from the twin (`twin::timing`). Printed as tables, with JSON.
 
 use super::{Bar, announce_work, count_in, parse_code, print_json, schedule_cache, twin_inputs};
 use crate::cli::Failure;
-use crate::cli::args::TwinScheduleArgs;
+use crate::cli::args::{TwinScheduleArgs, TwinTimingArgs};
 use crate::cli::outln;
 use crate::planner::experiments::Progress as _;
 use crate::twin::experiments::compared_transitions;
@@ -174,4 +175,49 @@ fn write_scheduled_plan(
     // The plan keeps its own provenance; the schedules' is theirs.
     let json = crate::provenance::with_provenance(json);
     super::write_json(output, &json)
+}
+
+/// `dahm twin timing`: fit the timing model and measure it on held-out changes.
+pub fn timing(args: &TwinTimingArgs) -> Result<(), Failure> {
+    let (inputs, settings) = twin_inputs(&args.files)?;
+    count_in("--fit", args.fit, 10, 100_000)?;
+    count_in("--test", args.test, 1, 100_000)?;
+    let n = inputs.arm().module_count();
+    let stroke_time = inputs.stroke_time_s();
+    announce_work(
+        args.files.no_budget,
+        (args.fit + args.test) as f64 * 2.5 * stroke_time * settings.cpu_s_per_simulated_s(n),
+        &format!(
+            "{} runs of {} s, {}",
+            args.fit + args.test,
+            2.5 * stroke_time,
+            settings.describe()
+        ),
+    )?;
+    if !inputs.calibrated() {
+        eprintln!(
+            "note: {} not found; using the uncalibrated default flow settings",
+            inputs.calibration_path().display()
+        );
+    }
+    let model = inputs.model(&settings).map_err(Failure::run)?;
+    let fitted = {
+        let bar = Bar::new(args.fit + args.test, "twin timing");
+        crate::twin::timing::fit(&model, stroke_time, args.fit, args.test, args.seed, &|| {
+            bar.tick()
+        })
+        .map_err(Failure::run)?
+    };
+    let mut j = serde_json::to_value(&fitted).map_err(Failure::run)?;
+    j["settings"] = settings.json();
+    if let Some(path) = &args.output {
+        super::write_json(path, &crate::provenance::with_provenance(j.clone()))?;
+        eprintln!("timing model: {}", path.display());
+    }
+    if args.json {
+        print_json(&j)?;
+    } else {
+        outln!("{}", fitted.markdown());
+    }
+    Ok(())
 }
