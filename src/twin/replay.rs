@@ -81,12 +81,13 @@ pub struct MirrorDefect {
     pub starts_in_one_only: usize,
 }
 
-/// The mirror-image pairs of `model` (module, cylinder of leg 1, cylinder of leg 3) if
+/// The mirror-image pairs of `model` (the cylinders of legs 1 and 3 of each module) if
 /// the arm, assembled in each of `codes`, is symmetric under the reflection through the
 /// base's z axis and the first module's second leg, and legs 1 and 3 of every module have
 /// the same state in every code and the same flow settings; None otherwise. Positions of
-/// every barrel and rod are compared to 1e-9 m.
-pub fn mirror_pairs(model: &TwinModel, codes: &[&Code]) -> Option<Vec<(usize, usize, usize)>> {
+/// every barrel and rod are compared to 1e-9 m (not the links' inertias: every arm `dahm
+/// model generate` writes has them mirrored, a hand-edited URDF may not).
+pub fn mirror_pairs(model: &TwinModel, codes: &[&Code]) -> Option<Vec<(usize, usize)>> {
     let cylinders = model.cylinders();
     let mut pairs = Vec::new();
     for (i, c) in cylinders.iter().enumerate().filter(|(_, c)| c.leg == 0) {
@@ -96,12 +97,12 @@ pub fn mirror_pairs(model: &TwinModel, codes: &[&Code]) -> Option<Vec<(usize, us
         if cylinders[j].flow != c.flow {
             return None;
         }
-        pairs.push((c.module, i, j));
+        pairs.push((i, j));
     }
     let leg2 = cylinders.iter().find(|c| c.module == 0 && c.leg == 1)?;
     for code in codes {
-        if (0..code.len()).any(|k| {
-            let b = actuator_bits(code.state(k));
+        if code.states().iter().any(|&s| {
+            let b = actuator_bits(s);
             b[0] != b[2]
         }) {
             return None;
@@ -113,7 +114,7 @@ pub fn mirror_pairs(model: &TwinModel, codes: &[&Code]) -> Option<Vec<(usize, us
         let normal = normal.try_normalize(1e-12)?;
         let reflect = |p: nalgebra::Vector3<f64>| p - 2.0 * (p - base).dot(&normal) * normal;
         let at = |link: usize| poses[link].translation.vector;
-        for &(_, i, j) in &pairs {
+        for &(i, j) in &pairs {
             let (a, b) = (&cylinders[i], &cylinders[j]);
             if (reflect(at(a.barrel)) - at(b.barrel)).norm() > 1e-9
                 || (reflect(at(a.rod)) - at(b.rod)).norm() > 1e-9
@@ -140,7 +141,7 @@ pub fn mirror_defect(
         start_delay_s: 0.0,
         starts_in_one_only: 0,
     };
-    for (_, i, j) in pairs {
+    for (i, j) in pairs {
         let (a, b) = (run.cylinders.get(i)?, run.cylinders.get(j)?);
         d.max_dev = d.max_dev.max((a.max_dev - b.max_dev).abs());
         match (a.start_delay_s, b.start_delay_s) {
