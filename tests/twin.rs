@@ -1336,6 +1336,62 @@ fn a_plan_scheduled_by_the_twin_carries_its_valve_offsets_and_executes_with_them
 }
 
 #[test]
+fn repairs_refuse_the_change_that_collided_and_plan_again() {
+    let dir = std::env::temp_dir().join(format!("dahm_repairs_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("repairs.json");
+    crate::cli::dahm_ok(&[
+        "bench",
+        "dynamics",
+        "--problems",
+        "2",
+        "--gravity-m-per-s2",
+        "0",
+        "--repairs",
+        "2",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let records = v["records"].as_array().unwrap();
+    assert_eq!(records.len(), 8);
+    let mut repaired = 0;
+    for r in records {
+        let repairs = r["repairs"].as_u64().unwrap() as usize;
+        let refused = r["refused_changes"].as_array().unwrap();
+        assert_eq!(refused.len(), repairs, "{r}");
+        assert!(repairs <= 2);
+        // Under the budget the loop stops only when the executed plan is free.
+        if repairs < 2 {
+            assert_eq!(r["collides_under_dynamics"], false, "{r}");
+        }
+        // No refused change is in the plan that was kept.
+        let seq: Vec<&str> = r["sequence"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_str().unwrap())
+            .collect();
+        for c in refused {
+            let (a, b) = (c[0].as_str().unwrap(), c[1].as_str().unwrap());
+            assert!(
+                !seq.windows(2).any(|w| w[0] == a && w[1] == b),
+                "{a} -> {b} in {seq:?}"
+            );
+        }
+        // Obstacle-free problems have nothing to collide with.
+        if r["case"] == "3d_free" {
+            assert_eq!(repairs, 0);
+        }
+        repaired += usize::from(repairs > 0);
+    }
+    // The crosses' first RFC problems collide when executed as first planned (seed 1).
+    assert!(repaired >= 1, "{v}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn table1_under_dynamics_executes_every_plan_the_same_on_one_thread_and_in_shards() {
     let dir = std::env::temp_dir().join(format!("dahm_dynamics_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -696,6 +696,11 @@ pub struct BenchDynamicsArgs {
     pub seed: u64,
     #[command(flatten)]
     pub commanding: CommandingArgs,
+    /// When an executed plan collides, refuse the change in which it first collided and
+    /// plan the problem again, up to this many times, 0..=100 (0: every plan executed as
+    /// first planned). A plan is then called collision-free only as its execution is.
+    #[arg(long, default_value_t = 0)]
+    pub repairs: usize,
     /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

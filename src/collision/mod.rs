@@ -14,4 +14,4 @@ pub use checker::{CheckMode, GridChecker, SetupError, Verdict};
 pub use exact::{ExactChecker, ExactVerdict};
 pub use grid::{CellSet, Grid, GridError};
 pub use obstacles::{ObstacleBox, ObstacleError, ObstacleField, ObstacleShape};
-pub use validity::{Confirmation, Confirmed, ValidityChecker};
+pub use validity::{Confirmation, Confirmed, Refusing, ValidityChecker};

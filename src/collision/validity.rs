@@ -160,3 +160,48 @@ where
         "exact"
     }
 }
+
+/// A checker that refuses some changes outright and judges the rest as `inner` does: the
+/// changes during which a plan executed in the twin first collided (`dahm bench dynamics
+/// --repairs N` plans again without them, as RFC removes a first collision).
+pub struct Refusing<'a> {
+    pub inner: &'a dyn ValidityChecker,
+    /// Refused changes `(from, to)` and the module (0-based) to blame for each.
+    pub refused: &'a [(Code, Code, usize)],
+}
+
+impl std::fmt::Debug for Refusing<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Refusing({}, {} changes)",
+            self.inner.name(),
+            self.refused.len()
+        )
+    }
+}
+
+impl Refusing<'_> {
+    fn refusal(&self, from: &Code, to: &Code) -> Option<Verdict> {
+        self.refused
+            .iter()
+            .find(|(a, b, _)| a == from && b == to)
+            .map(|&(_, _, first_module)| Verdict::Collision { first_module })
+    }
+}
+
+impl ValidityChecker for Refusing<'_> {
+    fn check_motion(&self, from: &Code, to: &Code) -> Verdict {
+        self.refusal(from, to)
+            .unwrap_or_else(|| self.inner.check_motion(from, to))
+    }
+
+    fn check_motion_escalated(&self, from: &Code, to: &Code) -> Verdict {
+        self.refusal(from, to)
+            .unwrap_or_else(|| self.inner.check_motion_escalated(from, to))
+    }
+
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+}

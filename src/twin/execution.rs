@@ -97,6 +97,10 @@ pub struct FirstCollision {
     pub time_s: f64,
     pub depth_m: f64,
     pub link: String,
+    /// The change it happened in (0-based over the plan's changes) and the link's module
+    /// (0-based from the base; 0 for the base's links).
+    pub change: usize,
+    pub module: usize,
 }
 
 /// What one plan did in the twin.
@@ -155,6 +159,7 @@ pub fn execute_plan(
     let mut max_penetration = 0.0_f64;
     let mut previous = plan.start.clone();
     let cylinders = model.cylinders().len();
+    let mut change_index = 0usize;
     for (si, cmds) in plan.commanded.iter().enumerate() {
         let mut path = vec![twin.tip()];
         for (ci, code) in cmds.iter().enumerate() {
@@ -222,6 +227,8 @@ pub fn execute_plan(
                             time_s: t - t0,
                             depth_m: depth,
                             link: model.link_name(link).to_owned(),
+                            change: change_index,
+                            module: model.tree().link_module[link].unwrap_or(0),
                         });
                     }
                 }
@@ -249,6 +256,7 @@ pub fn execute_plan(
                 switch(twin, f64::INFINITY);
             }
             previous = code.clone();
+            change_index += 1;
         }
         path.push(twin.tip());
         reached.push(twin.tip());

@@ -24,6 +24,7 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
         set,
         settings,
         commanding,
+        repairs: super::count_in("--repairs", args.repairs, 0, 100)?,
     };
     // A 3D Table I plan commands about 15 changes; the executed motion is checked against
     // the constant-speed one and the obstacles at every step (about twice the engine's
@@ -33,7 +34,12 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     let pool = pool(args.threads)?;
     announce_work(
         args.no_budget,
-        plans * 15.0 * commanding.longest_change_s() * 2.0 * settings.cpu_s_per_simulated_s(n),
+        plans
+            * (1 + spec.repairs) as f64
+            * 15.0
+            * commanding.longest_change_s()
+            * 2.0
+            * settings.cpu_s_per_simulated_s(n),
         &format!("bench dynamics, {plans} plans, {}", settings.describe()),
     )?;
     let study = {
@@ -43,9 +49,10 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     };
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
         let settings_text = format!(
-            "bench-dynamics {}, {:?}, {}, model {}",
+            "bench-dynamics {}, {:?}, repairs {}, {}, model {}",
             set.settings_text(),
             commanding,
+            spec.repairs,
             settings.describe(),
             args.model.display()
         );

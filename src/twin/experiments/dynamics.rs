@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::ExperimentError;
-use crate::collision::{ExactChecker, GridChecker, ObstacleField, obstacles};
+use crate::collision::{ExactChecker, GridChecker, ObstacleField, Refusing, obstacles};
 use crate::kinematics::Code;
 use crate::planner::bench::{planner_seed, problem_seed, sequence_is_free};
 use crate::planner::experiments::{Case, SetSpec};
@@ -37,6 +37,9 @@ pub struct DynamicsSpec {
     pub set: SetSpec,
     pub settings: TwinSettings,
     pub commanding: Commanding,
+    /// Plan again up to this many times when the executed plan collides, the change in
+    /// which it first collided refused (0: every plan executed as first planned).
+    pub repairs: usize,
 }
 
 /// One plan, planned and executed.
@@ -64,6 +67,15 @@ pub struct DynamicsRecord {
     pub max_penetration_m: f64,
     pub duration_s: f64,
     pub constant_speed_duration_s: f64,
+    /// Plans made after the first because the executed one collided (`--repairs`), the
+    /// changes refused for it, and the CPU time of executing the plans that were
+    /// replaced, s (planning them is in `planning_seconds`).
+    #[serde(default)]
+    pub repairs: usize,
+    #[serde(default)]
+    pub refused_changes: Vec<(String, String)>,
+    #[serde(default)]
+    pub repair_execution_seconds: f64,
 }
 
 /// The study's records, in (case, method, index) order.
@@ -109,33 +121,58 @@ pub fn dynamics_study(
                 .filter_map(|i| {
                     let drawn = random_real_problem(chain, &exact, problem_seed(spec.set.seed, i));
                     let record = drawn.map(|(problem, goal)| -> Result<_, ExperimentError> {
-                        let t0 = cpu_time::ThreadTime::now();
-                        let mut p = plan(
-                            chain,
-                            &planner_checker,
-                            &problem,
-                            &opts,
-                            method,
-                            planner_seed(spec.set.seed, i, method),
-                        );
-                        let planning_seconds = t0.elapsed().as_secs_f64();
-                        evaluate(chain, &mut p, &opts)?;
-                        let mut twin = Twin::new(Arc::clone(&model), &problem.start)?;
-                        let motion = PlannedMotion {
-                            start: &problem.start,
-                            commanded: &p.commanded,
-                            precision_frames: &p.precision_frames,
-                            w_rot_m_per_rad: opts.tbt.w_rot_m_per_rad,
-                            sampling: opts.sampling,
-                            valve_offsets_s: None,
+                        let mut refused: Vec<(Code, Code, usize)> = Vec::new();
+                        let (mut planning_seconds, mut repair_execution_seconds) = (0.0, 0.0);
+                        let (p, run) = loop {
+                            let checker = Refusing {
+                                inner: &planner_checker,
+                                refused: &refused,
+                            };
+                            let t0 = cpu_time::ThreadTime::now();
+                            let mut p = plan(
+                                chain,
+                                &checker,
+                                &problem,
+                                &opts,
+                                method,
+                                planner_seed(spec.set.seed, i, method),
+                            );
+                            planning_seconds += t0.elapsed().as_secs_f64();
+                            evaluate(chain, &mut p, &opts)?;
+                            let t1 = cpu_time::ThreadTime::now();
+                            let mut twin = Twin::new(Arc::clone(&model), &problem.start)?;
+                            let motion = PlannedMotion {
+                                start: &problem.start,
+                                commanded: &p.commanded,
+                                precision_frames: &p.precision_frames,
+                                w_rot_m_per_rad: opts.tbt.w_rot_m_per_rad,
+                                sampling: opts.sampling,
+                                valve_offsets_s: None,
+                            };
+                            let run = execute_plan(
+                                &mut twin,
+                                &motion,
+                                spec.commanding,
+                                scene.as_deref(),
+                                &mut NoSink,
+                            )?;
+                            // The change in which the executed motion first collided is
+                            // refused and the problem planned again, within the budget.
+                            let culprit = run.first_collision.as_ref().and_then(|c| {
+                                let (a, b) =
+                                    (p.sequence.get(c.change)?, p.sequence.get(c.change + 1)?);
+                                Some((a.clone(), b.clone(), c.module))
+                            });
+                            match culprit {
+                                Some(c)
+                                    if refused.len() < spec.repairs && !refused.contains(&c) =>
+                                {
+                                    refused.push(c);
+                                    repair_execution_seconds += t1.elapsed().as_secs_f64();
+                                }
+                                _ => break (p, run),
+                            }
                         };
-                        let run = execute_plan(
-                            &mut twin,
-                            &motion,
-                            spec.commanding,
-                            scene.as_deref(),
-                            &mut NoSink,
-                        )?;
                         Ok(DynamicsRecord {
                             case: case.name().to_owned(),
                             method,
@@ -157,6 +194,12 @@ pub fn dynamics_study(
                             max_penetration_m: run.max_penetration_m,
                             duration_s: run.duration_s,
                             constant_speed_duration_s: run.constant_speed_duration_s,
+                            repairs: refused.len(),
+                            refused_changes: refused
+                                .iter()
+                                .map(|(a, b, _)| (a.to_string(), b.to_string()))
+                                .collect(),
+                            repair_execution_seconds,
                         })
                     });
                     progress.tick();
@@ -271,6 +314,11 @@ impl DynamicsStudy {
                     format!("{:.0}", mean(&|x| x.max_deviation_from_path_m) * 1e3),
                     format!("{} / {}", collide, free.len()),
                     format!(
+                        "{} ({} plans)",
+                        r.iter().map(|x| x.repairs).sum::<usize>(),
+                        r.iter().filter(|x| x.repairs > 0).count()
+                    ),
+                    format!(
                         "{:.2}",
                         mean(&|x| x.duration_s / x.constant_speed_duration_s.max(1e-9))
                     ),
@@ -295,6 +343,7 @@ impl DynamicsStudy {
                     "largest [mm]",
                     "mean max dev. from path [mm]",
                     "collide under dynamics / collision-free",
+                    "repairs (plans repaired)",
                     "execution time ratio",
                 ],
                 rows
