@@ -182,7 +182,7 @@ pub fn execute_plan(
             };
             switch(twin, 0.0);
             let commanded_at = twin.time_s();
-            let ends = commanded_lengths_m(twin, code);
+            let ends = commanded_lengths_m(twin.model(), code);
             let (mut k, mut still) = (0usize, 0usize);
             // The constant-speed arm's lengths and frames, computed each step until its
             // change is over and held after.

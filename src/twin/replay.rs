@@ -178,10 +178,10 @@ fn ideal(l0: f64, l1: f64, t: f64, stroke_time_s: f64) -> f64 {
     l0 + (l1 - l0) * (t / stroke_time_s).clamp(0.0, 1.0)
 }
 
-/// Node-to-node length of every cylinder at the stroke end `code` commands, m.
-pub(super) fn commanded_lengths_m(twin: &Twin, code: &Code) -> Vec<f64> {
-    let stroke = twin.model().params().stroke_m;
-    twin.model()
+/// Node-to-node length of every cylinder of `model` at the stroke end `code` commands, m.
+pub(super) fn commanded_lengths_m(model: &TwinModel, code: &Code) -> Vec<f64> {
+    let stroke = model.params().stroke_m;
+    model
         .cylinders()
         .iter()
         .map(|c| {
@@ -228,9 +228,9 @@ pub fn run_transition(
     sink: &mut dyn TwinSink,
 ) -> Result<TransitionRun, TwinError> {
     let stroke = twin.model().params().stroke_m;
-    let ends: Vec<(f64, f64)> = commanded_lengths_m(twin, from)
+    let ends: Vec<(f64, f64)> = commanded_lengths_m(twin.model(), from)
         .into_iter()
-        .zip(commanded_lengths_m(twin, to))
+        .zip(commanded_lengths_m(twin.model(), to))
         .collect();
     let t0 = twin.time_s();
     twin.command(to);
@@ -434,7 +434,7 @@ pub fn execute(
         let mut path = vec![tip(twin)];
         for code in cmds {
             twin.command(code);
-            let ends = commanded_lengths_m(twin, code);
+            let ends = commanded_lengths_m(twin.model(), code);
             let mut still = 0;
             let mut k = 0usize;
             let min_steps = (0.1 / dt) as usize;
@@ -492,7 +492,7 @@ pub fn audit(
     let mut out = Vec::new();
     for (i, w) in sequence.windows(2).enumerate() {
         twin.command(&w[1]);
-        let ends = commanded_lengths_m(twin, &w[1]);
+        let ends = commanded_lengths_m(twin.model(), &w[1]);
         let (mut contact_steps, mut depth, mut still, mut k) = (0, 0.0_f64, 0, 0usize);
         while (k as f64) * dt < timeout_s {
             twin.step()?;

@@ -87,6 +87,14 @@ pub struct ValveSchedule {
     pub options: ScheduleOptions,
 }
 
+/// Every cylinder's commanded length in `from` and in `to`, m (model order).
+pub(super) fn ends_m(model: &TwinModel, from: &Code, to: &Code) -> Vec<(f64, f64)> {
+    commanded_lengths_m(model, from)
+        .into_iter()
+        .zip(commanded_lengths_m(model, to))
+        .collect()
+}
+
 /// Which cylinders a change moves, and their lengths at the two ends, m.
 struct Change {
     from: Code,
@@ -96,21 +104,17 @@ struct Change {
 }
 
 impl Change {
-    fn new(model: &Arc<TwinModel>, from: &Code, to: &Code) -> Result<Self, TwinError> {
-        let twin = Twin::new(Arc::clone(model), from)?;
-        let ends_m: Vec<(f64, f64)> = commanded_lengths_m(&twin, from)
-            .into_iter()
-            .zip(commanded_lengths_m(&twin, to))
-            .collect();
+    fn new(model: &TwinModel, from: &Code, to: &Code) -> Self {
+        let ends_m = ends_m(model, from, to);
         let moving = (0..ends_m.len())
             .filter(|&i| ends_m[i].0 != ends_m[i].1)
             .collect();
-        Ok(Self {
+        Self {
             from: from.clone(),
             to: to.clone(),
             ends_m,
             moving,
-        })
+        }
     }
 }
 
@@ -206,7 +210,7 @@ pub fn schedule(
     stroke_time_s: f64,
     options: &ScheduleOptions,
 ) -> Result<ValveSchedule, TwinError> {
-    let change = Change::new(model, from, to)?;
+    let change = Change::new(model, from, to);
     let dt = model.settings().dt_s;
     let stroke_time = stroke_time_s;
     let limit = |offsets: &[f64]| {

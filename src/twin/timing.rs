@@ -30,7 +30,8 @@ use std::sync::Arc;
 use super::model::{TwinError, TwinModel};
 use super::reduced::ReducedArm;
 use super::replay::{MOTION_THRESHOLD, run_from_rest};
-use crate::kinematics::{Code, Module as _};
+use super::schedule::ends_m;
+use crate::kinematics::Code;
 
 /// The features of a start delay or arrival: 1, r0, r0^2, r1, r1^2, r0 r1, tau, tau^2
 /// (tau: the inertial time, s).
@@ -171,21 +172,6 @@ fn ratios(
         Vec::new()
     };
     Ok((r, tau))
-}
-
-fn ends_m(model: &TwinModel, from: &Code, to: &Code) -> Vec<(f64, f64)> {
-    let chain = model.chain();
-    model
-        .cylinders()
-        .iter()
-        .map(|c| {
-            let m = &chain.modules[c.module];
-            (
-                m.state_lengths_m(from.state(c.module))[c.leg],
-                m.state_lengths_m(to.state(c.module))[c.leg],
-            )
-        })
-        .collect()
 }
 
 impl TimingModel {

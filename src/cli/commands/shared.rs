@@ -201,6 +201,65 @@ pub(crate) fn twin_inputs_with(
     Ok((inputs, settings))
 }
 
+/// Say on stderr when the twin runs on the uncalibrated default flows (no calibration
+/// file beside the model).
+pub(crate) fn note_uncalibrated(inputs: &TwinInputs) {
+    if !inputs.calibrated() {
+        eprintln!(
+            "note: {} not found; using the uncalibrated default flow settings",
+            inputs.calibration_path().display()
+        );
+    }
+}
+
+/// The schedule of every change of `plan`, in the order of its sequence (from the
+/// cache where it holds them), `bar` ticked after each; and how many came from the cache.
+pub(crate) fn schedule_plan(
+    cache: &crate::twin::schedule::ScheduleCache,
+    model: &std::sync::Arc<crate::twin::TwinModel>,
+    plan: &crate::planner::plan_file::PlanFile,
+    stroke_time_s: f64,
+    options: &crate::twin::schedule::ScheduleOptions,
+    bar: &Bar,
+) -> Result<(Vec<crate::twin::schedule::ValveSchedule>, usize), Failure> {
+    let mut found = Vec::with_capacity(plan.sequence.len().saturating_sub(1));
+    let mut cached = 0;
+    for w in plan.sequence.windows(2) {
+        let (s, hit) = cache
+            .schedule(model, &w[0], &w[1], stroke_time_s, options)
+            .map_err(Failure::run)?;
+        cached += usize::from(hit);
+        found.push(s);
+        bar.tick();
+    }
+    Ok((found, cached))
+}
+
+/// Per-change values (in the plan's sequence order) grouped as the plan's sub-problems
+/// command them: one list per sub-problem, one entry per change in it.
+pub(crate) fn by_sub_problem<T>(
+    plan: &crate::planner::plan_file::PlanFile,
+    per_change: impl IntoIterator<Item = T>,
+) -> Vec<Vec<T>> {
+    let mut changes = per_change.into_iter();
+    plan.commanded
+        .iter()
+        .map(|codes| codes.iter().filter_map(|_| changes.next()).collect())
+        .collect()
+}
+
+/// Valve offsets in s as plan files and results write them: whole ms.
+pub(crate) fn offsets_ms(offsets_s: &[Vec<Vec<f64>>]) -> Vec<Vec<Vec<f64>>> {
+    offsets_s
+        .iter()
+        .map(|sub| {
+            sub.iter()
+                .map(|change| change.iter().map(|o| (o * 1e3).round()).collect())
+                .collect()
+        })
+        .collect()
+}
+
 /// Where valve schedules are cached: $DAHM_CACHE_DIR, else $XDG_CACHE_HOME/dahm, else
 /// ~/.cache/dahm (None with --no-cache or without any of them).
 pub(crate) fn schedule_cache(

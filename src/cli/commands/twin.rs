@@ -1,7 +1,9 @@
 //! `dahm twin calibrate|transition|static`: the pneumatic arm's twin (library code in
 //! `twin`), printed, plotted and recorded. Plans in the twin: `twin_plan`.
 
-use super::{Bar, announce_work, finish_recorder, open_recorder, parse_code, pool};
+use super::{
+    Bar, announce_work, finish_recorder, note_uncalibrated, open_recorder, parse_code, pool,
+};
 use super::{count_in, print_json, twin_inputs, twin_inputs_with, write_atomic, write_json};
 use crate::cli::Failure;
 use crate::cli::args::seconds_in;
@@ -60,12 +62,7 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         runs * duration * settings.cpu_s_per_simulated_s(modules),
         &format!("{runs} run(s) of {duration} s, {}", settings.describe()),
     )?;
-    if !inputs.calibrated() {
-        eprintln!(
-            "note: {} not found; using the uncalibrated default flow settings",
-            inputs.calibration_path().display()
-        );
-    }
+    note_uncalibrated(&inputs);
     let mut twin = inputs.twin(&from, &settings).map_err(Failure::run)?;
     let rec = open_recorder(&args.record, &format!("recordings/twin_{from}_{to}.rrd"))?;
     // A disabled recorder's sink records nothing.

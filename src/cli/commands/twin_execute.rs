@@ -1,8 +1,9 @@
 //! `dahm twin execute`: a plan file executed in the twin (library code in
 //! `twin::execution`), printed, as JSON, and recorded.
 
+use super::twin_inputs;
 use super::{announce_work, finish_recorder, grid_checker, open_recorder, parse_obstacles};
-use super::{count_in, print_json, schedule_cache, twin_inputs};
+use super::{by_sub_problem, count_in, offsets_ms, print_json, schedule_cache, schedule_plan};
 use crate::cli::Failure;
 use crate::cli::args::TwinExecuteArgs;
 use crate::cli::outln;
@@ -61,21 +62,18 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
                     };
                     let cache = schedule_cache(&args.cache, &args.files, &inputs, &settings)?;
                     let bar = super::Bar::new(changes, "valve schedules");
-                    let mut previous = plan.sequence[0].clone();
-                    let mut all = Vec::with_capacity(plan.commanded.len());
-                    for codes in &plan.commanded {
-                        let mut these = Vec::with_capacity(codes.len());
-                        for code in codes {
-                            let (s, _) = cache
-                                .schedule(&model, &previous, code, inputs.stroke_time_s(), &options)
-                                .map_err(Failure::run)?;
-                            these.push(s.with.offsets_s);
-                            previous = code.clone();
-                            crate::planner::experiments::Progress::tick(&bar);
-                        }
-                        all.push(these);
-                    }
-                    Some(all)
+                    let (found, _) = schedule_plan(
+                        &cache,
+                        &model,
+                        &plan,
+                        inputs.stroke_time_s(),
+                        &options,
+                        &bar,
+                    )?;
+                    Some(by_sub_problem(
+                        &plan,
+                        found.into_iter().map(|s| s.with.offsets_s),
+                    ))
                 }
             }
         }
@@ -103,7 +101,7 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
             "plan": args.plan.display().to_string(),
             "obstacles": args.obstacles,
             "schedule": args.schedule,
-            "valve_offsets_ms": offsets.as_ref().map(|o| o.iter().map(|s| s.iter().map(|c| c.iter().map(|x| (x * 1e3).round()).collect::<Vec<f64>>()).collect::<Vec<_>>()).collect::<Vec<_>>()),
+            "valve_offsets_ms": offsets.as_deref().map(offsets_ms),
             "execution": report,
         }))?;
     } else {

@@ -2,7 +2,8 @@
 //! compares, or a plan (library code in `twin::schedule`); and `dahm twin timing`, the
 //! timing model fitted from the twin (`twin::timing`). Printed as tables, with JSON.
 
-use super::{Bar, announce_work, count_in, parse_code, print_json, schedule_cache, twin_inputs};
+use super::{Bar, announce_work, by_sub_problem, count_in, note_uncalibrated, offsets_ms};
+use super::{parse_code, print_json, schedule_cache, schedule_plan, twin_inputs};
 use crate::cli::Failure;
 use crate::cli::args::{TwinScheduleArgs, TwinTimingArgs};
 use crate::cli::outln;
@@ -69,27 +70,14 @@ pub fn schedule(args: &TwinScheduleArgs) -> Result<(), Failure> {
             settings.describe()
         ),
     )?;
-    if !inputs.calibrated() {
-        eprintln!(
-            "note: {} not found; using the uncalibrated default flow settings",
-            inputs.calibration_path().display()
-        );
-    }
+    note_uncalibrated(&inputs);
     let model = inputs.model(&settings).map_err(Failure::run)?;
     let cache = schedule_cache(&args.cache, &args.files, &inputs, &settings)?;
     if let (Some(plan), Some(path), Some(output)) = (&plan, &args.plan, &args.output) {
-        let bar = Bar::new(changes.len(), "twin schedule");
-        let mut found = Vec::with_capacity(changes.len());
-        let mut cached = 0;
-        for (from, to) in &changes {
-            let (s, hit) = cache
-                .schedule(&model, from, to, stroke_time, &options)
-                .map_err(Failure::run)?;
-            cached += usize::from(hit);
-            found.push(s);
-            bar.tick();
-        }
-        drop(bar);
+        let (found, cached) = {
+            let bar = Bar::new(changes.len(), "twin schedule");
+            schedule_plan(&cache, &model, plan, stroke_time, &options, &bar)?
+        };
         write_scheduled_plan(path, output, plan, &found, &settings, stroke_time, &options)?;
         let without: Vec<f64> = found.iter().map(|s| s.without.spread).collect();
         let with: Vec<f64> = found.iter().map(|s| s.with.spread).collect();
@@ -106,8 +94,9 @@ pub fn schedule(args: &TwinScheduleArgs) -> Result<(), Failure> {
     }
     if args.compare.is_none() {
         let (from, to) = &changes[0];
-        let s =
-            schedule::schedule(&model, from, to, stroke_time, &options).map_err(Failure::run)?;
+        let (s, _) = cache
+            .schedule(&model, from, to, stroke_time, &options)
+            .map_err(Failure::run)?;
         if args.json {
             let mut j = serde_json::to_value(&s).map_err(Failure::run)?;
             j["settings"] = settings.json();
@@ -150,19 +139,8 @@ fn write_scheduled_plan(
         .map_err(|e| Failure::bad(format!("{}: cannot read: {e}", path.display())))?;
     let mut json: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| Failure::bad(format!("{}: not JSON: {e}", path.display())))?;
-    let mut changes = found.iter();
-    let offsets: Vec<Vec<Vec<f64>>> = plan
-        .commanded
-        .iter()
-        .map(|codes| {
-            codes
-                .iter()
-                .filter_map(|_| changes.next())
-                .map(|s| s.with.offsets_s.iter().map(|o| (o * 1e3).round()).collect())
-                .collect()
-        })
-        .collect();
-    json[VALVE_OFFSETS_FIELD] = serde_json::to_value(offsets).map_err(Failure::run)?;
+    let offsets = by_sub_problem(plan, found.iter().map(|s| s.with.offsets_s.clone()));
+    json[VALVE_OFFSETS_FIELD] = serde_json::to_value(offsets_ms(&offsets)).map_err(Failure::run)?;
     json["valve_schedules"] = serde_json::json!({
         "what": "per sub-problem, per change, per cylinder (module-major, leg-minor): the valve's switching offset after the change's command, ms (dahm twin schedule)",
         "settings": settings.json(),
@@ -194,12 +172,7 @@ pub fn timing(args: &TwinTimingArgs) -> Result<(), Failure> {
             settings.describe()
         ),
     )?;
-    if !inputs.calibrated() {
-        eprintln!(
-            "note: {} not found; using the uncalibrated default flow settings",
-            inputs.calibration_path().display()
-        );
-    }
+    note_uncalibrated(&inputs);
     let model = inputs.model(&settings).map_err(Failure::run)?;
     let fitted = {
         let bar = Bar::new(args.fit + args.test, "twin timing");
