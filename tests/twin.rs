@@ -364,13 +364,23 @@ fn a_valve_schedule_keeps_the_cylinders_of_333_to_666_closer_together() {
 
 #[test]
 fn the_timing_model_predicts_the_prototype_closer_than_the_constant_speed_line() {
-    use dahm::twin::timing::fit;
+    use dahm::twin::timing::{BOUND_MARGIN, TimingSets, fit};
     let model = inputs().model(&TwinSettings::default()).unwrap();
     let stroke_time = inputs().stroke_time_s();
-    let f = fit(&model, stroke_time, 60, 20, 1, &|| {}).unwrap();
+    let sets = TimingSets {
+        fit: 60,
+        calibrate: 20,
+        test: 20,
+    };
+    let f = fit(&model, stroke_time, sets, 1, &|| {}).unwrap();
     assert_eq!(
-        (f.fit_changes, f.test_changes, f.held_out.len()),
-        (60, 20, 20)
+        (
+            f.fit_changes,
+            f.calibration_changes,
+            f.test_changes,
+            f.held_out.len()
+        ),
+        (60, 20, 20, 20)
     );
     // Both directions were seen, with loads on both sides of zero under gravity.
     for d in [&f.model.extend, &f.model.retract] {
@@ -380,7 +390,7 @@ fn the_timing_model_predicts_the_prototype_closer_than_the_constant_speed_line()
     // On changes it was not fitted on, the model is closer to the twin than the
     // constant-speed line, in the largest and the median length error and start delay.
     assert!(
-        f.bound.commanded < f.constant_speed_bound.commanded,
+        f.held_out_max.commanded < f.constant_speed_bound.commanded,
         "{f:?}"
     );
     assert!(
@@ -391,10 +401,27 @@ fn the_timing_model_predicts_the_prototype_closer_than_the_constant_speed_line()
         f.median.start_s < 0.5 * f.constant_speed_median.start_s,
         "{f:?}"
     );
-    // The bound is the largest held-out error, and no held-out change exceeds it.
-    for (_, _, e) in &f.held_out {
-        assert!(e.commanded <= f.bound.commanded && e.start_s <= f.bound.start_s);
-    }
+    // The bound is the calibration set's largest error grown by the margin (lengths
+    // capped at the stroke), and the count of held-out changes within it is counted.
+    assert!(
+        (f.bound.start_s - f.calibration_max.start_s * (1.0 + BOUND_MARGIN)).abs() < 1e-12,
+        "{f:?}"
+    );
+    assert_eq!(
+        f.bound.commanded,
+        (f.calibration_max.commanded * (1.0 + BOUND_MARGIN)).min(1.0)
+    );
+    let within = f
+        .held_out
+        .iter()
+        .filter(|(_, _, e)| {
+            e.commanded <= f.bound.commanded
+                && e.others <= f.bound.others
+                && e.start_s <= f.bound.start_s
+                && e.arrival_s <= f.bound.arrival_s
+        })
+        .count();
+    assert_eq!(f.held_out_within_bound, within);
     // A prediction: cylinders the change does not command stay; the others leave their
     // start after the predicted delay and arrive at their ends.
     let (from, to): (Code, Code) = ("333".parse().unwrap(), "334".parse().unwrap());
@@ -1631,4 +1658,149 @@ fn long_pneumatic_arms_are_sampled_and_say_so_never_zero_codes() {
         }
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_dynamic_checker_judges_a_change_by_the_twins_own_motion() {
+    use dahm::collision::{
+        CheckMode, ExactChecker, GridChecker, ObstacleBox, ObstacleField, ValidityChecker, Verdict,
+        obstacles,
+    };
+    use dahm::kinematics::Pose as _;
+    use dahm::twin::checker::{Judgement, Settling, TwinChecker};
+    use dahm::twin::contacts::ContactScene;
+    use std::sync::Arc;
+    let model = inputs().model(&TwinSettings::default()).unwrap();
+    let dahm::model::Arm::Spatial(chain) = inputs().arm() else {
+        panic!("the prototype is spatial")
+    };
+    let stroke_time = inputs().stroke_time_s();
+    let code = |s: &str| -> Code { s.parse().unwrap() };
+    let (a, b) = (code("333"), code("666"));
+
+    // No obstacles: the change is judged by its settling alone.
+    let none =
+        GridChecker::for_field(chain, &ObstacleField::None, CheckMode::Certified, None).unwrap();
+    let settling = Settling {
+        timeout_s: 5.0 * stroke_time,
+        tolerance: 0.02,
+    };
+    let checker = TwinChecker::new(&none, Arc::clone(&model), None, 0.005, settling);
+    let c = checker.check_change(&a, &b);
+    assert_eq!((c.verdict, c.judgement), (Verdict::Free, Judgement::Free));
+    // It settled after its 0.25 s hold, before the timeout.
+    assert!(c.time_s > 0.35 && c.time_s < 5.0 * stroke_time, "{c:?}");
+    // Cached: the same verdict, no second run; a change to itself is never run.
+    assert_eq!(checker.check_change(&a, &b), c);
+    assert_eq!(checker.check_motion(&a, &a), Verdict::Free);
+    let stats = checker.stats();
+    assert_eq!((stats.runs, stats.cache_hits), (1, 1));
+    assert!((stats.simulated_s - c.time_s).abs() < 1e-6);
+    assert_eq!(checker.name(), "dynamic");
+
+    // A timeout shorter than the motion refuses it, blaming the lowest module with a
+    // commanded cylinder still away from its end: module 0 for 333 -> 666, module 2 when
+    // only the last module changes.
+    let hurried = TwinChecker::new(
+        &none,
+        Arc::clone(&model),
+        None,
+        0.005,
+        Settling {
+            timeout_s: 0.05,
+            ..settling
+        },
+    );
+    let h = hurried.check_change(&a, &b);
+    assert_eq!(
+        (h.verdict, h.judgement),
+        (
+            Verdict::Collision { first_module: 0 },
+            Judgement::NotSettled
+        )
+    );
+    assert!((h.time_s - 0.05).abs() < 1.5e-3, "{h:?}");
+    let top = hurried.check_change(&a, &code("336"));
+    assert_eq!(top.verdict, Verdict::Collision { first_module: 2 });
+
+    // A box on the tip of 666: the constant-speed checker refuses the change first and
+    // the twin is not run.
+    let tip = chain.tip(&b).translation.vector;
+    let on_tip = ObstacleField::Boxes {
+        boxes: vec![ObstacleBox {
+            centre_m: [tip.x, tip.y, tip.z],
+            half_extents_m: [0.01; 3],
+            rpy_rad: [0.0; 3],
+        }],
+    };
+    let grid = GridChecker::for_field(chain, &on_tip, CheckMode::Certified, None).unwrap();
+    let scene = Arc::new(ContactScene::new(
+        &model,
+        &obstacles::shapes(&on_tip, &grid.grid),
+    ));
+    let refusing = TwinChecker::new(&grid, Arc::clone(&model), Some(scene), 0.005, settling);
+    let r = refusing.check_change(&a, &b);
+    assert_eq!(r.judgement, Judgement::ConstantSpeed);
+    assert!(r.verdict.is_collision());
+    assert_eq!(refusing.stats().runs, 0);
+
+    // A box beside the arm that the constant-speed motion clears: with a margin wider
+    // than the arm's distance to it at the start the twin refuses the change at its first
+    // step, naming a contact within the margin; with a 1 mm margin it passes.
+    let beside = (1..=8)
+        .map(|k| {
+            let x = 0.02 * k as f64;
+            ObstacleField::Boxes {
+                boxes: vec![ObstacleBox {
+                    centre_m: [x + tip.x.abs() + 0.05, 0.0, 0.5 * tip.z],
+                    half_extents_m: [0.01, 0.01, 0.01],
+                    rpy_rad: [0.0; 3],
+                }],
+            }
+        })
+        .find_map(|field| {
+            let grid = GridChecker::for_field(chain, &field, CheckMode::Certified, None).ok()?;
+            let shapes = obstacles::shapes(&field, &grid.grid);
+            let exact = ExactChecker::new(chain, &shapes).ok()?;
+            let (d, _) = exact.distances_at(&a, &b, 0.0, false).ok()?;
+            let start = d.iter().copied().fold(f64::INFINITY, f64::min);
+            (exact.check_motion(&a, &b) == Verdict::Free && start < 0.1)
+                .then_some((grid, shapes, exact, start))
+        })
+        .expect("a box beside the arm within 0.1 m of it");
+    let (_, shapes, exact, start) = beside;
+    let scene = Arc::new(ContactScene::new(&model, &shapes));
+    let wide = TwinChecker::new(
+        &exact,
+        Arc::clone(&model),
+        Some(Arc::clone(&scene)),
+        start + 0.02,
+        settling,
+    );
+    let w = wide.check_change(&a, &b);
+    assert_eq!(w.judgement, Judgement::Contact, "{w:?} (start {start} m)");
+    assert!(w.verdict.is_collision());
+    assert!(w.clearance_m < start + 0.02 && w.time_s < 0.01, "{w:?}");
+    let narrow = TwinChecker::new(&exact, Arc::clone(&model), Some(scene), 0.001, settling);
+    assert_eq!(narrow.check_change(&a, &b).judgement, Judgement::Free);
+
+    // Planning through the seam: an RFC plan with the dynamic checker on the prototype
+    // has only changes the twin passed.
+    let opts = dahm::planner::ValidOptions::default();
+    let problem = dahm::planner::Problem {
+        start: code("333"),
+        target: chain.tip(&code("656")),
+    };
+    let p = dahm::planner::plan(
+        chain,
+        &narrow,
+        &problem,
+        &opts,
+        dahm::planner::Method::Rfc,
+        1,
+    );
+    assert!(p.sequence.len() >= 2, "{:?}", p.sequence);
+    for w in p.sequence.windows(2) {
+        assert!(!narrow.check_motion(&w[0], &w[1]).is_collision(), "{w:?}");
+    }
 }

@@ -263,9 +263,20 @@ pub struct TwinExecuteArgs {
 #[derive(Debug, Clone, Copy, Args)]
 pub struct CommandingArgs {
     /// Command the next configuration once every cylinder has arrived and held for
-    /// 0.25 s (at most 5 stroke times a change) instead of at a fixed period.
+    /// 0.25 s (at most --arrival-timeout-s a change) instead of at a fixed period.
     #[arg(long)]
     pub on_arrival: bool,
+    /// With --on-arrival: the longest a change may take before the next is commanded
+    /// anyway, above 0 and at most 600 s [default: 5 stroke times; 15 with `bench
+    /// dynamics --collision dynamic`, whose twin verdicts wait as long for a change to
+    /// settle].
+    #[arg(long)]
+    pub arrival_timeout_s: Option<f64>,
+    /// With --on-arrival: how close to its end every cylinder must be, a fraction of the
+    /// stroke, above 0 and at most 0.5 [default: 0.02; 0.002 with `bench dynamics
+    /// --collision dynamic`].
+    #[arg(long)]
+    pub arrival_tolerance: Option<f64>,
     /// Settle time added to the stroke time to make the fixed period, 0..=60 s.
     #[arg(long, default_value_t = 0.5)]
     pub settle_s: f64,
@@ -282,10 +293,24 @@ impl CommandingArgs {
         if self.settle_s != 0.0 {
             seconds_in("--settle-s", self.settle_s, 0.0, 60.0)?;
         }
+        let timeout_s = match self.arrival_timeout_s {
+            Some(t) => seconds_in("--arrival-timeout-s", t, 0.0, 600.0)?,
+            None => crate::twin::checker::DEFAULT_TIMEOUT_STROKES * stroke_time_s,
+        };
         Ok(if self.on_arrival {
             Commanding::Arrival {
                 stroke_time_s,
-                timeout_s: 5.0 * stroke_time_s,
+                timeout_s,
+                tolerance: match self.arrival_tolerance {
+                    Some(t) if t.is_finite() && t > 0.0 && t <= 0.5 => t,
+                    Some(t) => {
+                        return Err(crate::cli::Failure::bad(format!(
+                            "--arrival-tolerance: expected a fraction of the stroke above 0 and at most 0.5, found {}",
+                            crate::diagnostics::Number(t)
+                        )));
+                    }
+                    None => crate::twin::replay::MOTION_THRESHOLD,
+                },
             }
         } else {
             Commanding::Period {
@@ -349,7 +374,10 @@ pub struct TwinTimingArgs {
     /// Random changes the model is fitted on (seed --seed), 10..=100000.
     #[arg(long, default_value_t = 200)]
     pub fit: usize,
-    /// Other random changes it is measured on (seed --seed + 1), 1..=100000.
+    /// Other random changes its error bound is set on (seed --seed + 2), 1..=100000.
+    #[arg(long, default_value_t = 100)]
+    pub calibrate: usize,
+    /// Other random changes the bound is checked on (seed --seed + 1), 1..=100000.
     #[arg(long, default_value_t = 100)]
     pub test: usize,
     /// Seed of the fitted changes.
@@ -587,12 +615,54 @@ pub struct PlannerArgs {
     /// Collision checker used by the planner: certified (the default: never misses a
     /// collision) | exact (the certified grid, its collisions confirmed by the exact
     /// checker: never misses one and refuses none the exact audit passes) | paper (the
-    /// paper's grid sweep, which can miss one between its samples).
-    #[arg(long, default_value_t = crate::collision::CheckMode::default())]
-    pub collision: crate::collision::CheckMode,
+    /// paper's grid sweep, which can miss one between its samples) | dynamic (`bench
+    /// dynamics` only: every change of the plan also judged by the twin's own motion).
+    #[arg(long, default_value_t = PlannerCollision::default())]
+    pub collision: PlannerCollision,
     /// Grid cells per axis (default: 4 x modules, the paper's choice, at most 256 in 3D and 1024 in 2D).
     #[arg(long)]
     pub cells: Option<usize>,
+}
+
+/// `--collision`: one of the grid checkers' modes, or `dynamic`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PlannerCollision {
+    Paper,
+    #[default]
+    Certified,
+    Exact,
+    /// Changes judged by the twin (`twin::checker`), the search by `exact`.
+    Dynamic,
+}
+
+crate::named_choices!(PlannerCollision, "certified, exact, paper or dynamic", {
+    PlannerCollision::Paper => "paper",
+    PlannerCollision::Certified => "certified",
+    PlannerCollision::Exact => "exact",
+    PlannerCollision::Dynamic => "dynamic",
+});
+
+impl PlannerCollision {
+    /// The grid checker's mode the planner searches with (`dynamic` searches with
+    /// `exact`).
+    pub fn search_mode(self) -> crate::collision::CheckMode {
+        use crate::collision::CheckMode;
+        match self {
+            PlannerCollision::Paper => CheckMode::Paper,
+            PlannerCollision::Certified => CheckMode::Certified,
+            PlannerCollision::Exact | PlannerCollision::Dynamic => CheckMode::Exact,
+        }
+    }
+
+    /// The mode, or a one-line error where the twin cannot judge changes.
+    pub fn grid_mode(self) -> Result<crate::collision::CheckMode, crate::cli::Failure> {
+        if self == PlannerCollision::Dynamic {
+            return Err(crate::cli::Failure::bad(
+                "--collision dynamic: only `dahm bench dynamics` judges changes by the twin; expected certified, exact or paper here",
+            ));
+        }
+        Ok(self.search_mode())
+    }
 }
 
 impl PlannerArgs {
@@ -701,6 +771,14 @@ pub struct BenchDynamicsArgs {
     /// first planned). A plan is then called collision-free only as its execution is.
     #[arg(long, default_value_t = 0)]
     pub repairs: usize,
+    /// With --collision dynamic: the clearance the twin's colliders must keep from every
+    /// obstacle during a change, 0..=0.1 m.
+    #[arg(long, default_value_t = crate::twin::checker::DEFAULT_MARGIN_M)]
+    pub dynamic_margin_m: f64,
+    /// With --collision dynamic: re-plans after the twin refused some of a plan's
+    /// changes, 0..=1000, before the plan is reported as not collision-free.
+    #[arg(long, default_value_t = 20)]
+    pub dynamic_rounds: usize,
     /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

@@ -151,6 +151,34 @@ impl ContactScene {
         deepest
     }
 
+    /// The nearest arm collider to an obstacle, when it is closer than `margin_m`: its
+    /// signed distance (m, negative: overlap depth) and link; None when every collider
+    /// keeps `margin_m`. Exact (parry's contact query with `margin_m` as prediction),
+    /// each pair first culled by its bounding boxes grown by the margin.
+    pub fn nearest_within(&self, poses: &[Isometry3<f64>], margin_m: f64) -> Option<(f64, usize)> {
+        use parry3d::bounding_volume::BoundingVolume as _;
+        let mut nearest: Option<(f64, usize)> = None;
+        for c in &self.arm {
+            let pose = pose_f32(&(poses[c.link] * c.local));
+            let aabb = c.shape.compute_aabb(&pose).loosened(margin_m as f32);
+            for ((o_pose, cuboid), o_aabb) in self.obstacles.iter().zip(&self.obstacle_boxes) {
+                if !aabb.intersects(o_aabb) {
+                    continue;
+                }
+                let Ok(Some(contact)) =
+                    parry3d::query::contact(&pose, &*c.shape, o_pose, cuboid, margin_m as f32)
+                else {
+                    continue;
+                };
+                let d = contact.dist as f64;
+                if d < margin_m && nearest.is_none_or(|(n, _)| d < n) {
+                    nearest = Some((d, c.link));
+                }
+            }
+        }
+        nearest
+    }
+
     /// Has the scene any obstacle?
     pub fn has_obstacles(&self) -> bool {
         !self.obstacles.is_empty()

@@ -17,11 +17,11 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 
 use super::contacts::ContactScene;
-use super::replay::{STOPPED_HOLD_S, TwinSink, arrived, commanded_lengths_m};
+use super::replay::{STOPPED_HOLD_S, TwinSink, arrived_within, commanded_lengths_m};
 use super::{Twin, TwinError};
 use crate::kinematics::Code;
 use crate::planner::PlanErrors;
-use crate::planner::metrics::{ErrorSampling, errors_of_paths, plan_errors};
+use crate::planner::metrics::{DistanceParts, ErrorSampling, errors_of_paths, plan_errors};
 
 /// When the next configuration is commanded.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,9 +29,14 @@ pub enum Commanding {
     /// Every `stroke_time_s + settle_s`: the constant-speed assumption's stroke time and
     /// a settle time, as an open-loop controller would.
     Period { stroke_time_s: f64, settle_s: f64 },
-    /// Once every cylinder is within 2 % of stroke of its commanded end and has stayed
-    /// there 0.25 s (a rig that waits for the motion to end), at most `timeout_s` a change.
-    Arrival { stroke_time_s: f64, timeout_s: f64 },
+    /// Once every cylinder is within `tolerance` (a fraction of its stroke; 2 % by
+    /// default) of its commanded end and has stayed there 0.25 s (a rig that waits for
+    /// the motion to end), at most `timeout_s` a change.
+    Arrival {
+        stroke_time_s: f64,
+        timeout_s: f64,
+        tolerance: f64,
+    },
 }
 
 impl Commanding {
@@ -67,8 +72,10 @@ impl Commanding {
             Commanding::Arrival {
                 stroke_time_s,
                 timeout_s,
+                tolerance,
             } => format!(
-                "on arrival (every cylinder within 2 % of stroke of its end for {STOPPED_HOLD_S} s; at most {timeout_s} s a change; constant-speed stroke time {stroke_time_s} s)"
+                "on arrival (every cylinder within {} % of stroke of its end for {STOPPED_HOLD_S} s; at most {timeout_s} s a change; constant-speed stroke time {stroke_time_s} s)",
+                tolerance * 100.0
             ),
         }
     }
@@ -129,6 +136,17 @@ pub struct PlanExecution {
     pub first_collision: Option<FirstCollision>,
     pub max_penetration_m: f64,
     pub max_closure_drift_m: f64,
+    /// The farthest any cylinder got from the motion a change allows it, in fractions of
+    /// the stroke: a cylinder the change commands may be anywhere in its stroke, every
+    /// other one at its end. What `collision::Envelope` (`--collision dynamic`) assumes
+    /// within its `held_tolerance`: a held cylinder pulled off its end stop by the arm,
+    /// one still moving from the change before (a fixed period shorter than the motion),
+    /// or any cylinder past an end stop.
+    pub max_envelope_excursion: f64,
+    /// The largest distance (position + w_rot x angle) of the end-frame the twin reached
+    /// at the end of a sub-problem from its precision frame: success on the executed
+    /// motion is every one within the allowable error.
+    pub max_precision_error_twin: f64,
 }
 
 /// Execute `plan` from the twin's current state (it should stand in the plan's start),
@@ -157,6 +175,8 @@ pub fn execute_plan(
     let mut drift = 0.0_f64;
     let mut first_collision = None;
     let mut max_penetration = 0.0_f64;
+    let mut excursion = 0.0_f64;
+    let stroke_m = model.params().stroke_m;
     let mut previous = plan.start.clone();
     let cylinders = model.cylinders().len();
     let mut change_index = 0usize;
@@ -183,6 +203,11 @@ pub fn execute_plan(
             switch(twin, 0.0);
             let commanded_at = twin.time_s();
             let ends = commanded_lengths_m(twin.model(), code);
+            let moving: Vec<bool> = commanded_lengths_m(twin.model(), &previous)
+                .iter()
+                .zip(&ends)
+                .map(|(a, b)| a != b)
+                .collect();
             let (mut k, mut still) = (0usize, 0usize);
             // The constant-speed arm's lengths and frames, computed each step until its
             // change is over and held after.
@@ -204,6 +229,15 @@ pub fn execute_plan(
                     held = fraction >= 1.0;
                 }
                 sink.step(twin, &ideal_lengths);
+                for (i, spec) in model.cylinders().iter().enumerate() {
+                    let length = twin.cylinder_length(i).length_m;
+                    let outside = if moving[i] {
+                        (spec.retracted_m - length).max(length - spec.retracted_m - stroke_m)
+                    } else {
+                        (length - ends[i]).abs()
+                    };
+                    excursion = excursion.max(outside / stroke_m);
+                }
                 for (m, (twin_frame, ideal_frame)) in
                     twin.module_frames().iter().zip(&ideal).enumerate()
                 {
@@ -242,8 +276,16 @@ pub fn execute_plan(
                         stroke_time_s,
                         settle_s,
                     } => elapsed >= stroke_time_s + settle_s - 0.5 * dt,
-                    Commanding::Arrival { timeout_s, .. } => {
-                        still = if arrived(twin, &ends) { still + 1 } else { 0 };
+                    Commanding::Arrival {
+                        timeout_s,
+                        tolerance,
+                        ..
+                    } => {
+                        still = if arrived_within(twin, &ends, tolerance) {
+                            still + 1
+                        } else {
+                            0
+                        };
                         (elapsed > 0.1 && still >= hold) || elapsed >= timeout_s - 0.5 * dt
                     }
                 };
@@ -286,6 +328,11 @@ pub fn execute_plan(
         &plan.sampling,
     )?;
     let (from_path, from_path_module) = deviation_from_paths(&executed, &planned);
+    let max_precision_error_twin = reached
+        .iter()
+        .zip(plan.precision_frames.iter().skip(1))
+        .map(|(r, p)| DistanceParts::between(r, p, plan.w_rot_m_per_rad).distance)
+        .fold(0.0_f64, f64::max);
     let changes: usize = plan.commanded.iter().map(Vec::len).sum();
     Ok(PlanExecution {
         commanding: commanding.describe(),
@@ -303,6 +350,8 @@ pub fn execute_plan(
         first_collision,
         max_penetration_m: max_penetration,
         max_closure_drift_m: drift,
+        max_envelope_excursion: excursion,
+        max_precision_error_twin,
     })
 }
 

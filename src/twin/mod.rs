@@ -11,9 +11,12 @@
 //! - `inputs` (the files), `replay` (transitions, calibration, plan execution, audits)
 //!   and `experiments` (the studies behind `dahm bench twin` and `dahm twin …`).
 //!
+//! - `checker`: `--collision dynamic`, a change judged by the twin's own motion.
+//!
 //! Files import downward only: settings ← model ← contacts ← engine ← {reduced, rapier}
-//! ← state ← replay ← schedule ← timing ← experiments.
+//! ← state ← replay ← checker ← schedule ← timing ← experiments.
 
+pub mod checker;
 pub mod contacts;
 mod engine;
 pub mod execution;

@@ -197,7 +197,12 @@ pub(super) fn commanded_lengths_m(model: &TwinModel, code: &Code) -> Vec<f64> {
 
 /// Is every cylinder within 2 % of the stroke of its commanded length `ends_m`?
 pub(super) fn arrived(twin: &Twin, ends_m: &[f64]) -> bool {
-    let tolerance_m = MOTION_THRESHOLD * twin.model().params().stroke_m;
+    arrived_within(twin, ends_m, MOTION_THRESHOLD)
+}
+
+/// Is every cylinder within `fraction` of its stroke of its end in `ends_m`?
+pub(super) fn arrived_within(twin: &Twin, ends_m: &[f64], fraction: f64) -> bool {
+    let tolerance_m = fraction * twin.model().params().stroke_m;
     ends_m
         .iter()
         .enumerate()

@@ -16,9 +16,12 @@
 //! stroke. Cylinders the change does not command are predicted to stay.
 //!
 //! What the model leaves out (how the other cylinders' motion changes a load during the
-//! change, a back-driven cylinder's slip) is its error, measured on changes it was not
-//! fitted on and stated as a bound in stroke fractions: the largest difference of
-//! predicted and twin length over the change, for commanded cylinders and for the others.
+//! change, a back-driven cylinder's slip) is its error: the largest difference of
+//! predicted and twin length over the change (stroke fractions, commanded cylinders and
+//! the others), and of start delay and arrival. The bound is set on a calibration set of
+//! random changes neither fitted on nor tested on (its largest errors times
+//! 1 + [`BOUND_MARGIN`], the lengths capped at the whole stroke), and checked on a third,
+//! held-out set: how many held-out changes it holds on is part of the result.
 
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
@@ -370,16 +373,28 @@ fn error_of(
     e
 }
 
+/// The bound's margin over the calibration set's largest errors, fixed before any set
+/// was drawn (as the speed bounds' [`crate::collision::motion::SPEED_MARGIN`]): the
+/// largest of a finite set underestimates the largest of the population.
+pub const BOUND_MARGIN: f64 = 0.25;
+
 /// A fitted timing model and its held-out error (`dahm twin timing`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TimingFit {
     pub model: TimingModel,
     pub fit_changes: usize,
+    pub calibration_changes: usize,
     pub test_changes: usize,
     /// Per held-out change: the change and the prediction's error.
     pub held_out: Vec<(String, String, PredictionError)>,
-    /// The bound: the largest of each error over the held-out changes.
+    /// The bound: the calibration set's largest errors times 1 + [`BOUND_MARGIN`]
+    /// (lengths capped at 1, the whole stroke).
     pub bound: PredictionError,
+    /// The calibration set's largest errors, and the held-out set's.
+    pub calibration_max: PredictionError,
+    pub held_out_max: PredictionError,
+    /// Held-out changes on which every error is within the bound.
+    pub held_out_within_bound: usize,
     /// The medians of each over the held-out changes.
     pub median: PredictionError,
     /// The same on the fitted changes (how well the form fits at all).
@@ -393,20 +408,32 @@ pub struct TimingFit {
     pub predict_cpu_s: f64,
 }
 
-/// Fit a timing model on `fit` random changes of `model` (seed `seed`), and measure it on
-/// `test` other random changes (seed `seed + 1`), each a twin run from rest of 2.5
-/// `stroke_time_s`; runs in parallel, the result the same on any number of threads.
+/// How many random changes each set of [`fit`] draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TimingSets {
+    /// Fitted on (seed `seed`).
+    pub fit: usize,
+    /// The bound set on (seed `seed + 2`).
+    pub calibrate: usize,
+    /// The bound checked on (seed `seed + 1`).
+    pub test: usize,
+}
+
+/// Fit a timing model on `sets.fit` random changes of `model` (seed `seed`), set its
+/// bound on `sets.calibrate` others (seed `seed + 2`) and check it on `sets.test` more
+/// (seed `seed + 1`), each a twin run from rest of 2.5 `stroke_time_s`; runs in
+/// parallel, the result the same on any number of threads.
 pub fn fit(
     model: &Arc<TwinModel>,
     stroke_time_s: f64,
-    fit: usize,
-    test: usize,
+    sets: TimingSets,
     seed: u64,
     done: &(dyn Fn() + Sync),
 ) -> Result<TimingFit, TwinError> {
     let n = model.chain().module_count();
-    let fit_set = random_changes(n, fit, seed);
-    let test_set = random_changes(n, test, seed.wrapping_add(1));
+    let fit_set = random_changes(n, sets.fit, seed);
+    let test_set = random_changes(n, sets.test, seed.wrapping_add(1));
+    let calibration_set = random_changes(n, sets.calibrate, seed.wrapping_add(2));
     let observe_all = |set: &[(Code, Code)]| -> Result<Vec<Observed>, TwinError> {
         set.par_iter()
             .map(|(a, b)| {
@@ -445,6 +472,8 @@ pub fn fit(
             .collect()
     };
     let on_fit = errors(&fit_set, &fitted)?;
+    let calibrated = observe_all(&calibration_set)?;
+    let on_calibration = errors(&calibration_set, &calibrated)?;
     let tested = observe_all(&test_set)?;
     let held = errors(&test_set, &tested)?;
     // The constant-speed line as a prediction: 2 % of the stroke at 2 % of the stroke
@@ -484,10 +513,28 @@ pub fn fit(
             arrival_s: med(|e| e.arrival_s),
         }
     };
+    let calibration_max = worst(&on_calibration);
+    let grown = |e: f64, cap: f64| (e * (1.0 + BOUND_MARGIN)).min(cap);
+    let bound = PredictionError {
+        commanded: grown(calibration_max.commanded, 1.0),
+        others: grown(calibration_max.others, 1.0),
+        start_s: grown(calibration_max.start_s, f64::INFINITY),
+        arrival_s: grown(calibration_max.arrival_s, f64::INFINITY),
+    };
+    let within = |e: &PredictionError| {
+        e.commanded <= bound.commanded
+            && e.others <= bound.others
+            && e.start_s <= bound.start_s
+            && e.arrival_s <= bound.arrival_s
+    };
     Ok(TimingFit {
         fit_changes: fit_set.len(),
+        calibration_changes: calibration_set.len(),
         test_changes: test_set.len(),
-        bound: worst(&held),
+        bound,
+        calibration_max,
+        held_out_max: worst(&held),
+        held_out_within_bound: held.iter().filter(|e| within(&e.0)).count(),
         median: medians(&held),
         bound_on_fit: worst(&on_fit),
         constant_speed_bound: worst(&constant),
@@ -527,17 +574,30 @@ impl TimingFit {
             )
         };
         format!(
-            "timing model fitted on {} random changes (seed {}), measured on {} others (seed {}); one prediction {:.1} us of CPU\n\
+            "timing model fitted on {} random changes (seed {}), its bound set on {} others (seed {}: their largest errors x {}) and checked on {} more (seed {}): it holds on {} of {}; one prediction {:.1} us of CPU\n\
              | direction | cylinder-changes | load ratios seen | inertial times seen, s | start s: 1, r0, r0^2, r1, r1^2, r0 r1, tau, tau^2 | arrival s: the same |\n|---|---|---|---|---|---|\n{}\n{}\n\n\
-             | prediction against the twin | commanded cylinders, points of stroke | the others | start delay ms | arrival ms |\n|---|---|---|---|---|\n{}\n{}\n{}\n{}\n{}\n",
+             | prediction against the twin | commanded cylinders, points of stroke | the others | start delay ms | arrival ms |\n|---|---|---|---|---|\n{}\n{}\n{}\n{}\n{}\n{}\n{}\n",
             self.fit_changes,
             self.model.seed,
+            self.calibration_changes,
+            self.model.seed.wrapping_add(2),
+            1.0 + BOUND_MARGIN,
             self.test_changes,
             self.model.seed.wrapping_add(1),
+            self.held_out_within_bound,
+            self.test_changes,
             self.predict_cpu_s * 1e6,
             fit("extend", &self.model.extend),
             fit("retract", &self.model.retract),
-            line("bound (largest over the held-out changes)", &self.bound),
+            line(
+                &format!("bound (calibration set's largest x {})", 1.0 + BOUND_MARGIN),
+                &self.bound
+            ),
+            line(
+                "largest over the calibration changes",
+                &self.calibration_max
+            ),
+            line("largest over the held-out changes", &self.held_out_max),
             line("median over the held-out changes", &self.median),
             line("largest over the fitted changes", &self.bound_on_fit),
             line(

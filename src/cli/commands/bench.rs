@@ -13,7 +13,13 @@ pub(super) fn set_spec(
     seed: u64,
     audit: bool,
     shard: Option<crate::shard::Shard>,
+    dynamic_allowed: bool,
 ) -> Result<SetSpec, Failure> {
+    let collision = if dynamic_allowed {
+        planner.collision.search_mode()
+    } else {
+        planner.collision.grid_mode()?
+    };
     count_in("--problems", problems, 1, 1_000_000)?;
     if let Some(cells) = planner.cells {
         // The case studies include the 3-RPS arm, whose grid is cubic.
@@ -26,7 +32,7 @@ pub(super) fn set_spec(
     }
     Ok(SetSpec {
         opts: planner.options()?,
-        collision: planner.collision,
+        collision,
         cells: planner.cells,
         problems,
         seed,
@@ -49,6 +55,7 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
         args.seed,
         args.audit,
         args.shard,
+        false,
     )?;
     // Every argument is checked before the work is announced.
     let pool = pool(args.threads)?;
@@ -83,7 +90,7 @@ pub fn table1(args: &Table1Args) -> Result<(), Failure> {
 /// Fig. 8 (precision frames) or Fig. 9 (ramp) on both case studies among crosses.
 pub fn figure(args: &FigArgs, fig: Figure) -> Result<(), Failure> {
     let problems = args.problems.unwrap_or(fig.default_problems());
-    let spec = set_spec(&args.planner, problems, args.seed, false, args.shard)?;
+    let spec = set_spec(&args.planner, problems, args.seed, false, args.shard, false)?;
     let plans = 2 * fig.xs().len() * spec.shard.indices(problems).count();
     let pool = pool(args.threads)?;
     super::announce_work(

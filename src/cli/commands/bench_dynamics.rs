@@ -4,7 +4,7 @@
 use super::bench::set_spec;
 use super::{Bar, announce_work, pool, twin_inputs, write_json};
 use crate::cli::Failure;
-use crate::cli::args::{BenchDynamicsArgs, TwinModelArgs};
+use crate::cli::args::{BenchDynamicsArgs, PlannerCollision, TwinModelArgs};
 use crate::cli::outln;
 use crate::twin::experiments as twin_ex;
 
@@ -18,13 +18,50 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     };
     let (inputs, settings) = twin_inputs(&files)?;
     super::count_in("--problems", args.problems, 1, 100_000)?;
-    let set = set_spec(&args.planner, args.problems, args.seed, true, args.shard)?;
-    let commanding = args.commanding.commanding(inputs.stroke_time_s())?;
+    let set = set_spec(
+        &args.planner,
+        args.problems,
+        args.seed,
+        true,
+        args.shard,
+        true,
+    )?;
+    let dynamic = (args.planner.collision == PlannerCollision::Dynamic)
+        .then(|| -> Result<_, Failure> {
+            let margin_m = args.dynamic_margin_m;
+            if !(margin_m.is_finite() && (0.0..=0.1).contains(&margin_m)) {
+                return Err(Failure::bad(format!(
+                    "--dynamic-margin-m: expected a clearance from 0 to 0.1 m, found {margin_m}"
+                )));
+            }
+            Ok(twin_ex::DynamicCheckSpec {
+                margin_m,
+                rounds: super::count_in("--dynamic-rounds", args.dynamic_rounds, 0, 1000)?,
+            })
+        })
+        .transpose()?;
+    let mut commanding_args = args.commanding;
+    if dynamic.is_some() {
+        // The twin's verdicts are on changes commanded from rest and settled: the
+        // executions wait for each change to end, as the verdicts did, and as long.
+        if !commanding_args.on_arrival {
+            commanding_args.on_arrival = true;
+            eprintln!("--collision dynamic: every plan is commanded on arrival (--on-arrival)");
+        }
+        commanding_args
+            .arrival_timeout_s
+            .get_or_insert(crate::twin::checker::DYNAMIC_TIMEOUT_STROKES * inputs.stroke_time_s());
+        commanding_args
+            .arrival_tolerance
+            .get_or_insert(crate::twin::checker::DYNAMIC_TOLERANCE);
+    }
+    let commanding = commanding_args.commanding(inputs.stroke_time_s())?;
     let spec = twin_ex::DynamicsSpec {
         set,
         settings,
         commanding,
         repairs: super::count_in("--repairs", args.repairs, 0, 100)?,
+        dynamic,
     };
     // A 3D Table I plan commands about 15 changes; the executed motion is checked against
     // the constant-speed one and the obstacles at every step (about twice the engine's
@@ -32,10 +69,12 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     let plans = twin_ex::dynamics_work(&spec) as f64;
     let n = inputs.arm().module_count();
     let pool = pool(args.threads)?;
+    // The dynamic checker's plans (half the plans then) verify about 15 changes more a
+    // plan, as long as the execution's.
     announce_work(
         args.no_budget,
         plans
-            * (1 + spec.repairs) as f64
+            * (1 + spec.repairs + usize::from(dynamic.is_some())) as f64
             * 15.0
             * commanding.longest_change_s()
             * 2.0
@@ -49,10 +88,11 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     };
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
         let settings_text = format!(
-            "bench-dynamics {}, {:?}, repairs {}, {}, model {}",
+            "bench-dynamics {}, {:?}, repairs {}, dynamic {:?}, {}, model {}",
             set.settings_text(),
             commanding,
             spec.repairs,
+            spec.dynamic,
             settings.describe(),
             args.model.display()
         );

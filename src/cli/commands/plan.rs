@@ -44,8 +44,9 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     };
     let goal = parse_code(&model.arm, "--target", &args.target)?;
     let name = model.arm.name();
+    let mode = args.planner.collision.grid_mode()?;
     with_chain!(&model.arm, c => {
-        let checker = grid_checker(c, (&args.obstacles, &field), args.planner.collision, args.planner.cells)?;
+        let checker = grid_checker(c, (&args.obstacles, &field), mode, args.planner.cells)?;
         let problem = Problem { start: start.clone(), target: c.tip(&goal) };
         if opts.tbt.ik == crate::planner::Ik::Tables
             && crate::collision::ValidityChecker::is_valid(&checker, &problem.start)
@@ -56,12 +57,12 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
             eprintln!("IK tables: {} frames built in {:.3} s", tables.frames(), tables.build_seconds);
         }
         // --collision exact: the grid's collisions confirmed by the exact checker.
-        let exact = (args.planner.collision == crate::collision::CheckMode::Exact)
+        let exact = (mode == crate::collision::CheckMode::Exact)
             .then(|| crate::collision::ExactChecker::new(c, &obstacles::shapes(&field, &checker.grid)))
             .transpose()
             .map_err(Failure::run)?;
         let planner_checker = crate::collision::Confirmed::for_mode(
-            args.planner.collision,
+            mode,
             &checker,
             exact.as_ref().map(|e| e as &dyn crate::collision::ValidityChecker),
         );

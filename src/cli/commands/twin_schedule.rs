@@ -159,15 +159,17 @@ fn write_scheduled_plan(
 pub fn timing(args: &TwinTimingArgs) -> Result<(), Failure> {
     let (inputs, settings) = twin_inputs(&args.files)?;
     count_in("--fit", args.fit, 10, 100_000)?;
+    count_in("--calibrate", args.calibrate, 1, 100_000)?;
     count_in("--test", args.test, 1, 100_000)?;
     let n = inputs.arm().module_count();
     let stroke_time = inputs.stroke_time_s();
+    let runs = args.fit + args.calibrate + args.test;
     announce_work(
         args.files.no_budget,
-        (args.fit + args.test) as f64 * 2.5 * stroke_time * settings.cpu_s_per_simulated_s(n),
+        runs as f64 * 2.5 * stroke_time * settings.cpu_s_per_simulated_s(n),
         &format!(
             "{} runs of {} s, {}",
-            args.fit + args.test,
+            runs,
             2.5 * stroke_time,
             settings.describe()
         ),
@@ -175,11 +177,14 @@ pub fn timing(args: &TwinTimingArgs) -> Result<(), Failure> {
     note_uncalibrated(&inputs);
     let model = inputs.model(&settings).map_err(Failure::run)?;
     let fitted = {
-        let bar = Bar::new(args.fit + args.test, "twin timing");
-        crate::twin::timing::fit(&model, stroke_time, args.fit, args.test, args.seed, &|| {
-            bar.tick()
-        })
-        .map_err(Failure::run)?
+        let bar = Bar::new(runs, "twin timing");
+        let sets = crate::twin::timing::TimingSets {
+            fit: args.fit,
+            calibrate: args.calibrate,
+            test: args.test,
+        };
+        crate::twin::timing::fit(&model, stroke_time, sets, args.seed, &|| bar.tick())
+            .map_err(Failure::run)?
     };
     let mut j = serde_json::to_value(&fitted).map_err(Failure::run)?;
     j["settings"] = settings.json();

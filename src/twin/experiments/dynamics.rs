@@ -24,6 +24,7 @@ use crate::planner::experiments::{Case, SetSpec};
 use crate::planner::problem::random_real_problem;
 use crate::planner::{Method, PlanStatus, evaluate, plan};
 use crate::table::markdown_table;
+use crate::twin::checker::{Settling, TwinChecker};
 use crate::twin::contacts::ContactScene;
 use crate::twin::execution::{Commanding, PlannedMotion, execute_plan};
 use crate::twin::inputs::TwinInputs;
@@ -40,6 +41,22 @@ pub struct DynamicsSpec {
     /// Plan again up to this many times when the executed plan collides, the change in
     /// which it first collided refused (0: every plan executed as first planned).
     pub repairs: usize,
+    /// Also plan every problem with the dynamic checker (`--collision dynamic`), beside
+    /// the constant-speed one in the same run.
+    pub dynamic: Option<DynamicCheckSpec>,
+}
+
+/// How `--collision dynamic` plans: lazily, as lazy PRM checks edges. The planner
+/// searches with the constant-speed checker (one RFC plan asks it about 30 000 changes;
+/// a twin run of a 20-module change costs about 0.3 s), then every change of the plan is
+/// judged by the twin (`twin::checker::TwinChecker`, cached per change); the changes it
+/// refuses are refused to the planner and the problem planned again, until every change
+/// passes or `rounds` re-plans are spent. A plan is called collision-free only when every
+/// change passed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DynamicCheckSpec {
+    pub margin_m: f64,
+    pub rounds: usize,
 }
 
 /// One plan, planned and executed.
@@ -47,6 +64,10 @@ pub struct DynamicsSpec {
 pub struct DynamicsRecord {
     pub case: String,
     pub method: Method,
+    /// `constant_speed` (the planner's checker as `--collision` names it, the default)
+    /// or `dynamic` (judged by the twin, `DynamicCheckSpec`).
+    #[serde(default = "constant_speed")]
+    pub checker: String,
     pub index: usize,
     pub start: String,
     pub target_config: String,
@@ -65,6 +86,11 @@ pub struct DynamicsRecord {
     pub collides_under_dynamics: bool,
     pub first_collision_s: Option<f64>,
     pub max_penetration_m: f64,
+    /// `PlanExecution::max_envelope_excursion`: how far the execution left the motion the
+    /// dynamic checker certifies (fractions of stroke; 0 when the change's held
+    /// cylinders stayed at their ends).
+    #[serde(default)]
+    pub max_envelope_excursion: f64,
     pub duration_s: f64,
     pub constant_speed_duration_s: f64,
     /// Plans made after the first because the executed one collided (`--repairs`), the
@@ -76,6 +102,25 @@ pub struct DynamicsRecord {
     pub refused_changes: Vec<(String, String)>,
     #[serde(default)]
     pub repair_execution_seconds: f64,
+    /// What the planner calls the plan: collision-free by the exact checker under
+    /// constant speed, and with the dynamic checker every change also passed by the twin.
+    #[serde(default)]
+    pub called_collision_free: bool,
+    /// Dynamic checker: re-plans made and the CPU time of the twin's verdicts, s.
+    #[serde(default)]
+    pub dynamic_rounds: usize,
+    #[serde(default)]
+    pub verification_seconds: f64,
+    /// Planned within the allowable error, and every precision frame reached within it
+    /// by the executed motion (`max_precision_error_twin`).
+    #[serde(default)]
+    pub success_twin: bool,
+    #[serde(default)]
+    pub max_precision_error_twin: f64,
+}
+
+fn constant_speed() -> String {
+    "constant_speed".to_owned()
 }
 
 /// The study's records, in (case, method, index) order.
@@ -90,6 +135,157 @@ pub struct DynamicsStudy {
 
 /// The cases of the study: the 3D crosses and obstacle-free.
 pub const DYNAMICS_CASES: [Case; 2] = [Case::SpatialCrosses, Case::SpatialFree];
+
+/// Everything one case's plans share.
+struct CaseRun<'a> {
+    chain: &'a crate::kinematics::Chain<crate::kinematics::RpsModule>,
+    spec: &'a DynamicsSpec,
+    exact: &'a ExactChecker<crate::kinematics::RpsModule>,
+    planner_checker: &'a dyn crate::collision::ValidityChecker,
+    twin_checker: Option<&'a TwinChecker<'a>>,
+    model: &'a Arc<crate::twin::TwinModel>,
+    scene: Option<&'a ContactScene>,
+}
+
+impl CaseRun<'_> {
+    /// Plan problem `i` by `method` with the constant-speed checker (`dynamic` false) or
+    /// the dynamic one, execute it, and record it; None when no problem is drawn.
+    fn record(
+        &self,
+        case: Case,
+        method: Method,
+        i: usize,
+        dynamic: bool,
+    ) -> Option<Result<DynamicsRecord, ExperimentError>> {
+        let spec = self.spec;
+        let opts = spec.set.opts;
+        let (problem, goal) =
+            random_real_problem(self.chain, self.exact, problem_seed(spec.set.seed, i))?;
+        let run = || -> Result<DynamicsRecord, ExperimentError> {
+            let mut refused: Vec<(Code, Code, usize)> = Vec::new();
+            let (mut planning_seconds, mut repair_execution_seconds) = (0.0, 0.0);
+            let mut verification_seconds = 0.0;
+            let (mut dynamic_rounds, mut verified) = (0usize, false);
+            let (p, run) = loop {
+                let checker = Refusing {
+                    inner: self.planner_checker,
+                    refused: &refused,
+                };
+                let t0 = cpu_time::ThreadTime::now();
+                let mut p = plan(
+                    self.chain,
+                    &checker,
+                    &problem,
+                    &opts,
+                    method,
+                    planner_seed(spec.set.seed, i, method),
+                );
+                planning_seconds += t0.elapsed().as_secs_f64();
+                evaluate(self.chain, &mut p, &opts)?;
+                if dynamic && let Some(twin_checker) = self.twin_checker {
+                    // Lazy: the twin judges the plan's changes; the refused ones are
+                    // refused to the planner and the problem planned again.
+                    let t = cpu_time::ThreadTime::now();
+                    let failing: Vec<(Code, Code, usize)> = p
+                        .sequence
+                        .windows(2)
+                        .filter(|w| w[0] != w[1])
+                        .filter_map(|w| match twin_checker.check_change(&w[0], &w[1]).verdict {
+                            crate::collision::Verdict::Collision { first_module } => {
+                                Some((w[0].clone(), w[1].clone(), first_module))
+                            }
+                            crate::collision::Verdict::Free => None,
+                        })
+                        .collect();
+                    verification_seconds += t.elapsed().as_secs_f64();
+                    verified = failing.is_empty();
+                    let rounds = spec.dynamic.map_or(0, |d| d.rounds);
+                    if !verified && dynamic_rounds < rounds {
+                        dynamic_rounds += 1;
+                        refused.extend(failing);
+                        continue;
+                    }
+                }
+                let t1 = cpu_time::ThreadTime::now();
+                let mut twin = Twin::new(Arc::clone(self.model), &problem.start)?;
+                let motion = PlannedMotion {
+                    start: &problem.start,
+                    commanded: &p.commanded,
+                    precision_frames: &p.precision_frames,
+                    w_rot_m_per_rad: opts.tbt.w_rot_m_per_rad,
+                    sampling: opts.sampling,
+                    valve_offsets_s: None,
+                };
+                let run =
+                    execute_plan(&mut twin, &motion, spec.commanding, self.scene, &mut NoSink)?;
+                if dynamic {
+                    break (p, run);
+                }
+                // The change in which the executed motion first collided is refused and
+                // the problem planned again, within the budget.
+                let culprit = run.first_collision.as_ref().and_then(|c| {
+                    let (a, b) = (p.sequence.get(c.change)?, p.sequence.get(c.change + 1)?);
+                    Some((a.clone(), b.clone(), c.module))
+                });
+                match culprit {
+                    Some(c) if refused.len() < spec.repairs && !refused.contains(&c) => {
+                        refused.push(c);
+                        repair_execution_seconds += t1.elapsed().as_secs_f64();
+                    }
+                    _ => break (p, run),
+                }
+            };
+            let free_constant_speed = sequence_is_free(self.exact, &p.sequence);
+            let success_twin = p.status == PlanStatus::Exact
+                && run.max_precision_error_twin <= opts.allowable_error;
+            Ok(DynamicsRecord {
+                case: case.name().to_owned(),
+                method,
+                checker: if dynamic { "dynamic" } else { "constant_speed" }.to_owned(),
+                index: i,
+                start: problem.start.to_string(),
+                target_config: goal.to_string(),
+                status: p.status,
+                sequence: p.sequence.iter().map(Code::to_string).collect(),
+                planning_seconds,
+                collision_free_constant_speed: free_constant_speed,
+                error1_constant_speed: run.errors_constant_speed.error1.distance,
+                error2_constant_speed: run.errors_constant_speed.error2.distance,
+                error1_twin: run.errors_twin.error1.distance,
+                error2_twin: run.errors_twin.error2.distance,
+                max_deviation_at_time_m: run.max_deviation_at_time_m,
+                max_deviation_from_path_m: run.max_deviation_from_path_m,
+                collides_under_dynamics: run.collides_under_dynamics,
+                first_collision_s: run.first_collision.map(|c| c.time_s),
+                max_penetration_m: run.max_penetration_m,
+                max_envelope_excursion: run.max_envelope_excursion,
+                duration_s: run.duration_s,
+                constant_speed_duration_s: run.constant_speed_duration_s,
+                repairs: if dynamic { 0 } else { refused.len() },
+                refused_changes: refused
+                    .iter()
+                    .map(|(a, b, _)| (a.to_string(), b.to_string()))
+                    .collect(),
+                repair_execution_seconds,
+                called_collision_free: free_constant_speed && (!dynamic || verified),
+                dynamic_rounds,
+                verification_seconds,
+                success_twin,
+                max_precision_error_twin: run.max_precision_error_twin,
+            })
+        };
+        Some(run())
+    }
+}
+
+/// The checkers a study plans with, in its records' order.
+fn checkers(spec: &DynamicsSpec) -> &'static [bool] {
+    if spec.dynamic.is_some() {
+        &[false, true]
+    } else {
+        &[false]
+    }
+}
 
 /// Plan and execute every problem of `spec` (those of its shard) on `inputs`' arm.
 pub fn dynamics_study(
@@ -114,100 +310,44 @@ pub fn dynamics_study(
         let planner_checker =
             crate::collision::Confirmed::for_mode(spec.set.collision, &checker, Some(&exact));
         let scene = (!shapes.is_empty()).then(|| Arc::new(ContactScene::new(&model, &shapes)));
-        for method in [Method::Rfc, Method::Ga] {
-            let indices: Vec<usize> = spec.set.shard.indices(spec.set.problems).collect();
-            let mut these: Vec<DynamicsRecord> = indices
-                .into_par_iter()
-                .filter_map(|i| {
-                    let drawn = random_real_problem(chain, &exact, problem_seed(spec.set.seed, i));
-                    let record = drawn.map(|(problem, goal)| -> Result<_, ExperimentError> {
-                        let mut refused: Vec<(Code, Code, usize)> = Vec::new();
-                        let (mut planning_seconds, mut repair_execution_seconds) = (0.0, 0.0);
-                        let (p, run) = loop {
-                            let checker = Refusing {
-                                inner: &planner_checker,
-                                refused: &refused,
-                            };
-                            let t0 = cpu_time::ThreadTime::now();
-                            let mut p = plan(
-                                chain,
-                                &checker,
-                                &problem,
-                                &opts,
-                                method,
-                                planner_seed(spec.set.seed, i, method),
-                            );
-                            planning_seconds += t0.elapsed().as_secs_f64();
-                            evaluate(chain, &mut p, &opts)?;
-                            let t1 = cpu_time::ThreadTime::now();
-                            let mut twin = Twin::new(Arc::clone(&model), &problem.start)?;
-                            let motion = PlannedMotion {
-                                start: &problem.start,
-                                commanded: &p.commanded,
-                                precision_frames: &p.precision_frames,
-                                w_rot_m_per_rad: opts.tbt.w_rot_m_per_rad,
-                                sampling: opts.sampling,
-                                valve_offsets_s: None,
-                            };
-                            let run = execute_plan(
-                                &mut twin,
-                                &motion,
-                                spec.commanding,
-                                scene.as_deref(),
-                                &mut NoSink,
-                            )?;
-                            // The change in which the executed motion first collided is
-                            // refused and the problem planned again, within the budget.
-                            let culprit = run.first_collision.as_ref().and_then(|c| {
-                                let (a, b) =
-                                    (p.sequence.get(c.change)?, p.sequence.get(c.change + 1)?);
-                                Some((a.clone(), b.clone(), c.module))
-                            });
-                            match culprit {
-                                Some(c)
-                                    if refused.len() < spec.repairs && !refused.contains(&c) =>
-                                {
-                                    refused.push(c);
-                                    repair_execution_seconds += t1.elapsed().as_secs_f64();
-                                }
-                                _ => break (p, run),
-                            }
-                        };
-                        Ok(DynamicsRecord {
-                            case: case.name().to_owned(),
-                            method,
-                            index: i,
-                            start: problem.start.to_string(),
-                            target_config: goal.to_string(),
-                            status: p.status,
-                            sequence: p.sequence.iter().map(Code::to_string).collect(),
-                            planning_seconds,
-                            collision_free_constant_speed: sequence_is_free(&exact, &p.sequence),
-                            error1_constant_speed: run.errors_constant_speed.error1.distance,
-                            error2_constant_speed: run.errors_constant_speed.error2.distance,
-                            error1_twin: run.errors_twin.error1.distance,
-                            error2_twin: run.errors_twin.error2.distance,
-                            max_deviation_at_time_m: run.max_deviation_at_time_m,
-                            max_deviation_from_path_m: run.max_deviation_from_path_m,
-                            collides_under_dynamics: run.collides_under_dynamics,
-                            first_collision_s: run.first_collision.map(|c| c.time_s),
-                            max_penetration_m: run.max_penetration_m,
-                            duration_s: run.duration_s,
-                            constant_speed_duration_s: run.constant_speed_duration_s,
-                            repairs: refused.len(),
-                            refused_changes: refused
-                                .iter()
-                                .map(|(a, b, _)| (a.to_string(), b.to_string()))
-                                .collect(),
-                            repair_execution_seconds,
-                        })
-                    });
-                    progress.tick();
-                    record
-                })
-                .collect::<Result<_, _>>()?;
-            these.sort_by_key(|r| r.index);
-            records.extend(these);
+        let twin_checker = spec.dynamic.map(|d| {
+            TwinChecker::new(
+                &planner_checker,
+                Arc::clone(&model),
+                scene.clone(),
+                d.margin_m,
+                Settling {
+                    timeout_s: spec.commanding.longest_change_s(),
+                    tolerance: match spec.commanding {
+                        Commanding::Arrival { tolerance, .. } => tolerance,
+                        Commanding::Period { .. } => crate::twin::replay::MOTION_THRESHOLD,
+                    },
+                },
+            )
+        });
+        let run = CaseRun {
+            chain,
+            spec,
+            exact: &exact,
+            planner_checker: &planner_checker,
+            twin_checker: twin_checker.as_ref(),
+            model: &model,
+            scene: scene.as_deref(),
+        };
+        for &dynamic in checkers(spec) {
+            for method in [Method::Rfc, Method::Ga] {
+                let indices: Vec<usize> = spec.set.shard.indices(spec.set.problems).collect();
+                let mut these: Vec<DynamicsRecord> = indices
+                    .into_par_iter()
+                    .filter_map(|i| {
+                        let record = run.record(case, method, i, dynamic);
+                        progress.tick();
+                        record
+                    })
+                    .collect::<Result<_, _>>()?;
+                these.sort_by_key(|r| r.index);
+                records.extend(these);
+            }
         }
     }
     Ok(DynamicsStudy {
@@ -221,7 +361,10 @@ pub fn dynamics_study(
 
 /// Work units of a study for its progress: one per problem, case and method.
 pub fn dynamics_work(spec: &DynamicsSpec) -> usize {
-    spec.set.shard.indices(spec.set.problems).count() * DYNAMICS_CASES.len() * 2
+    spec.set.shard.indices(spec.set.problems).count()
+        * DYNAMICS_CASES.len()
+        * 2
+        * checkers(spec).len()
 }
 
 impl DynamicsStudy {
@@ -260,12 +403,19 @@ impl DynamicsStudy {
                 records.push(r);
             }
         }
-        let key = |r: &DynamicsRecord| (order(&r.case), r.method == Method::Ga, r.index);
+        let key = |r: &DynamicsRecord| {
+            (
+                order(&r.case),
+                r.checker == "dynamic",
+                r.method == Method::Ga,
+                r.index,
+            )
+        };
         records.sort_by_key(key);
         if let Some(w) = records.windows(2).find(|w| key(&w[0]) == key(&w[1])) {
             return Err(format!(
-                "{} {:?} problem {} is in two parts",
-                w[0].case, w[0].method, w[0].index
+                "{} {:?} ({} checker) problem {} is in two parts",
+                w[0].case, w[0].method, w[0].checker, w[0].index
             ));
         }
         Ok(DynamicsStudy {
@@ -281,12 +431,18 @@ impl DynamicsStudy {
     /// figures under constant speed, the same under dynamics.
     pub fn markdown(&self) -> String {
         let mut rows = Vec::new();
-        for case in DYNAMICS_CASES {
-            for method in [Method::Rfc, Method::Ga] {
+        for (case, checker, method) in DYNAMICS_CASES.iter().flat_map(|case| {
+            ["constant_speed", "dynamic"]
+                .into_iter()
+                .flat_map(move |checker| {
+                    [Method::Rfc, Method::Ga].map(move |method| (case, checker, method))
+                })
+        }) {
+            {
                 let r: Vec<&DynamicsRecord> = self
                     .records
                     .iter()
-                    .filter(|r| r.case == case.name() && r.method == method)
+                    .filter(|r| r.case == case.name() && r.method == method && r.checker == checker)
                     .collect();
                 if r.is_empty() {
                     continue;
@@ -296,15 +452,24 @@ impl DynamicsStudy {
                     |f: &dyn Fn(&DynamicsRecord) -> f64| r.iter().map(|x| f(x)).sum::<f64>() / n;
                 let mut at_time: Vec<f64> = r.iter().map(|x| x.max_deviation_at_time_m).collect();
                 at_time.sort_by(f64::total_cmp);
-                let free: Vec<&&DynamicsRecord> = r
-                    .iter()
-                    .filter(|x| x.collision_free_constant_speed)
-                    .collect();
+                let free: Vec<&&DynamicsRecord> =
+                    r.iter().filter(|x| x.called_collision_free).collect();
                 let collide = free.iter().filter(|x| x.collides_under_dynamics).count();
                 rows.push(vec![
                     case.name().to_owned(),
                     format!("{method:?}"),
+                    checker.replace('_', " "),
                     r.len().to_string(),
+                    format!(
+                        "{} / {}",
+                        r.iter().filter(|x| x.status == PlanStatus::Exact).count(),
+                        r.iter().filter(|x| x.success_twin).count()
+                    ),
+                    format!(
+                        "{:.2} + {:.2}",
+                        mean(&|x| x.planning_seconds),
+                        mean(&|x| x.verification_seconds)
+                    ),
                     format!("{:.2}", mean(&|x| x.error1_constant_speed) * 1e2),
                     format!("{:.2}", mean(&|x| x.error1_twin) * 1e2),
                     format!("{:.2}", mean(&|x| x.error2_constant_speed) * 1e2),
@@ -315,8 +480,12 @@ impl DynamicsStudy {
                     format!("{} / {}", collide, free.len()),
                     format!(
                         "{} ({} plans)",
-                        r.iter().map(|x| x.repairs).sum::<usize>(),
-                        r.iter().filter(|x| x.repairs > 0).count()
+                        r.iter()
+                            .map(|x| x.repairs + x.dynamic_rounds)
+                            .sum::<usize>(),
+                        r.iter()
+                            .filter(|x| x.repairs + x.dynamic_rounds > 0)
+                            .count()
                     ),
                     format!(
                         "{:.2}",
@@ -334,7 +503,10 @@ impl DynamicsStudy {
                 &[
                     "case",
                     "method",
+                    "checker",
                     "plans",
+                    "success planned / executed",
+                    "CPU s/plan: planning + twin verdicts",
                     "error I const. [1e-2 m]",
                     "error I twin",
                     "error II const.",
@@ -342,8 +514,8 @@ impl DynamicsStudy {
                     "median max dev. at time [mm]",
                     "largest [mm]",
                     "mean max dev. from path [mm]",
-                    "collide under dynamics / collision-free",
-                    "repairs (plans repaired)",
+                    "collide under dynamics / called collision-free",
+                    "re-plans (plans re-planned)",
                     "execution time ratio",
                 ],
                 rows

@@ -1,0 +1,283 @@
+//! `--collision dynamic`: a change judged by the motion the pneumatic arm makes, not by
+//! the constant-speed motion the planner's other checkers assume.
+//!
+//! Why the twin itself and not a cheaper prediction: on the counterbalanced 20-module arm
+//! the cylinders a change does not command are pushed off their end stops by the arm's
+//! inertia, by 22 to 100 % of their stroke on the first Table I plans executed on
+//! arrival (`PlanExecution::max_envelope_excursion`), and the fitted timing model
+//! (`twin::timing`) is 100 points of stroke off there. An envelope of "every commanded
+//! cylinder anywhere in its stroke, the others at their ends" does not hold, and one that
+//! holds is the whole configuration space. So a change is valid when the twin, assembled
+//! at rest in `from` and commanded to `to`, settles there (every cylinder within a
+//! tolerance of its end for 0.25 s, as `--on-arrival` commanding waits for) without any arm
+//! collider coming within `margin_m` of an obstacle at any step (the exact contact query
+//! on the twin's own colliders). The verdict is the twin's motion for a change commanded
+//! from rest, which is how an arrival-commanded execution starts each change; a fixed
+//! period that cuts the motion short starts changes from a moving arm, which no
+//! per-change verdict covers. The margin is for the difference between that and an
+//! execution whose cylinders sit within the tolerance of their ends when the next change
+//! starts.
+//!
+//! A change the constant-speed checker (`inner`) refuses is refused first (the verdict
+//! is conservative there: the twin might clear it). Runs are cached per change: a
+//! verdict depends only on the model, the settings, the obstacles and the margin, all
+//! fixed per checker.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+
+use serde::Serialize;
+
+use super::TwinModel;
+use super::contacts::ContactScene;
+use super::replay::{STOPPED_HOLD_S, arrived_within, commanded_lengths_m};
+use super::state::Twin;
+use crate::collision::{ValidityChecker, Verdict};
+use crate::kinematics::Code;
+
+/// Default clearance the twin's colliders must keep from every obstacle, m.
+pub const DEFAULT_MARGIN_M: f64 = 0.005;
+/// Default longest a change may take to settle, in constant-speed stroke times (the
+/// `--on-arrival` commanding's timeout).
+pub const DEFAULT_TIMEOUT_STROKES: f64 = 5.0;
+/// The same with `--collision dynamic`: the counterbalanced 20-module arm settles 1.0 to
+/// 19.9 s after a change (median 6.4 s; 1 of the 134 changes of the first two Table I
+/// problems' plans not within 20 s), so 5 stroke times would refuse half its changes
+/// for settling alone.
+pub const DYNAMIC_TIMEOUT_STROKES: f64 = 15.0;
+/// How close to its end every cylinder must be for a change to have settled with
+/// `--collision dynamic`, a fraction of the stroke: 2 % (the `--on-arrival` default)
+/// leaves the 20-module arm's end-frame 15 mm from where the configuration puts it
+/// (mean error I of the first plans), three times the allowable error.
+pub const DYNAMIC_TOLERANCE: f64 = 0.002;
+
+/// When a change has settled: every cylinder within `tolerance` of its stroke of its end
+/// for 0.25 s, within `timeout_s` of the command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settling {
+    pub timeout_s: f64,
+    pub tolerance: f64,
+}
+
+/// Why a change was refused, or that it was not.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Judgement {
+    /// The twin settled in `to` keeping the margin.
+    Free,
+    /// The constant-speed checker refused it (the twin was not run).
+    ConstantSpeed,
+    /// A collider came within the margin.
+    Contact,
+    /// Some cylinder was not settled at the timeout.
+    NotSettled,
+    /// The twin could not run the change (it diverged or could not assemble `from`).
+    Failed,
+}
+
+/// The twin's verdict on one change.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChangeCheck {
+    pub verdict: Verdict,
+    pub judgement: Judgement,
+    /// From the command: when the contact happened or the arm settled, s.
+    pub time_s: f64,
+    /// The nearest approach within the margin (m, negative: overlap), or the margin
+    /// when none came within it.
+    pub clearance_m: f64,
+}
+
+/// Counts of a checker's work.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct TwinCheckStats {
+    /// Changes simulated, and the cache's answers.
+    pub runs: usize,
+    pub cache_hits: usize,
+    /// Simulated seconds over all runs.
+    pub simulated_s: f64,
+}
+
+/// The dynamic validity checker (see the module's documentation).
+pub struct TwinChecker<'a> {
+    inner: &'a dyn ValidityChecker,
+    model: Arc<TwinModel>,
+    scene: Option<Arc<ContactScene>>,
+    margin_m: f64,
+    settling: Settling,
+    cache: Mutex<HashMap<(Code, Code), ChangeCheck>>,
+    runs: AtomicUsize,
+    hits: AtomicUsize,
+    simulated_us: AtomicU64,
+}
+
+impl std::fmt::Debug for TwinChecker<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "TwinChecker(inner {}, margin {} m, {:?})",
+            self.inner.name(),
+            self.margin_m,
+            self.settling
+        )
+    }
+}
+
+impl<'a> TwinChecker<'a> {
+    /// A checker of `model`'s changes among `scene`'s obstacles (None: no obstacles, only
+    /// settling counts), each change first judged by `inner`.
+    pub fn new(
+        inner: &'a dyn ValidityChecker,
+        model: Arc<TwinModel>,
+        scene: Option<Arc<ContactScene>>,
+        margin_m: f64,
+        settling: Settling,
+    ) -> Self {
+        Self {
+            inner,
+            model,
+            scene,
+            margin_m,
+            settling,
+            cache: Mutex::new(HashMap::new()),
+            runs: AtomicUsize::new(0),
+            hits: AtomicUsize::new(0),
+            simulated_us: AtomicU64::new(0),
+        }
+    }
+
+    pub fn margin_m(&self) -> f64 {
+        self.margin_m
+    }
+
+    pub fn settling(&self) -> Settling {
+        self.settling
+    }
+
+    /// The work done so far.
+    pub fn stats(&self) -> TwinCheckStats {
+        TwinCheckStats {
+            runs: self.runs.load(Ordering::Relaxed),
+            cache_hits: self.hits.load(Ordering::Relaxed),
+            simulated_s: self.simulated_us.load(Ordering::Relaxed) as f64 * 1e-6,
+        }
+    }
+
+    /// Judge the change `from -> to` (cached).
+    pub fn check_change(&self, from: &Code, to: &Code) -> ChangeCheck {
+        let inner = self.inner.check_motion(from, to);
+        if inner.is_collision() || from == to {
+            return ChangeCheck {
+                verdict: inner,
+                judgement: if inner.is_collision() {
+                    Judgement::ConstantSpeed
+                } else {
+                    Judgement::Free
+                },
+                time_s: 0.0,
+                clearance_m: self.margin_m,
+            };
+        }
+        let key = (from.clone(), to.clone());
+        if let Some(c) = self.cache.lock().ok().and_then(|c| c.get(&key).copied()) {
+            self.hits.fetch_add(1, Ordering::Relaxed);
+            return c;
+        }
+        let check = self.run(from, to);
+        self.runs.fetch_add(1, Ordering::Relaxed);
+        self.simulated_us
+            .fetch_add((check.time_s * 1e6) as u64, Ordering::Relaxed);
+        if let Ok(mut c) = self.cache.lock() {
+            c.insert(key, check);
+        }
+        check
+    }
+
+    /// One run of the twin from rest in `from`, commanded to `to`.
+    fn run(&self, from: &Code, to: &Code) -> ChangeCheck {
+        let failed = ChangeCheck {
+            verdict: Verdict::Collision { first_module: 0 },
+            judgement: Judgement::Failed,
+            time_s: 0.0,
+            clearance_m: self.margin_m,
+        };
+        let Ok(mut twin) = Twin::new(Arc::clone(&self.model), from) else {
+            return failed;
+        };
+        let dt = twin.settings().dt_s;
+        let hold = (STOPPED_HOLD_S / dt).round() as usize;
+        let ends = commanded_lengths_m(&self.model, to);
+        let tolerance_m = self.settling.tolerance * self.model.params().stroke_m;
+        twin.command(to);
+        let (mut k, mut still) = (0usize, 0usize);
+        loop {
+            if twin.step().is_err() {
+                return ChangeCheck {
+                    time_s: k as f64 * dt,
+                    ..failed
+                };
+            }
+            k += 1;
+            let elapsed = k as f64 * dt;
+            if let Some(scene) = &self.scene
+                && let Some((distance_m, link)) =
+                    scene.nearest_within(twin.link_poses(), self.margin_m)
+            {
+                let module = self.model.tree().link_module[link].unwrap_or(0);
+                return ChangeCheck {
+                    verdict: Verdict::Collision {
+                        first_module: module,
+                    },
+                    judgement: Judgement::Contact,
+                    time_s: elapsed,
+                    clearance_m: distance_m,
+                };
+            }
+            still = if arrived_within(&twin, &ends, self.settling.tolerance) {
+                still + 1
+            } else {
+                0
+            };
+            if elapsed > 0.1 && still >= hold {
+                return ChangeCheck {
+                    verdict: Verdict::Free,
+                    judgement: Judgement::Free,
+                    time_s: elapsed,
+                    clearance_m: self.margin_m,
+                };
+            }
+            if elapsed >= self.settling.timeout_s - 0.5 * dt {
+                // The lowest module with a cylinder away from its end is to blame.
+                let module = self
+                    .model
+                    .cylinders()
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| {
+                        (twin.cylinder_length(*i).length_m - ends[*i]).abs() > tolerance_m
+                    })
+                    .map(|(_, c)| c.module)
+                    .min()
+                    .unwrap_or(0);
+                return ChangeCheck {
+                    verdict: Verdict::Collision {
+                        first_module: module,
+                    },
+                    judgement: Judgement::NotSettled,
+                    time_s: elapsed,
+                    clearance_m: self.margin_m,
+                };
+            }
+        }
+    }
+}
+
+impl ValidityChecker for TwinChecker<'_> {
+    fn check_motion(&self, from: &Code, to: &Code) -> Verdict {
+        self.check_change(from, to).verdict
+    }
+
+    fn name(&self) -> &'static str {
+        "dynamic"
+    }
+}
