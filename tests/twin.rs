@@ -1362,6 +1362,23 @@ fn a_plan_scheduled_by_the_twin_carries_its_valve_offsets_and_executes_with_them
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// No change a bench dynamics record refused is in the plan it kept.
+fn assert_no_refused_change_kept(r: &serde_json::Value) {
+    let seq: Vec<&str> = r["sequence"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap())
+        .collect();
+    for c in r["refused_changes"].as_array().unwrap() {
+        let (a, b) = (c[0].as_str().unwrap(), c[1].as_str().unwrap());
+        assert!(
+            !seq.windows(2).any(|w| w[0] == a && w[1] == b),
+            "{a} -> {b} in {seq:?}"
+        );
+    }
+}
+
 #[test]
 fn repairs_refuse_the_change_that_collided_and_plan_again() {
     let dir = std::env::temp_dir().join(format!("dahm_repairs_{}", std::process::id()));
@@ -1393,20 +1410,7 @@ fn repairs_refuse_the_change_that_collided_and_plan_again() {
         if repairs < 2 {
             assert_eq!(r["collides_under_dynamics"], false, "{r}");
         }
-        // No refused change is in the plan that was kept.
-        let seq: Vec<&str> = r["sequence"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|c| c.as_str().unwrap())
-            .collect();
-        for c in refused {
-            let (a, b) = (c[0].as_str().unwrap(), c[1].as_str().unwrap());
-            assert!(
-                !seq.windows(2).any(|w| w[0] == a && w[1] == b),
-                "{a} -> {b} in {seq:?}"
-            );
-        }
+        assert_no_refused_change_kept(r);
         // Obstacle-free problems have nothing to collide with.
         if r["case"] == "3d_free" {
             assert_eq!(repairs, 0);
@@ -1666,7 +1670,6 @@ fn the_dynamic_checker_judges_a_change_by_the_twins_own_motion() {
         CheckMode, ExactChecker, GridChecker, ObstacleBox, ObstacleField, ValidityChecker, Verdict,
         obstacles,
     };
-    use dahm::kinematics::Pose as _;
     use dahm::twin::checker::{Judgement, Settling, TwinChecker};
     use dahm::twin::contacts::ContactScene;
     use std::sync::Arc;
@@ -1747,12 +1750,16 @@ fn the_dynamic_checker_judges_a_change_by_the_twins_own_motion() {
     // A box beside the arm that the constant-speed motion clears: with a margin wider
     // than the arm's distance to it at the start the twin refuses the change at its first
     // step, naming a contact within the margin; with a 1 mm margin it passes.
-    let beside = (1..=8)
+    // 333 -> 666 swings the arm from -y to +y (the tips at (0.24, -0.42) and (-0.25,
+    // 0.43) m); boxes beside the start tip, across the swing, 0.15 to 0.31 m from it.
+    let start_tip = chain.tip(&a).translation.vector;
+    let across = nalgebra::Vector3::new(0.866, 0.5, 0.0);
+    let beside = (0..=8)
         .map(|k| {
-            let x = 0.02 * k as f64;
+            let c = start_tip + (0.15 + 0.02 * k as f64) * across;
             ObstacleField::Boxes {
                 boxes: vec![ObstacleBox {
-                    centre_m: [x + tip.x.abs() + 0.05, 0.0, 0.5 * tip.z],
+                    centre_m: [c.x, c.y, c.z],
                     half_extents_m: [0.01, 0.01, 0.01],
                     rpy_rad: [0.0; 3],
                 }],
@@ -1803,4 +1810,153 @@ fn the_dynamic_checker_judges_a_change_by_the_twins_own_motion() {
     for w in p.sequence.windows(2) {
         assert!(!narrow.check_motion(&w[0], &w[1]).is_collision(), "{w:?}");
     }
+}
+
+#[test]
+fn the_dynamic_checker_refuses_what_it_cannot_judge() {
+    let bad = |args: &[&str], what: &str, needles: &[&str]| {
+        crate::cli::assert_bad_input(&crate::cli::dahm(args), what, needles);
+    };
+    // Only bench dynamics has a twin to judge changes with.
+    bad(
+        &[
+            "plan",
+            "--model",
+            "models/rps20.urdf",
+            "--target",
+            "44444444444444444444",
+            "--collision",
+            "dynamic",
+        ],
+        "plan --collision dynamic",
+        &["--collision dynamic", "bench dynamics"],
+    );
+    let dynamics = [
+        "bench",
+        "dynamics",
+        "--problems",
+        "1",
+        "--collision",
+        "dynamic",
+    ];
+    bad(
+        &[&dynamics[..], &["--dynamic-margin-m", "0.5"]].concat(),
+        "margin",
+        &["--dynamic-margin-m", "0 to 0.1 m", "0.5"],
+    );
+    bad(
+        &[&dynamics[..], &["--dynamic-rounds", "5000"]].concat(),
+        "rounds",
+        &["--dynamic-rounds", "5000"],
+    );
+    bad(
+        &[&dynamics[..], &["--arrival-tolerance", "0"]].concat(),
+        "tolerance",
+        &["--arrival-tolerance", "above 0 and at most 0.5"],
+    );
+    bad(
+        &[&dynamics[..], &["--arrival-timeout-s", "NaN"]].concat(),
+        "timeout",
+        &["--arrival-timeout-s"],
+    );
+    bad(
+        &["bench", "dynamics", "--replot", "no/such/study.json"],
+        "replot",
+        &["no/such/study.json", "cannot read"],
+    );
+    bad(
+        &["bench", "dynamics", "--replot", "models/prototype.urdf"],
+        "replot of a URDF",
+        &["models/prototype.urdf", "expected a bench dynamics study"],
+    );
+}
+
+#[test]
+fn plans_the_dynamic_checker_calls_collision_free_do_not_collide_when_executed() {
+    let dir = std::env::temp_dir().join(format!("dahm_dynamic_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("dynamic.json");
+    let out = crate::cli::dahm_ok(&[
+        "bench",
+        "dynamics",
+        "--problems",
+        "1",
+        "--gravity-m-per-s2",
+        "0",
+        "--collision",
+        "dynamic",
+        "--dynamic-rounds",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        v["commanding"]
+            .as_str()
+            .unwrap()
+            .starts_with("on arrival (every cylinder within 0.2 % of stroke"),
+        "{}",
+        v["commanding"]
+    );
+    let records = v["records"].as_array().unwrap();
+    // One problem per case, RFC and GA, each with both checkers.
+    assert_eq!(records.len(), 8);
+    let of = |case: &str, checker: &str| -> Vec<&serde_json::Value> {
+        records
+            .iter()
+            .filter(|r| r["case"] == case && r["checker"] == checker)
+            .collect()
+    };
+    for case in ["3d_crosses", "3d_free"] {
+        assert_eq!(of(case, "constant_speed").len(), 2);
+        assert_eq!(of(case, "dynamic").len(), 2);
+    }
+    for r in records {
+        let called = r["called_collision_free"].as_bool().unwrap();
+        let rounds = r["dynamic_rounds"].as_u64().unwrap();
+        if r["checker"] == "dynamic" {
+            // What the dynamic checker calls collision-free holds when executed.
+            if called {
+                assert_eq!(r["collides_under_dynamics"], false, "{r}");
+            }
+            assert!(rounds <= 1, "{r}");
+            assert!(r["verification_seconds"].as_f64().unwrap() > 0.0, "{r}");
+            assert_no_refused_change_kept(r);
+        } else {
+            assert_eq!(rounds, 0);
+            assert_eq!(r["verification_seconds"], 0.0);
+            assert_eq!(
+                r["called_collision_free"],
+                r["collision_free_constant_speed"]
+            );
+        }
+    }
+    // Problem 0's RFC plan among the crosses, called collision-free under constant speed,
+    // collides when the cylinders execute it (seed 1): the case the checker is for.
+    let rfc = of("3d_crosses", "constant_speed")
+        .into_iter()
+        .find(|r| r["method"] == "rfc")
+        .unwrap();
+    assert_eq!(
+        (
+            rfc["called_collision_free"].as_bool(),
+            rfc["collides_under_dynamics"].as_bool()
+        ),
+        (Some(true), Some(true)),
+        "{rfc}"
+    );
+    // --replot prints the run's table again.
+    let replot = crate::cli::dahm_ok(&["bench", "dynamics", "--replot", json.to_str().unwrap()]);
+    let table = |o: &std::process::Output| -> Vec<String> {
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter(|l| l.starts_with('|'))
+            .map(str::to_owned)
+            .collect()
+    };
+    assert_eq!(table(&replot), table(&out));
+    assert!(table(&out).iter().any(|l| l.contains("| dynamic |")));
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -792,6 +792,10 @@ pub struct BenchDynamicsArgs {
     /// `dahm merge` to --json (required with it).
     #[arg(long, value_name = "K/N", requires = "json")]
     pub shard: Option<crate::shard::Shard>,
+    /// Plan nothing: print the table of a study written by --json (or merged by `dahm
+    /// merge`) and write its --plot.
+    #[arg(long, value_name = "STUDY.json", conflicts_with_all = ["json", "shard"])]
+    pub replot: Option<PathBuf>,
     #[command(flatten)]
     pub planner: PlannerArgs,
 }

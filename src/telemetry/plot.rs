@@ -468,7 +468,8 @@ pub fn plot_figure(
 
 /// One case and method of the dynamics plot: its label, colour and plans (problem,
 /// deviation in mm, collides under dynamics).
-type DeviationGroup = (String, RGBColor, Vec<(f64, f64, bool)>);
+/// Name, colour, hollow (the dynamic checker's plans), points (problem, mm, collides).
+type DeviationGroup = (String, RGBColor, bool, Vec<(f64, f64, bool)>);
 
 /// `dahm bench dynamics`: every plan's largest module-frame distance from the
 /// constant-speed motion at the same time (mm), per case and method, plans in index
@@ -482,11 +483,14 @@ pub fn plot_dynamics(
         .iter()
         .flat_map(|case| [(case, Method::Rfc), (case, Method::Ga)])
         .zip([BLUE, RGBColor(0, 150, 200), RED, RGBColor(230, 120, 0)])
-        .map(|((case, method), colour)| {
-            let points = study
+        .flat_map(|(group, colour)| {
+            ["constant_speed", "dynamic"].map(move |checker| (group, colour, checker))
+        })
+        .filter_map(|((case, method), colour, checker)| {
+            let points: Vec<(f64, f64, bool)> = study
                 .records
                 .iter()
-                .filter(|r| r.case == case.name() && r.method == method)
+                .filter(|r| r.case == case.name() && r.method == method && r.checker == checker)
                 .map(|r| {
                     (
                         r.index as f64,
@@ -495,23 +499,26 @@ pub fn plot_dynamics(
                     )
                 })
                 .collect();
-            (format!("{} {method:?}", case.name()), colour, points)
+            let dynamic = checker == "dynamic";
+            let name = if dynamic {
+                format!("{} {method:?}, dynamic checker", case.name())
+            } else {
+                format!("{} {method:?}", case.name())
+            };
+            (!points.is_empty()).then_some((name, colour, dynamic, points))
         })
         .collect();
     let x_max = study.problems.max(1) as f64;
     let y_max = groups
         .iter()
-        .flat_map(|g| g.2.iter().map(|p| p.1))
+        .flat_map(|g| g.3.iter().map(|p| p.1))
         .fold(1.0, f64::max)
         * 1.35;
     write_svg(path, (1000, 520), |root| {
         root.fill(&WHITE).map_err(draw)?;
         let mut chart = ChartBuilder::on(root)
             .caption(
-                format!(
-                    "Largest module-frame distance from the constant-speed motion, per plan (x: collides under dynamics); {}",
-                    study.commanding
-                ),
+                "Largest module-frame distance from the constant-speed motion, per plan (x: collides under dynamics; hollow: planned with the dynamic checker)",
                 ("sans-serif", 14),
             )
             .margin(12)
@@ -521,22 +528,27 @@ pub fn plot_dynamics(
             .map_err(draw)?;
         chart
             .configure_mesh()
-            .x_desc("problem")
+            .x_desc(format!("problem; commanded {}", study.commanding))
             .y_desc("max deviation at the same time [mm]")
             .draw()
             .map_err(draw)?;
-        for (name, colour, points) in &groups {
+        for (name, colour, hollow, points) in &groups {
             let colour = *colour;
+            let style = if *hollow {
+                colour.stroke_width(2)
+            } else {
+                colour.filled()
+            };
             chart
                 .draw_series(
                     points
                         .iter()
                         .filter(|p| !p.2)
-                        .map(|p| Circle::new((p.0, p.1), 3, colour.filled())),
+                        .map(|p| Circle::new((p.0, p.1), 4, style)),
                 )
                 .map_err(draw)?
                 .label(name.as_str())
-                .legend(move |(x, y)| Circle::new((x + 10, y), 4, colour.filled()));
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, style));
             chart
                 .draw_series(
                     points
@@ -545,6 +557,16 @@ pub fn plot_dynamics(
                         .map(|p| Cross::new((p.0, p.1), 4, colour.stroke_width(2))),
                 )
                 .map_err(draw)?;
+            if *hollow {
+                chart
+                    .draw_series(
+                        points
+                            .iter()
+                            .filter(|p| p.2)
+                            .map(|p| Circle::new((p.0, p.1), 7, colour.stroke_width(1))),
+                    )
+                    .map_err(draw)?;
+            }
         }
         draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 12)
     })

@@ -3,8 +3,9 @@
 //!
 //! Why the twin itself and not a cheaper prediction: on the counterbalanced 20-module arm
 //! the cylinders a change does not command are pushed off their end stops by the arm's
-//! inertia, by 22 to 100 % of their stroke on the first Table I plans executed on
-//! arrival (`PlanExecution::max_envelope_excursion`), and the fitted timing model
+//! inertia, by up to 100 % of their stroke (median 10 %) over the 134 changes of the first
+//! two Table I problems' plans, each run from rest (`PlanExecution::max_envelope_excursion`
+//! reports it for executions), and the fitted timing model
 //! (`twin::timing`) is 100 points of stroke off there. An envelope of "every commanded
 //! cylinder anywhere in its stroke, the others at their ends" does not hold, and one that
 //! holds is the whole configuration space. So a change is valid when the twin, assembled
@@ -41,10 +42,10 @@ pub const DEFAULT_MARGIN_M: f64 = 0.005;
 /// Default longest a change may take to settle, in constant-speed stroke times (the
 /// `--on-arrival` commanding's timeout).
 pub const DEFAULT_TIMEOUT_STROKES: f64 = 5.0;
-/// The same with `--collision dynamic`: the counterbalanced 20-module arm settles 1.0 to
-/// 19.9 s after a change (median 6.4 s; 1 of the 134 changes of the first two Table I
-/// problems' plans not within 20 s), so 5 stroke times would refuse half its changes
-/// for settling alone.
+/// The same with `--collision dynamic`: every cylinder of the counterbalanced 20-module
+/// arm is within [`DYNAMIC_TOLERANCE`] of its end 1.0 to 18.7 s after a change (median
+/// 7 s; 3 of the 134 changes of the first two Table I problems' plans not within 20 s),
+/// so 5 stroke times would refuse most of its changes for settling alone.
 pub const DYNAMIC_TIMEOUT_STROKES: f64 = 15.0;
 /// How close to its end every cylinder must be for a change to have settled with
 /// `--collision dynamic`, a fraction of the stroke: 2 % (the `--on-arrival` default)

@@ -138,10 +138,11 @@ pub struct PlanExecution {
     pub max_closure_drift_m: f64,
     /// The farthest any cylinder got from the motion a change allows it, in fractions of
     /// the stroke: a cylinder the change commands may be anywhere in its stroke, every
-    /// other one at its end. What `collision::Envelope` (`--collision dynamic`) assumes
-    /// within its `held_tolerance`: a held cylinder pulled off its end stop by the arm,
-    /// one still moving from the change before (a fixed period shorter than the motion),
-    /// or any cylinder past an end stop.
+    /// other one at its end. What an envelope checker certifying any timing would have to
+    /// assume small (`twin::checker` says why `--collision dynamic` runs the twin instead):
+    /// a held cylinder pulled off its end stop by the arm, one still moving from the
+    /// change before (a fixed period shorter than the motion), or any cylinder past an
+    /// end stop.
     pub max_envelope_excursion: f64,
     /// The largest distance (position + w_rot x angle) of the end-frame the twin reached
     /// at the end of a sub-problem from its precision frame: success on the executed

@@ -9,6 +9,9 @@ use crate::cli::outln;
 use crate::twin::experiments as twin_ex;
 
 pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
+    if let Some(path) = &args.replot {
+        return replot(path, args.plot.as_deref());
+    }
     let files = TwinModelArgs {
         model: args.model.clone(),
         pneumatics: args.pneumatics.clone(),
@@ -44,10 +47,7 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     if dynamic.is_some() {
         // The twin's verdicts are on changes commanded from rest and settled: the
         // executions wait for each change to end, as the verdicts did, and as long.
-        if !commanding_args.on_arrival {
-            commanding_args.on_arrival = true;
-            eprintln!("--collision dynamic: every plan is commanded on arrival (--on-arrival)");
-        }
+        commanding_args.on_arrival = true;
         commanding_args
             .arrival_timeout_s
             .get_or_insert(crate::twin::checker::DYNAMIC_TIMEOUT_STROKES * inputs.stroke_time_s());
@@ -56,6 +56,9 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
             .get_or_insert(crate::twin::checker::DYNAMIC_TOLERANCE);
     }
     let commanding = commanding_args.commanding(inputs.stroke_time_s())?;
+    if dynamic.is_some() && !args.commanding.on_arrival {
+        eprintln!("--collision dynamic: every plan is commanded on arrival (--on-arrival)");
+    }
     let spec = twin_ex::DynamicsSpec {
         set,
         settings,
@@ -124,6 +127,29 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     if let Some(path) = &args.plot {
         crate::telemetry::plot::plot_dynamics(path, &study).map_err(Failure::run)?;
         outln!("plot: {}", path.display());
+    }
+    Ok(())
+}
+
+/// `--replot STUDY.json`: the table and plot of a written study.
+fn replot(path: &std::path::Path, plot: Option<&std::path::Path>) -> Result<(), Failure> {
+    let bad = |what: String| Failure::bad(format!("{}: {what}", path.display()));
+    let size = std::fs::metadata(path)
+        .map_err(|e| bad(format!("cannot read: {e}")))?
+        .len();
+    if size > super::merge::MAX_PART_BYTES {
+        return Err(bad(format!(
+            "{size} bytes; a study is at most {} (256 MiB)",
+            super::merge::MAX_PART_BYTES
+        )));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+    let study: twin_ex::DynamicsStudy = serde_json::from_str(&text)
+        .map_err(|e| bad(format!("expected a bench dynamics study (--json): {e}")))?;
+    outln!("{}", study.markdown());
+    if let Some(plot) = plot {
+        crate::telemetry::plot::plot_dynamics(plot, &study).map_err(Failure::run)?;
+        outln!("plot: {}", plot.display());
     }
     Ok(())
 }

@@ -48,7 +48,8 @@ pub struct DynamicsSpec {
 
 /// How `--collision dynamic` plans: lazily, as lazy PRM checks edges. The planner
 /// searches with the constant-speed checker (one RFC plan asks it about 30 000 changes;
-/// a twin run of a 20-module change costs about 0.3 s), then every change of the plan is
+/// a twin run of a 20-module change, settling in about 7 s, costs about 0.5 s of CPU),
+/// then every change of the plan is
 /// judged by the twin (`twin::checker::TwinChecker`, cached per change); the changes it
 /// refuses are refused to the planner and the problem planned again, until every change
 /// passes or `rounds` re-plans are spent. A plan is called collision-free only when every
@@ -86,9 +87,9 @@ pub struct DynamicsRecord {
     pub collides_under_dynamics: bool,
     pub first_collision_s: Option<f64>,
     pub max_penetration_m: f64,
-    /// `PlanExecution::max_envelope_excursion`: how far the execution left the motion the
-    /// dynamic checker certifies (fractions of stroke; 0 when the change's held
-    /// cylinders stayed at their ends).
+    /// `PlanExecution::max_envelope_excursion`: how far the execution left a change's
+    /// envelope (its commanded cylinders anywhere in their stroke, the others at their
+    /// ends), fractions of stroke; 0 when the held cylinders stayed at their ends.
     #[serde(default)]
     pub max_envelope_excursion: f64,
     pub duration_s: f64,
