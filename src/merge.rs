@@ -497,7 +497,7 @@ fn merge_dynamics(parts: Vec<Typed<DynamicsStudy>>) -> Result<DynamicsStudy, Mer
                 return Err(file_error(
                     &p.file,
                     format!(
-                        "records[{}].case: {:?} is not a 3D case (3d_crosses, 3d_free)",
+                        "records[{}].case: {:?} is not a case of the study (3d_crosses, 3d_free, 3d_scatter)",
                         r.index,
                         clip(&r.case, 20)
                     ),

@@ -3,7 +3,7 @@
 use dahm::collision::cross_check::random_changes;
 use dahm::collision::obstacles::{rasterise, shapes};
 use dahm::collision::{
-    CheckMode, ExactChecker, Grid, GridChecker, ObstacleBox, ObstacleField, Verdict,
+    CheckMode, ExactChecker, Grid, GridChecker, ObstacleBox, ObstacleField, ObstacleShape, Verdict,
 };
 use dahm::kinematics::{Chain, Code, Module, Pose, RpsModule, VgtModule};
 use nalgebra::Vector3;
@@ -229,4 +229,39 @@ proptest! {
             }
         }
     }
+}
+
+#[test]
+fn the_clearance_of_a_box_is_the_exact_checkers_distance_to_it_as_an_obstacle() {
+    // A box that is not one of the checker's obstacles (how `bench dynamics` keeps its
+    // scattered boxes clear of the upright arm) is as far as the checker measures it
+    // when it is one; past the cap, the cap.
+    let r = rps(4);
+    let upright = Code::uniform(4, 7);
+    let arm = ExactChecker::new(&r, &[]).unwrap();
+    let top = r.tip(&upright).translation.vector;
+    let mut last = f64::NEG_INFINITY;
+    for gap_m in [0.0, 0.01, 0.03, 0.06] {
+        let shape = ObstacleShape {
+            pose: nalgebra::Isometry3::translation(top.x + 0.02, top.y, top.z + gap_m + 0.01),
+            half_extents_m: Vector3::new(0.01, 0.01, 0.01),
+        };
+        let with_box = ExactChecker::new(&r, std::slice::from_ref(&shape)).unwrap();
+        let (d, _) = with_box
+            .distances_at(&upright, &upright, 0.0, true)
+            .unwrap();
+        let expected = d.into_iter().fold(f64::INFINITY, f64::min);
+        let clearance = arm.clearance_m(&upright, &shape, 0.15).unwrap();
+        assert_eq!(clearance, expected, "gap {gap_m} m");
+        assert!(
+            clearance > last,
+            "a box farther up is clearer: {clearance} after {last}"
+        );
+        last = clearance;
+    }
+    let far = ObstacleShape {
+        pose: nalgebra::Isometry3::translation(top.x, top.y, top.z + 1.0),
+        half_extents_m: Vector3::new(0.01, 0.01, 0.01),
+    };
+    assert_eq!(arm.clearance_m(&upright, &far, 0.05).unwrap(), 0.05);
 }

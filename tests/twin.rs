@@ -1399,7 +1399,7 @@ fn repairs_refuse_the_change_that_collided_and_plan_again() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let records = v["records"].as_array().unwrap();
-    assert_eq!(records.len(), 8);
+    assert_eq!(records.len(), 12);
     let mut repaired = 0;
     for r in records {
         let repairs = r["repairs"].as_u64().unwrap() as usize;
@@ -1419,6 +1419,63 @@ fn repairs_refuse_the_change_that_collided_and_plan_again() {
     }
     // The crosses' first RFC problems collide when executed as first planned (seed 1).
     assert!(repaired >= 1, "{v}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn valve_schedules_change_how_a_study_executes_its_plans_not_what_it_plans() {
+    let dir = std::env::temp_dir().join(format!("dahm_scheduled_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |schedule: &str| -> serde_json::Value {
+        let json = dir.join(format!("{schedule}.json"));
+        crate::cli::dahm_ok(&[
+            "bench",
+            "dynamics",
+            "--problems",
+            "1",
+            "--gravity-m-per-s2",
+            "0",
+            "--schedule",
+            schedule,
+            "--no-cache",
+            "--json",
+            json.to_str().unwrap(),
+        ]);
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+    };
+    let (none, twin) = (run("none"), run("twin"));
+    assert_eq!(none["valve_timing"], "none");
+    assert!(
+        twin["valve_timing"]
+            .as_str()
+            .unwrap()
+            .starts_with("twin (each change's valve schedule, at most 2 runs"),
+        "{}",
+        twin["valve_timing"]
+    );
+    let (a, b) = (
+        none["records"].as_array().unwrap(),
+        twin["records"].as_array().unwrap(),
+    );
+    assert_eq!(a.len(), 6);
+    assert_eq!(a.len(), b.len());
+    let mut differ = 0;
+    for (x, y) in a.iter().zip(b) {
+        // The same plans (the constant-speed checker does not see valves)...
+        assert_eq!(
+            x["sequence"], y["sequence"],
+            "{} {}",
+            x["case"], x["method"]
+        );
+        assert_eq!(x["error1_constant_speed"], y["error1_constant_speed"]);
+        // ...executed with the valves switched apart.
+        differ += usize::from(x["error1_twin"] != y["error1_twin"]);
+    }
+    assert_eq!(differ, a.len(), "every scheduled execution ends elsewhere");
+    // The scattered boxes are the study's, drawn from its seed: the same in both runs.
+    assert_eq!(none["scattered"].as_array().unwrap().len(), 100);
+    assert_eq!(none["scattered"], twin["scattered"]);
+    assert_eq!(none["scatter"]["seed"], 1);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -1452,8 +1509,9 @@ fn table1_under_dynamics_executes_every_plan_the_same_on_one_thread_and_in_shard
     );
     let whole = read("whole.json");
     let records = whole["records"].as_array().unwrap();
-    // Two problems per case, planned by RFC and GA, each executed.
-    assert_eq!(records.len(), 8);
+    // Two problems per case (crosses, free, scattered boxes), planned by RFC and GA,
+    // each executed.
+    assert_eq!(records.len(), 12);
     for r in records {
         for field in [
             "collides_under_dynamics",
@@ -1701,6 +1759,33 @@ fn the_dynamic_checker_judges_a_change_by_the_twins_own_motion() {
     assert!((stats.simulated_s - c.time_s).abs() < 1e-6);
     assert_eq!(checker.name(), "dynamic");
 
+    // With a valve timing the change is run as scheduled: every valve switched 0.3 s
+    // after the command (the arm standing at rest until then) settles it 0.3 s later; a
+    // change whose timing cannot be found is refused as failed.
+    let late = |_: &Code, _: &Code| -> Result<Vec<f64>, dahm::twin::TwinError> {
+        Ok(vec![0.3; model.cylinders().len()])
+    };
+    let scheduled =
+        TwinChecker::new(&none, Arc::clone(&model), None, 0.005, settling).with_valve_timing(&late);
+    let s = scheduled.check_change(&a, &b);
+    assert_eq!(s.judgement, Judgement::Free);
+    assert!(
+        (s.time_s - c.time_s - 0.3).abs() < 0.01,
+        "settled {} s with every valve 0.3 s late, {} s without",
+        s.time_s,
+        c.time_s
+    );
+    let unknown = |_: &Code, _: &Code| -> Result<Vec<f64>, dahm::twin::TwinError> {
+        Err(dahm::twin::TwinError::NoCylinders)
+    };
+    let failing = TwinChecker::new(&none, Arc::clone(&model), None, 0.005, settling)
+        .with_valve_timing(&unknown);
+    let f = failing.check_change(&a, &b);
+    assert_eq!(
+        (f.verdict, f.judgement),
+        (Verdict::Collision { first_module: 0 }, Judgement::Failed)
+    );
+
     // A timeout shorter than the motion refuses it, blaming the lowest module with a
     // commanded cylinder still away from its end: module 0 for 333 -> 666, module 2 when
     // only the last module changes.
@@ -1901,15 +1986,16 @@ fn plans_the_dynamic_checker_calls_collision_free_do_not_collide_when_executed()
         v["commanding"]
     );
     let records = v["records"].as_array().unwrap();
-    // One problem per case, RFC and GA, each with both checkers.
-    assert_eq!(records.len(), 8);
+    // One problem per case (crosses, free, scattered boxes), RFC and GA, each with both
+    // checkers.
+    assert_eq!(records.len(), 12);
     let of = |case: &str, checker: &str| -> Vec<&serde_json::Value> {
         records
             .iter()
             .filter(|r| r["case"] == case && r["checker"] == checker)
             .collect()
     };
-    for case in ["3d_crosses", "3d_free"] {
+    for case in ["3d_crosses", "3d_free", "3d_scatter"] {
         assert_eq!(of(case, "constant_speed").len(), 2);
         assert_eq!(of(case, "dynamic").len(), 2);
     }

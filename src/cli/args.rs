@@ -779,6 +779,35 @@ pub struct BenchDynamicsArgs {
     /// changes, 0..=1000, before the plan is reported as not collision-free.
     #[arg(long, default_value_t = 20)]
     pub dynamic_rounds: usize,
+    /// Valve timing: none (every valve of a change switches at its command, as the
+    /// planner assumes) or twin (each change's valve schedule, searched with the twin as
+    /// `dahm twin schedule` does and cached, in the executions and in the dynamic
+    /// checker's runs alike).
+    #[arg(long, default_value = "none", value_parser = ["none", "twin"])]
+    pub schedule: String,
+    /// With --schedule twin: at most this many runs of a change per search, 2..=100000.
+    /// The default 2 is the unscheduled run and the offsets that line up its cylinders'
+    /// half-stroke crossings (a 20-module run costs about 0.3 s of CPU, and a plan has
+    /// about 60 changes); more runs continue with the pattern search.
+    #[arg(long, default_value_t = 2)]
+    pub schedule_evaluations: usize,
+    #[command(flatten)]
+    pub cache: ScheduleCacheArgs,
+    /// Also plan every problem by RFC with this weight (above 0, at most 1000) on each
+    /// candidate change's deviation from its constant-speed path, added to the
+    /// sub-sub-problem's score (distance + weight x deviation), beside the unweighted
+    /// plans. RFC then makes all 1 + --rfc-restarts attempts of every sub-sub-problem and
+    /// keeps the best scored of those that get closer.
+    #[arg(long)]
+    pub dynamics_weight: Option<f64>,
+    /// How the deviation is found: twin (each change run in the twin from rest, cached)
+    /// or timing (predicted by the timing model of --timing).
+    #[arg(long, default_value = "twin", value_parser = ["twin", "timing"])]
+    pub dynamics_cost: String,
+    /// A timing model written by `dahm twin timing -o FILE.json` for this arm and
+    /// settings (with --dynamics-cost timing).
+    #[arg(long, value_name = "FILE.json")]
+    pub timing: Option<PathBuf>,
     /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -788,6 +817,10 @@ pub struct BenchDynamicsArgs {
     /// Plot every plan's largest module-frame deviation (SVG).
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
+    /// Write the 3d_scatter case's boxes (drawn from --seed) as a box list, for `dahm
+    /// plan --obstacles` / `dahm twin execute --obstacles`.
+    #[arg(long, value_name = "FILE.toml")]
+    pub write_scatter: Option<PathBuf>,
     /// Plan and execute only shard K of N of every case's problems and write a part for
     /// `dahm merge` to --json (required with it).
     #[arg(long, value_name = "K/N", requires = "json")]

@@ -48,6 +48,20 @@ struct Obstacle {
     hi: Vector3<f64>,
 }
 
+impl Obstacle {
+    fn of(o: &ObstacleShape) -> Self {
+        let r = o.pose.rotation.to_rotation_matrix();
+        let ext = r.matrix().abs() * o.half_extents_m;
+        let c = o.pose.translation.vector;
+        Obstacle {
+            pose: pose_f32(&o.pose),
+            shape: Cuboid::new(v32(&o.half_extents_m)),
+            lo: c - ext,
+            hi: c + ext,
+        }
+    }
+}
+
 /// The rigid plate of a module, in its top frame.
 enum PlateShape {
     Prism(ConvexPolyhedron),
@@ -137,20 +151,7 @@ impl<M: Module + PartialEq> ExactChecker<M> {
             }
             plates.push(shapes);
         }
-        let obstacles = obstacles
-            .iter()
-            .map(|o| {
-                let r = o.pose.rotation.to_rotation_matrix();
-                let ext = r.matrix().abs() * o.half_extents_m;
-                let c = o.pose.translation.vector;
-                Obstacle {
-                    pose: pose_f32(&o.pose),
-                    shape: Cuboid::new(v32(&o.half_extents_m)),
-                    lo: c - ext,
-                    hi: c + ext,
-                }
-            })
-            .collect();
+        let obstacles = obstacles.iter().map(Obstacle::of).collect();
         Ok(Self {
             chain: chain.clone(),
             table,
@@ -169,6 +170,32 @@ impl<M: Module + PartialEq> ExactChecker<M> {
         to: &Code,
         t: f64,
         signed: bool,
+    ) -> Result<(Vec<f64>, usize), KinematicsError> {
+        self.distances_to(&self.obstacles, from, to, t, signed, LOOKAHEAD_M)
+    }
+
+    /// The signed distance (negative: penetration depth) of the arm's body in `code`
+    /// from `shape`, which need not be one of the checker's obstacles, capped at
+    /// `cap_m`, m.
+    pub fn clearance_m(
+        &self,
+        code: &Code,
+        shape: &ObstacleShape,
+        cap_m: f64,
+    ) -> Result<f64, KinematicsError> {
+        let (d, _) = self.distances_to(&[Obstacle::of(shape)], code, code, 0.0, true, cap_m)?;
+        Ok(d.into_iter().fold(cap_m, f64::min))
+    }
+
+    /// [`Self::distances_at`] to `obstacles`, capped at `lookahead_m`.
+    fn distances_to(
+        &self,
+        obstacles: &[Obstacle],
+        from: &Code,
+        to: &Code,
+        t: f64,
+        signed: bool,
+        lookahead_m: f64,
     ) -> Result<(Vec<f64>, usize), KinematicsError> {
         let lengths = self.chain.lengths_between(from, to, t);
         let mut base = M::Pose::identity();
@@ -207,9 +234,9 @@ impl<M: Module + PartialEq> ExactChecker<M> {
                 let hi = Vector3::new(aabb.maxs.x as f64, aabb.maxs.y as f64, aabb.maxs.z as f64);
                 parts.push((pose, shape, lo, hi));
             }
-            let mut d_min = LOOKAHEAD_M;
+            let mut d_min = lookahead_m;
             for (pose, shape, lo, hi) in &parts {
-                for o in &self.obstacles {
+                for o in obstacles {
                     let gap = (o.lo - hi).sup(&(lo - o.hi)).max();
                     if gap > d_min {
                         continue;

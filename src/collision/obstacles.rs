@@ -376,6 +376,95 @@ pub fn shapes(field: &ObstacleField, grid: &Grid) -> Vec<ObstacleShape> {
     }
 }
 
+/// How a scattered field is drawn ([`scattered_boxes`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Scatter {
+    pub seed: u64,
+    /// Boxes kept.
+    pub boxes: usize,
+    /// Each half extent drawn uniformly in this range, in grid cells.
+    pub half_extent_cells: [f64; 2],
+    /// Every box keeps at least this clearance from the arm in its reference
+    /// configuration (the problems' start), in grid cells.
+    pub clearance_cells: f64,
+}
+
+impl Scatter {
+    /// The field `dahm bench dynamics` scatters for `seed`: 100 boxes of half extents 1
+    /// to 3 cells, at least 2 cells from the upright arm.
+    pub fn dynamics(seed: u64) -> Self {
+        Self {
+            seed,
+            boxes: 100,
+            half_extent_cells: [1.0, 3.0],
+            clearance_cells: 2.0,
+        }
+    }
+}
+
+/// A field of `scatter.boxes` boxes drawn from `scatter.seed` above the base of a 3D case
+/// space: centres uniform over `x, y` in `[-L_max, L_max]` and `z` in `[0, L_max]`,
+/// half extents uniform in the scatter's range, rotations uniform in yaw and within
+/// `+-0.5` rad in roll and pitch. A box is kept only when `clearance_m(box)` (the
+/// arm's distance to it in the start configuration) is at least the scatter's clearance;
+/// None when that many boxes are not kept within 1000 draws per box.
+pub fn scattered_boxes(
+    scatter: &Scatter,
+    grid: &Grid,
+    mut clearance_m: impl FnMut(&ObstacleShape) -> f64,
+) -> Option<ObstacleField> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(scatter.seed);
+    let (l, h) = (grid.half_side_m, grid.cell_m);
+    let [lo, hi] = scatter.half_extent_cells;
+    let mut boxes = Vec::with_capacity(scatter.boxes);
+    for _ in 0..scatter.boxes * 1000 {
+        if boxes.len() == scatter.boxes {
+            break;
+        }
+        let b = ObstacleBox {
+            centre_m: [
+                rng.random_range(-l..=l),
+                rng.random_range(-l..=l),
+                rng.random_range(0.0..=l),
+            ],
+            half_extents_m: [0, 1, 2].map(|_| rng.random_range(lo..=hi) * h),
+            rpy_rad: [
+                rng.random_range(-0.5..=0.5),
+                rng.random_range(-0.5..=0.5),
+                rng.random_range(-std::f64::consts::PI..=std::f64::consts::PI),
+            ],
+        };
+        let shape = ObstacleShape {
+            pose: b.pose(),
+            half_extents_m: Vector3::from(b.half_extents_m),
+        };
+        if clearance_m(&shape) >= scatter.clearance_cells * h {
+            boxes.push(b);
+        }
+    }
+    (boxes.len() == scatter.boxes).then_some(ObstacleField::Boxes { boxes })
+}
+
+/// A box list as [`read_box_file`] reads it.
+pub fn box_file_text(boxes: &[ObstacleBox], header: &str) -> String {
+    let mut out = String::new();
+    for line in header.lines() {
+        out.push_str(&format!("# {line}\n"));
+    }
+    for b in boxes {
+        // Display writes the shortest text that reads back as the same f64.
+        let f = |v: [f64; 3]| format!("[{}, {}, {}]", v[0], v[1], v[2]);
+        out.push_str(&format!(
+            "\n[[box]]\ncentre_m = {}\nhalf_extents_m = {}\nrpy_rad = {}\n",
+            f(b.centre_m),
+            f(b.half_extents_m),
+            f(b.rpy_rad)
+        ));
+    }
+    out
+}
+
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 struct BoxFile {
@@ -432,6 +521,45 @@ pub const MAX_BOX_M: f64 = 1000.0;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scattered_boxes_are_drawn_from_their_seed_clear_of_the_arm() {
+        let g = Grid::new(3, 80, 2.0).unwrap();
+        let scatter = Scatter::dynamics(7);
+        // A stand-in for the arm: a unit sphere about the base.
+        let clearance = |s: &ObstacleShape| s.pose.translation.vector.norm() - 1.0;
+        let Some(ObstacleField::Boxes { boxes }) = scattered_boxes(&scatter, &g, clearance) else {
+            panic!("100 boxes fit outside a unit sphere in a 4 m cube")
+        };
+        assert_eq!(boxes.len(), 100);
+        for b in &boxes {
+            let c = Vector3::from(b.centre_m);
+            assert!(c.norm() >= 1.0 + 2.0 * g.cell_m, "{b:?}");
+            assert!(c.z >= 0.0 && c.x.abs() <= 2.0 && c.y.abs() <= 2.0, "{b:?}");
+            for e in b.half_extents_m {
+                assert!((g.cell_m..=3.0 * g.cell_m).contains(&e), "{b:?}");
+            }
+            assert!(b.check_ranges(0).is_ok());
+        }
+        // The same seed draws the same boxes, another seed others.
+        let again = scattered_boxes(&scatter, &g, clearance).unwrap();
+        assert_eq!(
+            again,
+            ObstacleField::Boxes {
+                boxes: boxes.clone()
+            }
+        );
+        let other = scattered_boxes(&Scatter::dynamics(8), &g, clearance).unwrap();
+        assert_ne!(other, again);
+        // No box can keep a clearance larger than the case space: none drawn.
+        assert_eq!(scattered_boxes(&scatter, &g, |_| 0.0), None);
+        // Written as a box list, the boxes read back exactly.
+        let path = std::env::temp_dir().join(format!("dahm-scatter-{}.toml", std::process::id()));
+        std::fs::write(&path, box_file_text(&boxes, "seed 7\ntwo lines")).unwrap();
+        let read = read_box_file(&path);
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(read.unwrap(), ObstacleField::Boxes { boxes });
+    }
 
     #[test]
     fn crosses_have_five_cells_each_and_spacing_17() {

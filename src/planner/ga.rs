@@ -103,7 +103,12 @@ impl<M: Module> SubSubSolver<M> for Ga {
             }
             let code = decode(current, changeable, bits);
             let col = ctx.check(current, &code).is_collision();
-            let f = (ctx.distance(&code, target) + if col { w } else { 0.0 }, col);
+            let f = (
+                ctx.distance(&code, target)
+                    + if col { w } else { 0.0 }
+                    + ctx.dynamics_cost(current, &code),
+                col,
+            );
             cache.insert(bits.clone(), f);
             f
         };

@@ -63,11 +63,28 @@ pub fn plan<M: Module>(
     method: Method,
     seed: u64,
 ) -> Plan<M::Pose> {
+    plan_weighted(chain, checker, None, problem, opts, method, seed)
+}
+
+/// [`plan`] with a dynamics cost (`--dynamics-weight`) in the sub-sub-problems' scores:
+/// RFC scores every attempt's result by distance + weight x cost and keeps the least
+/// among those that get closer (so it makes all `1 + rfc_restarts` attempts); GA adds it
+/// to every chromosome's fitness.
+pub fn plan_weighted<M: Module>(
+    chain: &Chain<M>,
+    checker: &dyn ValidityChecker,
+    dynamics: Option<motion::Dynamics<'_>>,
+    problem: &Problem<M::Pose>,
+    opts: &ValidOptions,
+    method: Method,
+    seed: u64,
+) -> Plan<M::Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     match method {
-        Method::Rfc => plan_with_solver(
+        Method::Rfc => motion::plan_with_dynamics(
             chain,
             checker,
+            dynamics,
             problem,
             opts,
             &mut Rfc {
@@ -76,9 +93,10 @@ pub fn plan<M: Module>(
             },
             &mut rng,
         ),
-        Method::Ga => plan_with_solver(
+        Method::Ga => motion::plan_with_dynamics(
             chain,
             checker,
+            dynamics,
             problem,
             &opts.for_baseline(),
             &mut Ga {

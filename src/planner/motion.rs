@@ -95,6 +95,9 @@ pub struct PlanContext<'a, M: Module> {
     pub chain: &'a Chain<M>,
     pub checker: &'a dyn ValidityChecker,
     pub opts: &'a ValidOptions,
+    /// `--dynamics-weight`: a change's cost and its weight, added to the scores of
+    /// sub-sub-problems (None: the paper's scores).
+    pub dynamics: Option<Dynamics<'a>>,
     checks: Cell<usize>,
     /// Judge changes by [`ValidityChecker::check_motion_escalated`] (set for the
     /// re-solves of a sub-problem that ended outside the allowable error).
@@ -117,6 +120,7 @@ impl<'a, M: Module> PlanContext<'a, M> {
             chain,
             checker,
             opts,
+            dynamics: None,
             checks: Cell::new(0),
             escalated: Cell::new(false),
         }
@@ -136,10 +140,38 @@ impl<'a, M: Module> PlanContext<'a, M> {
         self.checks.get()
     }
 
+    /// What the dynamics weight adds to the score of the change `from -> to`, m (0
+    /// without one).
+    pub fn dynamics_cost(&self, from: &Code, to: &Code) -> f64 {
+        self.dynamics
+            .map_or(0.0, |d| d.weight * d.cost.cost_m(from, to))
+    }
+
     pub fn distance(&self, code: &Code, target: &M::Pose) -> f64 {
         self.chain
             .tip(code)
             .distance(target, self.opts.tbt.w_rot_m_per_rad)
+    }
+}
+
+/// What a change costs besides its distance from the frame, m: the seam through which
+/// `--dynamics-weight` adds a change's predicted executed deviation
+/// (`twin::deviation::DeviationPredictor`) to the planner's scores.
+pub trait ChangeCost: Sync {
+    fn cost_m(&self, from: &Code, to: &Code) -> f64;
+    fn name(&self) -> &'static str;
+}
+
+/// A change cost and its weight (dimensionless: metres of cost per metre of distance).
+#[derive(Clone, Copy)]
+pub struct Dynamics<'a> {
+    pub cost: &'a dyn ChangeCost,
+    pub weight: f64,
+}
+
+impl std::fmt::Debug for Dynamics<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Dynamics({} x {})", self.weight, self.cost.name())
     }
 }
 
@@ -167,7 +199,21 @@ pub fn plan_with_solver<M: Module, S: SubSubSolver<M>>(
     solver: &mut S,
     rng: &mut dyn RngCore,
 ) -> Plan<M::Pose> {
-    let ctx = PlanContext::new(chain, checker, opts);
+    plan_with_dynamics(chain, checker, None, problem, opts, solver, rng)
+}
+
+/// [`plan_with_solver`] with a dynamics cost in the sub-sub-problems' scores.
+pub fn plan_with_dynamics<M: Module, S: SubSubSolver<M>>(
+    chain: &Chain<M>,
+    checker: &dyn ValidityChecker,
+    dynamics: Option<Dynamics<'_>>,
+    problem: &Problem<M::Pose>,
+    opts: &ValidOptions,
+    solver: &mut S,
+    rng: &mut dyn RngCore,
+) -> Plan<M::Pose> {
+    let mut ctx = PlanContext::new(chain, checker, opts);
+    ctx.dynamics = dynamics;
     let opts: &PlannerOptions = opts;
     let start_frame = chain.tip(&problem.start);
     let precision = problem.precision_frames(&start_frame, opts.precision_frames);

@@ -144,6 +144,9 @@ impl<M: Module> SubSubSolver<M> for Rfc {
     ) -> Option<Code> {
         let here = ctx.distance(current, target);
         let mut best: Option<(f64, Code)> = None;
+        // With a dynamics cost every attempt is made and the closer results scored by
+        // distance + weighted cost (`--dynamics-weight`).
+        let mut scored: Option<(f64, Code)> = None;
         for attempt in 0..=self.restarts {
             let seed = if attempt == 0 {
                 current.clone()
@@ -157,14 +160,21 @@ impl<M: Module> SubSubSolver<M> for Rfc {
             if let Some(c) = self.attempt(ctx, current, &seed, target, changeable, rng) {
                 let d = ctx.distance(&c, target);
                 if d < here {
-                    return Some(c);
+                    if ctx.dynamics.is_none() {
+                        return Some(c);
+                    }
+                    let e = d + ctx.dynamics_cost(current, &c);
+                    if scored.as_ref().is_none_or(|(be, _)| e < *be) {
+                        scored = Some((e, c));
+                    }
+                    continue;
                 }
                 if best.as_ref().is_none_or(|(bd, _)| d < *bd) {
                     best = Some((d, c));
                 }
             }
         }
-        best.map(|(_, c)| c)
+        scored.or(best).map(|(_, c)| c)
     }
 }
 

@@ -482,7 +482,14 @@ pub fn plot_dynamics(
     let groups: Vec<DeviationGroup> = crate::twin::experiments::DYNAMICS_CASES
         .iter()
         .flat_map(|case| [(case, Method::Rfc), (case, Method::Ga)])
-        .zip([BLUE, RGBColor(0, 150, 200), RED, RGBColor(230, 120, 0)])
+        .zip([
+            BLUE,
+            RGBColor(0, 150, 200),
+            RED,
+            RGBColor(230, 120, 0),
+            RGBColor(0, 140, 60),
+            RGBColor(150, 60, 190),
+        ])
         .flat_map(|(group, colour)| {
             ["constant_speed", "dynamic"].map(move |checker| (group, colour, checker))
         })
@@ -490,7 +497,12 @@ pub fn plot_dynamics(
             let points: Vec<(f64, f64, bool)> = study
                 .records
                 .iter()
-                .filter(|r| r.case == case.name() && r.method == method && r.checker == checker)
+                .filter(|r| {
+                    r.case == case.name()
+                        && r.method == method
+                        && r.checker == checker
+                        && r.dynamics_weight == 0.0
+                })
                 .map(|r| {
                     (
                         r.index as f64,

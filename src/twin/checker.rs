@@ -30,10 +30,11 @@ use std::sync::{Arc, Mutex};
 
 use serde::Serialize;
 
-use super::TwinModel;
 use super::contacts::ContactScene;
-use super::replay::{STOPPED_HOLD_S, arrived_within, commanded_lengths_m};
+pub use super::replay::Settling;
+use super::replay::{Valves, commanded_lengths_m, unsettled};
 use super::state::Twin;
+use super::{TwinError, TwinModel};
 use crate::collision::{ValidityChecker, Verdict};
 use crate::kinematics::Code;
 
@@ -53,13 +54,9 @@ pub const DYNAMIC_TIMEOUT_STROKES: f64 = 15.0;
 /// (mean error I of the first plans), three times the allowable error.
 pub const DYNAMIC_TOLERANCE: f64 = 0.002;
 
-/// When a change has settled: every cylinder within `tolerance` of its stroke of its end
-/// for 0.25 s, within `timeout_s` of the command.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Settling {
-    pub timeout_s: f64,
-    pub tolerance: f64,
-}
+/// When each valve of a change switches after its command, s, one offset per cylinder
+/// (a valve schedule, `twin::schedule`); the checker runs every change so.
+pub type ValveTiming<'a> = &'a (dyn Fn(&Code, &Code) -> Result<Vec<f64>, TwinError> + Sync);
 
 /// Why a change was refused, or that it was not.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -106,6 +103,7 @@ pub struct TwinChecker<'a> {
     scene: Option<Arc<ContactScene>>,
     margin_m: f64,
     settling: Settling,
+    valve_timing: Option<ValveTiming<'a>>,
     cache: Mutex<HashMap<(Code, Code), ChangeCheck>>,
     runs: AtomicUsize,
     hits: AtomicUsize,
@@ -116,10 +114,15 @@ impl std::fmt::Debug for TwinChecker<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "TwinChecker(inner {}, margin {} m, {:?})",
+            "TwinChecker(inner {}, margin {} m, {:?}, valves {})",
             self.inner.name(),
             self.margin_m,
-            self.settling
+            self.settling,
+            if self.valve_timing.is_some() {
+                "scheduled"
+            } else {
+                "at the command"
+            }
         )
     }
 }
@@ -140,11 +143,20 @@ impl<'a> TwinChecker<'a> {
             scene,
             margin_m,
             settling,
+            valve_timing: None,
             cache: Mutex::new(HashMap::new()),
             runs: AtomicUsize::new(0),
             hits: AtomicUsize::new(0),
             simulated_us: AtomicU64::new(0),
         }
+    }
+
+    /// Every change run with its valves switched as `timing` says (a valve schedule)
+    /// instead of all at the command; a change whose timing cannot be found is refused
+    /// (`Judgement::Failed`).
+    pub fn with_valve_timing(mut self, timing: ValveTiming<'a>) -> Self {
+        self.valve_timing = Some(timing);
+        self
     }
 
     pub fn margin_m(&self) -> f64 {
@@ -202,16 +214,20 @@ impl<'a> TwinChecker<'a> {
             time_s: 0.0,
             clearance_m: self.margin_m,
         };
+        let offsets = match self.valve_timing.map(|timing| timing(from, to)).transpose() {
+            Ok(o) => o,
+            Err(_) => return failed,
+        };
         let Ok(mut twin) = Twin::new(Arc::clone(&self.model), from) else {
             return failed;
         };
         let dt = twin.settings().dt_s;
-        let hold = (STOPPED_HOLD_S / dt).round() as usize;
         let ends = commanded_lengths_m(&self.model, to);
-        let tolerance_m = self.settling.tolerance * self.model.params().stroke_m;
-        twin.command(to);
-        let (mut k, mut still) = (0usize, 0usize);
+        let mut valves = Valves::new(offsets.as_deref(), ends.len(), dt);
+        let mut settle = self.settling.tracker(dt);
+        let mut k = 0usize;
         loop {
+            valves.switch(&mut twin, to, k as f64 * dt);
             if twin.step().is_err() {
                 return ChangeCheck {
                     time_s: k as f64 * dt,
@@ -234,12 +250,7 @@ impl<'a> TwinChecker<'a> {
                     clearance_m: distance_m,
                 };
             }
-            still = if arrived_within(&twin, &ends, self.settling.tolerance) {
-                still + 1
-            } else {
-                0
-            };
-            if elapsed > 0.1 && still >= hold {
+            if settle.step(&twin, &ends) {
                 return ChangeCheck {
                     verdict: Verdict::Free,
                     judgement: Judgement::Free,
@@ -249,15 +260,8 @@ impl<'a> TwinChecker<'a> {
             }
             if elapsed >= self.settling.timeout_s - 0.5 * dt {
                 // The lowest module with a cylinder away from its end is to blame.
-                let module = self
-                    .model
-                    .cylinders()
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| {
-                        (twin.cylinder_length(*i).length_m - ends[*i]).abs() > tolerance_m
-                    })
-                    .map(|(_, c)| c.module)
+                let module = unsettled(&twin, &ends, self.settling.tolerance)
+                    .map(|i| self.model.cylinders()[i].module)
                     .min()
                     .unwrap_or(0);
                 return ChangeCheck {

@@ -17,7 +17,7 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 
 use super::contacts::ContactScene;
-use super::replay::{STOPPED_HOLD_S, TwinSink, arrived_within, commanded_lengths_m};
+use super::replay::{STOPPED_HOLD_S, Settling, TwinSink, Valves, commanded_lengths_m};
 use super::{Twin, TwinError};
 use crate::kinematics::Code;
 use crate::planner::PlanErrors;
@@ -56,6 +56,25 @@ impl Commanding {
                 settle_s,
             } => stroke_time_s + settle_s,
             Commanding::Arrival { timeout_s, .. } => timeout_s,
+        }
+    }
+
+    /// When a change counts as ended: on arrival, the tolerance and timeout; with a
+    /// period, the 2 % of stroke that counts as arrived and the period.
+    pub fn settling(&self) -> Settling {
+        match *self {
+            Commanding::Period { .. } => Settling {
+                timeout_s: self.longest_change_s(),
+                tolerance: super::replay::MOTION_THRESHOLD,
+            },
+            Commanding::Arrival {
+                timeout_s,
+                tolerance,
+                ..
+            } => Settling {
+                timeout_s,
+                tolerance,
+            },
         }
     }
 
@@ -167,7 +186,6 @@ pub fn execute_plan(
     let t0 = twin.time_s();
     let stroke_s = commanding.stroke_time_s();
     let sample_every = (0.01 / dt).round().max(1.0) as usize;
-    let hold = (STOPPED_HOLD_S / dt).round() as usize;
     // Every step's module-frame origins, the twin's and the constant-speed motion's.
     let mut executed: Vec<Vec<[f64; 3]>> = vec![Vec::new(); n];
     let mut planned: Vec<Vec<[f64; 3]>> = vec![Vec::new(); n];
@@ -188,20 +206,9 @@ pub fn execute_plan(
                 .valve_offsets_s
                 .and_then(|o| o.get(si))
                 .and_then(|o| o.get(ci))
-                .filter(|o| o.len() == cylinders);
-            let mut switched = vec![false; cylinders];
-            let mut switch = |twin: &mut Twin, elapsed_s: f64| match offsets {
-                None => twin.command(code),
-                Some(o) => {
-                    for i in 0..cylinders {
-                        if !switched[i] && o[i] <= elapsed_s + 0.5 * dt {
-                            twin.command_cylinder(i, code);
-                            switched[i] = true;
-                        }
-                    }
-                }
-            };
-            switch(twin, 0.0);
+                .map(Vec::as_slice);
+            let mut valves = Valves::new(offsets, cylinders, dt);
+            valves.switch(twin, code, 0.0);
             let commanded_at = twin.time_s();
             let ends = commanded_lengths_m(twin.model(), code);
             let moving: Vec<bool> = commanded_lengths_m(twin.model(), &previous)
@@ -209,15 +216,16 @@ pub fn execute_plan(
                 .zip(&ends)
                 .map(|(a, b)| a != b)
                 .collect();
-            let (mut k, mut still) = (0usize, 0usize);
+            let mut settle = commanding.settling().tracker(dt);
+            let mut k = 0usize;
             // The constant-speed arm's lengths and frames, computed each step until its
             // change is over and held after.
             let mut ideal_lengths: Vec<f64> = Vec::new();
             let mut ideal: Vec<Isometry3<f64>> = Vec::new();
             let mut held = false;
             loop {
-                if k > 0 && offsets.is_some() {
-                    switch(twin, k as f64 * dt);
+                if k > 0 {
+                    valves.switch(twin, code, k as f64 * dt);
                 }
                 twin.step()?;
                 k += 1;
@@ -277,17 +285,8 @@ pub fn execute_plan(
                         stroke_time_s,
                         settle_s,
                     } => elapsed >= stroke_time_s + settle_s - 0.5 * dt,
-                    Commanding::Arrival {
-                        timeout_s,
-                        tolerance,
-                        ..
-                    } => {
-                        still = if arrived_within(twin, &ends, tolerance) {
-                            still + 1
-                        } else {
-                            0
-                        };
-                        (elapsed > 0.1 && still >= hold) || elapsed >= timeout_s - 0.5 * dt
+                    Commanding::Arrival { timeout_s, .. } => {
+                        settle.step(twin, &ends) || elapsed >= timeout_s - 0.5 * dt
                     }
                 };
                 if done {
@@ -295,9 +294,7 @@ pub fn execute_plan(
                 }
             }
             // A valve the change ended before switching switches now.
-            if offsets.is_some() {
-                switch(twin, f64::INFINITY);
-            }
+            valves.switch(twin, code, f64::INFINITY);
             previous = code.clone();
             change_index += 1;
         }

@@ -18,6 +18,7 @@
 
 pub mod checker;
 pub mod contacts;
+pub mod deviation;
 mod engine;
 pub mod execution;
 pub mod experiments;

@@ -195,18 +195,103 @@ pub(super) fn commanded_lengths_m(model: &TwinModel, code: &Code) -> Vec<f64> {
         .collect()
 }
 
-/// Is every cylinder within 2 % of the stroke of its commanded length `ends_m`?
-pub(super) fn arrived(twin: &Twin, ends_m: &[f64]) -> bool {
-    arrived_within(twin, ends_m, MOTION_THRESHOLD)
-}
-
-/// Is every cylinder within `fraction` of its stroke of its end in `ends_m`?
-pub(super) fn arrived_within(twin: &Twin, ends_m: &[f64], fraction: f64) -> bool {
+/// The cylinders farther than `fraction` of their stroke from their ends in `ends_m`
+/// (model order).
+pub(super) fn unsettled<'t>(
+    twin: &'t Twin,
+    ends_m: &'t [f64],
+    fraction: f64,
+) -> impl Iterator<Item = usize> + 't {
     let tolerance_m = fraction * twin.model().params().stroke_m;
     ends_m
         .iter()
         .enumerate()
-        .all(|(i, end)| (twin.cylinder_length(i).length_m - end).abs() <= tolerance_m)
+        .filter(move |(i, end)| (twin.cylinder_length(*i).length_m - *end).abs() > tolerance_m)
+        .map(|(i, _)| i)
+}
+
+/// A change's valves, switched on a schedule: valve `i` at `offsets_s[i]` after the
+/// change's command (rounded to the twin's step), or every valve at the command.
+#[derive(Debug, Clone)]
+pub struct Valves<'a> {
+    offsets_s: Option<&'a [f64]>,
+    switched: Vec<bool>,
+    dt_s: f64,
+}
+
+impl<'a> Valves<'a> {
+    /// The valves of a twin with `cylinders` cylinders stepping `dt_s`; `offsets_s` one
+    /// per cylinder (None, or another length: every valve at the command).
+    pub fn new(offsets_s: Option<&'a [f64]>, cylinders: usize, dt_s: f64) -> Self {
+        Self {
+            offsets_s: offsets_s.filter(|o| o.len() == cylinders),
+            switched: vec![false; cylinders],
+            dt_s,
+        }
+    }
+
+    /// Switch toward `code` every valve due `elapsed_s` after the command (each once).
+    pub fn switch(&mut self, twin: &mut Twin, code: &Code, elapsed_s: f64) {
+        match self.offsets_s {
+            None => {
+                if !self.switched.iter().all(|&s| s) {
+                    twin.command(code);
+                    self.switched.fill(true);
+                }
+            }
+            Some(o) => {
+                for (i, &offset) in o.iter().enumerate() {
+                    if !self.switched[i] && offset <= elapsed_s + 0.5 * self.dt_s {
+                        twin.command_cylinder(i, code);
+                        self.switched[i] = true;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// When a commanded change has ended: every cylinder within `tolerance` (a fraction of
+/// its stroke) of its commanded end for [`STOPPED_HOLD_S`], at most `timeout_s` after the
+/// command. The rig's rule for "the arm has stopped", as `--on-arrival` commanding, plan
+/// execution, the audit and the dynamic checker apply it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settling {
+    pub timeout_s: f64,
+    pub tolerance: f64,
+}
+
+impl Settling {
+    /// A tracker for one change on a twin stepping `dt_s`.
+    pub fn tracker(&self, dt_s: f64) -> Settle {
+        Settle {
+            hold_steps: (STOPPED_HOLD_S / dt_s).round().max(1.0) as usize,
+            tolerance: self.tolerance,
+            still: 0,
+        }
+    }
+}
+
+/// Counts the steps every cylinder has stayed within the tolerance of its end
+/// ([`Settling::tracker`]). Held for 0.25 s, a change cannot count as settled sooner
+/// than 0.25 s after its command.
+#[derive(Debug, Clone)]
+pub struct Settle {
+    hold_steps: usize,
+    tolerance: f64,
+    still: usize,
+}
+
+impl Settle {
+    /// After a step of `twin` commanded to `ends_m`: has the change settled?
+    pub fn step(&mut self, twin: &Twin, ends_m: &[f64]) -> bool {
+        self.still = if unsettled(twin, ends_m, self.tolerance).next().is_none() {
+            self.still + 1
+        } else {
+            0
+        };
+        self.still >= self.hold_steps
+    }
 }
 
 /// A new state of `model` assembled in `from`, then [`run_transition`] to `to` with
@@ -430,7 +515,10 @@ pub fn execute(
     let t0 = twin.time_s();
     let dt = twin.settings().dt_s;
     let sample_every = (0.01 / dt).round().max(1.0) as usize;
-    let hold = (STOPPED_HOLD_S / dt).round() as usize;
+    let settling = Settling {
+        timeout_s,
+        tolerance: MOTION_THRESHOLD,
+    };
     let mut reached = Vec::new();
     let mut traced = Vec::new();
     let mut drift = 0.0_f64;
@@ -440,9 +528,8 @@ pub fn execute(
         for code in cmds {
             twin.command(code);
             let ends = commanded_lengths_m(twin.model(), code);
-            let mut still = 0;
+            let mut settle = settling.tracker(dt);
             let mut k = 0usize;
-            let min_steps = (0.1 / dt) as usize;
             while (k as f64) * dt < timeout_s {
                 twin.step()?;
                 k += 1;
@@ -451,8 +538,7 @@ pub fn execute(
                     path.push(tip(twin));
                     drift = drift.max(twin.closure_drift_m());
                 }
-                still = if arrived(twin, &ends) { still + 1 } else { 0 };
-                if k > min_steps && still >= hold {
+                if settle.step(twin, &ends) {
                     break;
                 }
             }
@@ -493,12 +579,16 @@ pub fn audit(
     progress: &dyn crate::progress::Progress,
 ) -> Result<Vec<AuditStep>, TwinError> {
     let dt = twin.settings().dt_s;
-    let hold = (STOPPED_HOLD_S / dt).round() as usize;
+    let settling = Settling {
+        timeout_s,
+        tolerance: MOTION_THRESHOLD,
+    };
     let mut out = Vec::new();
     for (i, w) in sequence.windows(2).enumerate() {
         twin.command(&w[1]);
         let ends = commanded_lengths_m(twin.model(), &w[1]);
-        let (mut contact_steps, mut depth, mut still, mut k) = (0, 0.0_f64, 0, 0usize);
+        let mut settle = settling.tracker(dt);
+        let (mut contact_steps, mut depth, mut k) = (0, 0.0_f64, 0usize);
         while (k as f64) * dt < timeout_s {
             twin.step()?;
             k += 1;
@@ -508,8 +598,7 @@ pub fn audit(
                 contact_steps += 1;
                 depth = depth.max(contacts.max_penetration_m);
             }
-            still = if arrived(twin, &ends) { still + 1 } else { 0 };
-            if still >= hold {
+            if settle.step(twin, &ends) {
                 break;
             }
         }

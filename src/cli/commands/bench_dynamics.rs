@@ -59,12 +59,63 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     if dynamic.is_some() && !args.commanding.on_arrival {
         eprintln!("--collision dynamic: every plan is commanded on arrival (--on-arrival)");
     }
+    let schedule = (args.schedule == "twin")
+        .then(|| -> Result<_, Failure> {
+            Ok(crate::twin::schedule::ScheduleOptions {
+                max_evaluations: super::count_in(
+                    "--schedule-evaluations",
+                    args.schedule_evaluations,
+                    2,
+                    100_000,
+                )?,
+                ..Default::default()
+            })
+        })
+        .transpose()?;
+    let cache = super::schedule_cache(&args.cache, &files, &inputs, &settings)?;
+    let dynamics_weight = args
+        .dynamics_weight
+        .map(|weight| -> Result<_, Failure> {
+            if !(weight.is_finite() && weight > 0.0 && weight <= 1000.0) {
+                return Err(Failure::bad(format!(
+                    "--dynamics-weight: expected a weight above 0 and at most 1000, found {weight}"
+                )));
+            }
+            Ok(twin_ex::DynamicsWeight {
+                weight,
+                cost: if args.dynamics_cost == "timing" {
+                    twin_ex::DeviationCost::Timing
+                } else {
+                    twin_ex::DeviationCost::Twin
+                },
+            })
+        })
+        .transpose()?;
+    let timing = match (&args.timing, dynamics_weight.map(|w| w.cost)) {
+        (Some(path), Some(twin_ex::DeviationCost::Timing)) => {
+            Some(read_timing(path, inputs.stroke_time_s())?)
+        }
+        (None, Some(twin_ex::DeviationCost::Timing)) => {
+            return Err(Failure::bad(
+                "--dynamics-cost timing: expected --timing FILE.json (written by dahm twin timing -o)"
+                    .to_owned(),
+            ));
+        }
+        (Some(_), _) => {
+            return Err(Failure::bad(
+                "--timing: only with --dynamics-weight and --dynamics-cost timing".to_owned(),
+            ));
+        }
+        (None, _) => None,
+    };
     let spec = twin_ex::DynamicsSpec {
         set,
         settings,
         commanding,
         repairs: super::count_in("--repairs", args.repairs, 0, 100)?,
         dynamic,
+        schedule,
+        dynamics_weight,
     };
     // A 3D Table I plan commands about 15 changes; the executed motion is checked against
     // the constant-speed one and the obstacles at every step (about twice the engine's
@@ -73,11 +124,16 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     let n = inputs.arm().module_count();
     let pool = pool(args.threads)?;
     // The dynamic checker's plans (half the plans then) verify about 15 changes more a
-    // plan, as long as the execution's.
+    // plan, as long as the execution's; a schedule search runs each change up to its
+    // evaluations, each run about a third of a change's longest.
+    let searches = spec
+        .schedule
+        .as_ref()
+        .map_or(0.0, |o| o.max_evaluations as f64 / 3.0);
     announce_work(
         args.no_budget,
         plans
-            * (1 + spec.repairs + usize::from(dynamic.is_some())) as f64
+            * ((1 + spec.repairs + usize::from(dynamic.is_some())) as f64 + searches)
             * 15.0
             * commanding.longest_change_s()
             * 2.0
@@ -86,16 +142,31 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     )?;
     let study = {
         let bar = Bar::new(twin_ex::dynamics_work(&spec), "bench dynamics");
-        pool.install(|| twin_ex::dynamics_study(&inputs, &spec, &bar))
+        pool.install(|| twin_ex::dynamics_study(&inputs, &spec, &cache, timing.as_ref(), &bar))
             .map_err(Failure::run)?
     };
+    if let Some(path) = &args.write_scatter {
+        let header = format!(
+            "The 3d_scatter case of `dahm bench dynamics --seed {}` on {}: {:?}.\n{}",
+            spec.set.seed,
+            args.model.display(),
+            study.scatter,
+            crate::provenance::Provenance::current().describe()
+        );
+        let text = crate::collision::obstacles::box_file_text(&study.scattered, &header);
+        super::write_atomic(path, text.as_bytes())?;
+        outln!("3d_scatter boxes: {}", path.display());
+    }
     if let (Some(shard), Some(path)) = (args.shard, &args.json) {
         let settings_text = format!(
-            "bench-dynamics {}, {:?}, repairs {}, dynamic {:?}, {}, model {}",
+            "bench-dynamics {}, {:?}, repairs {}, dynamic {:?}, schedule {:?}, dynamics weight {:?}, timing {:?}, {}, model {}",
             set.settings_text(),
             commanding,
             spec.repairs,
             spec.dynamic,
+            spec.schedule,
+            spec.dynamics_weight,
+            timing,
             settings.describe(),
             args.model.display()
         );
@@ -129,6 +200,28 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
         outln!("plot: {}", path.display());
     }
     Ok(())
+}
+
+/// The timing model of a `dahm twin timing -o` file, refused unless it was fitted with
+/// the arm's stroke time.
+fn read_timing(
+    path: &std::path::Path,
+    stroke_time_s: f64,
+) -> Result<crate::twin::timing::TimingModel, Failure> {
+    let bad = |what: String| Failure::bad(format!("{}: {what}", path.display()));
+    let text = std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+    let fit: crate::twin::timing::TimingFit = serde_json::from_str(&text).map_err(|e| {
+        bad(format!(
+            "expected a timing model (dahm twin timing -o): {e}"
+        ))
+    })?;
+    if (fit.model.stroke_time_s - stroke_time_s).abs() > 1e-9 {
+        return Err(bad(format!(
+            "model.stroke_time_s: fitted for a stroke time of {} s, but the arm's is {stroke_time_s} s",
+            fit.model.stroke_time_s
+        )));
+    }
+    Ok(fit.model)
 }
 
 /// `--replot STUDY.json`: the table and plot of a written study.

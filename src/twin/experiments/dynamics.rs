@@ -11,28 +11,35 @@
 //! case space). One twin per plan on the rayon pool: every figure but the times is the
 //! same on any number of threads.
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::ExperimentError;
-use crate::collision::{ExactChecker, GridChecker, ObstacleField, Refusing, obstacles};
+use crate::collision::obstacles::Scatter;
+use crate::collision::{
+    ExactChecker, GridChecker, ObstacleBox, ObstacleField, Refusing, obstacles,
+};
 use crate::kinematics::Code;
 use crate::planner::bench::{planner_seed, problem_seed, sequence_is_free};
 use crate::planner::experiments::{Case, SetSpec};
 use crate::planner::problem::random_real_problem;
-use crate::planner::{Method, PlanStatus, evaluate, plan};
+use crate::planner::{Method, PlanStatus, evaluate, plan_weighted};
 use crate::table::markdown_table;
-use crate::twin::checker::{Settling, TwinChecker};
+use crate::twin::TwinError;
+use crate::twin::checker::TwinChecker;
 use crate::twin::contacts::ContactScene;
+use crate::twin::deviation::{DeviationPredictor, TwinDeviation};
 use crate::twin::execution::{Commanding, PlannedMotion, execute_plan};
 use crate::twin::inputs::TwinInputs;
 use crate::twin::replay::NoSink;
+use crate::twin::schedule::{ScheduleCache, ScheduleOptions};
 use crate::twin::{Twin, TwinSettings};
 
 /// What a study runs.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct DynamicsSpec {
     /// The problems, the planner's options and checker (its `audit` is always on).
     pub set: SetSpec,
@@ -44,6 +51,103 @@ pub struct DynamicsSpec {
     /// Also plan every problem with the dynamic checker (`--collision dynamic`), beside
     /// the constant-speed one in the same run.
     pub dynamic: Option<DynamicCheckSpec>,
+    /// `--schedule twin`: every change's valves switched on its valve schedule
+    /// (`twin::schedule`, searched with these options and cached), in the executions and
+    /// in the dynamic checker's runs alike; None: every valve at its change's command.
+    pub schedule: Option<ScheduleOptions>,
+    /// `--dynamics-weight`: also plan every problem by RFC with the constant-speed
+    /// checker and this weight on each candidate change's deviation from its
+    /// constant-speed path (`twin::deviation`), beside the unweighted plans in the same
+    /// run. GA is not weighted: its fitness is evaluated on about a thousand chromosomes
+    /// per sub-sub-problem, each a change the cost would run in the twin.
+    pub dynamics_weight: Option<DynamicsWeight>,
+}
+
+/// The weight on a change's deviation and how the deviation is found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DynamicsWeight {
+    pub weight: f64,
+    pub cost: DeviationCost,
+}
+
+/// How `--dynamics-weight` finds a change's deviation from its constant-speed path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DeviationCost {
+    /// Measured on the twin (`twin::deviation::TwinDeviation`), each change run from rest
+    /// until every cylinder is within 2 % of stroke of its end (at most the commanding's
+    /// longest change).
+    Twin,
+    /// Predicted by a fitted timing model (`twin::deviation::DeviationPredictor`).
+    Timing,
+}
+
+/// One way a study plans its problems: the checker, and the dynamics weight (0: none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Variant {
+    dynamic: bool,
+    weight: f64,
+}
+
+impl Variant {
+    /// RFC and GA, or RFC alone with a dynamics weight (`DynamicsSpec::dynamics_weight`).
+    fn methods(self) -> &'static [Method] {
+        if self.weight > 0.0 {
+            &[Method::Rfc]
+        } else {
+            &[Method::Rfc, Method::Ga]
+        }
+    }
+}
+
+/// The valve schedules of a study's changes: read from (or searched into) a
+/// [`ScheduleCache`], and kept in memory for the run (plans and checkers repeat changes).
+struct Schedules<'a> {
+    cache: &'a ScheduleCache,
+    options: &'a ScheduleOptions,
+    model: &'a Arc<crate::twin::TwinModel>,
+    stroke_time_s: f64,
+    memo: Mutex<HashMap<(Code, Code), Vec<f64>>>,
+}
+
+impl Schedules<'_> {
+    /// When each valve of `from -> to` switches after the command, s (the schedule found).
+    fn offsets_s(&self, from: &Code, to: &Code) -> Result<Vec<f64>, TwinError> {
+        let key = (from.clone(), to.clone());
+        if let Some(o) = self.memo.lock().ok().and_then(|m| m.get(&key).cloned()) {
+            return Ok(o);
+        }
+        let (schedule, _) =
+            self.cache
+                .schedule(self.model, from, to, self.stroke_time_s, self.options)?;
+        let offsets = schedule.with.offsets_s;
+        if let Ok(mut m) = self.memo.lock() {
+            m.insert(key, offsets.clone());
+        }
+        Ok(offsets)
+    }
+
+    /// Per sub-problem and change, the offsets of `commanded` from `start`.
+    fn of_plan(
+        &self,
+        start: &Code,
+        commanded: &[Vec<Code>],
+    ) -> Result<Vec<Vec<Vec<f64>>>, TwinError> {
+        let mut previous = start;
+        commanded
+            .iter()
+            .map(|codes| {
+                codes
+                    .iter()
+                    .map(|code| {
+                        let o = self.offsets_s(previous, code);
+                        previous = code;
+                        o
+                    })
+                    .collect()
+            })
+            .collect()
+    }
 }
 
 /// How `--collision dynamic` plans: lazily, as lazy PRM checks edges. The planner
@@ -69,6 +173,9 @@ pub struct DynamicsRecord {
     /// or `dynamic` (judged by the twin, `DynamicCheckSpec`).
     #[serde(default = "constant_speed")]
     pub checker: String,
+    /// The weight on the predicted deviation the plan was made with (0: none).
+    #[serde(default)]
+    pub dynamics_weight: f64,
     pub index: usize,
     pub start: String,
     pub target_config: String,
@@ -120,6 +227,21 @@ pub struct DynamicsRecord {
     pub max_precision_error_twin: f64,
 }
 
+fn valves_at_command() -> String {
+    "none".to_owned()
+}
+
+/// `valve_timing` of a study run with `schedule`.
+pub fn describe_valve_timing(schedule: Option<&ScheduleOptions>) -> String {
+    match schedule {
+        None => valves_at_command(),
+        Some(o) => format!(
+            "twin (each change's valve schedule, at most {} runs of the change searched, offsets within {} s)",
+            o.max_evaluations, o.max_offset_s
+        ),
+    }
+}
+
 fn constant_speed() -> String {
     "constant_speed".to_owned()
 }
@@ -129,13 +251,76 @@ fn constant_speed() -> String {
 pub struct DynamicsStudy {
     pub settings: serde_json::Value,
     pub commanding: String,
+    /// When each change's valves switch: `none` (all at the command) or the valve
+    /// schedules' search (`--schedule twin`).
+    #[serde(default = "valves_at_command")]
+    pub valve_timing: String,
+    /// How the `3d_scatter` case's boxes were drawn, and the boxes.
+    #[serde(default)]
+    pub scatter: Option<Scatter>,
+    #[serde(default)]
+    pub scattered: Vec<ObstacleBox>,
     pub problems: usize,
     pub seed: u64,
     pub records: Vec<DynamicsRecord>,
 }
 
-/// The cases of the study: the 3D crosses and obstacle-free.
-pub const DYNAMICS_CASES: [Case; 2] = [Case::SpatialCrosses, Case::SpatialFree];
+/// A case of the study: among the paper's crosses, without obstacles, or among boxes
+/// scattered from the study's seed where the arm's dynamics decide collisions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DynamicsCase {
+    Crosses,
+    Free,
+    Scatter,
+}
+
+/// The cases of the study, in its records' order.
+pub const DYNAMICS_CASES: [DynamicsCase; 3] = [
+    DynamicsCase::Crosses,
+    DynamicsCase::Free,
+    DynamicsCase::Scatter,
+];
+
+impl DynamicsCase {
+    /// `3d_crosses`, `3d_free` (as in Table I) and `3d_scatter`.
+    pub fn name(self) -> &'static str {
+        match self {
+            DynamicsCase::Crosses => Case::SpatialCrosses.name(),
+            DynamicsCase::Free => Case::SpatialFree.name(),
+            DynamicsCase::Scatter => "3d_scatter",
+        }
+    }
+
+    /// The case's obstacles in `grid`'s case space: the paper's crosses, none, or
+    /// `scatter`'s boxes, each at least its clearance from the arm in the problems'
+    /// start (`88...8`, upright) by the exact distance.
+    fn field(
+        self,
+        chain: &crate::kinematics::Chain<crate::kinematics::RpsModule>,
+        grid: &crate::collision::Grid,
+        scatter: &Scatter,
+    ) -> Result<ObstacleField, ExperimentError> {
+        Ok(match self {
+            DynamicsCase::Crosses => ObstacleField::paper_crosses(),
+            DynamicsCase::Free => ObstacleField::None,
+            DynamicsCase::Scatter => {
+                let start = Code::uniform(chain.module_count(), 7);
+                let arm = ExactChecker::new(chain, &[])?;
+                let needed_m = scatter.clearance_cells * grid.cell_m;
+                let clearance = |shape: &crate::collision::ObstacleShape| {
+                    arm.clearance_m(&start, shape, 2.0 * needed_m)
+                        .unwrap_or(f64::NEG_INFINITY)
+                };
+                obstacles::scattered_boxes(scatter, grid, clearance).ok_or(
+                    ExperimentError::Scatter {
+                        boxes: scatter.boxes,
+                        seed: scatter.seed,
+                    },
+                )?
+            }
+        })
+    }
+}
 
 /// Everything one case's plans share.
 struct CaseRun<'a> {
@@ -146,6 +331,8 @@ struct CaseRun<'a> {
     twin_checker: Option<&'a TwinChecker<'a>>,
     model: &'a Arc<crate::twin::TwinModel>,
     scene: Option<&'a ContactScene>,
+    schedules: Option<&'a Schedules<'a>>,
+    predictor: Option<&'a dyn crate::planner::motion::ChangeCost>,
 }
 
 impl CaseRun<'_> {
@@ -153,11 +340,16 @@ impl CaseRun<'_> {
     /// the dynamic one, execute it, and record it; None when no problem is drawn.
     fn record(
         &self,
-        case: Case,
+        case: DynamicsCase,
         method: Method,
         i: usize,
-        dynamic: bool,
+        variant: Variant,
     ) -> Option<Result<DynamicsRecord, ExperimentError>> {
+        let Variant { dynamic, weight } = variant;
+        let dynamics = self
+            .predictor
+            .filter(|_| weight > 0.0)
+            .map(|cost| crate::planner::motion::Dynamics { cost, weight });
         let spec = self.spec;
         let opts = spec.set.opts;
         let (problem, goal) =
@@ -173,9 +365,10 @@ impl CaseRun<'_> {
                     refused: &refused,
                 };
                 let t0 = cpu_time::ThreadTime::now();
-                let mut p = plan(
+                let mut p = plan_weighted(
                     self.chain,
                     &checker,
+                    dynamics,
                     &problem,
                     &opts,
                     method,
@@ -208,6 +401,10 @@ impl CaseRun<'_> {
                     }
                 }
                 let t1 = cpu_time::ThreadTime::now();
+                let offsets = self
+                    .schedules
+                    .map(|s| s.of_plan(&problem.start, &p.commanded))
+                    .transpose()?;
                 let mut twin = Twin::new(Arc::clone(self.model), &problem.start)?;
                 let motion = PlannedMotion {
                     start: &problem.start,
@@ -215,7 +412,7 @@ impl CaseRun<'_> {
                     precision_frames: &p.precision_frames,
                     w_rot_m_per_rad: opts.tbt.w_rot_m_per_rad,
                     sampling: opts.sampling,
-                    valve_offsets_s: None,
+                    valve_offsets_s: offsets.as_deref(),
                 };
                 let run =
                     execute_plan(&mut twin, &motion, spec.commanding, self.scene, &mut NoSink)?;
@@ -243,6 +440,7 @@ impl CaseRun<'_> {
                 case: case.name().to_owned(),
                 method,
                 checker: if dynamic { "dynamic" } else { "constant_speed" }.to_owned(),
+                dynamics_weight: weight,
                 index: i,
                 start: problem.start.to_string(),
                 target_config: goal.to_string(),
@@ -279,32 +477,92 @@ impl CaseRun<'_> {
     }
 }
 
-/// The checkers a study plans with, in its records' order.
-fn checkers(spec: &DynamicsSpec) -> &'static [bool] {
+/// The ways a study plans, in its records' order: the constant-speed checker, the
+/// dynamic checker, the constant-speed checker with the dynamics weight.
+fn variants(spec: &DynamicsSpec) -> Vec<Variant> {
+    let mut out = vec![Variant {
+        dynamic: false,
+        weight: 0.0,
+    }];
     if spec.dynamic.is_some() {
-        &[false, true]
-    } else {
-        &[false]
+        out.push(Variant {
+            dynamic: true,
+            weight: 0.0,
+        });
     }
+    if let Some(w) = spec.dynamics_weight {
+        out.push(Variant {
+            dynamic: false,
+            weight: w.weight,
+        });
+    }
+    out
 }
 
 /// Plan and execute every problem of `spec` (those of its shard) on `inputs`' arm.
+/// Valve schedules (with `spec.schedule`) are read from and stored in `cache`; the
+/// dynamics weight's deviations are predicted by `timing` (required with it).
 pub fn dynamics_study(
     inputs: &TwinInputs,
     spec: &DynamicsSpec,
+    cache: &ScheduleCache,
+    timing: Option<&crate::twin::timing::TimingModel>,
     progress: &dyn crate::progress::Progress,
 ) -> Result<DynamicsStudy, ExperimentError> {
     let crate::model::Arm::Spatial(chain) = inputs.arm() else {
         return Err(ExperimentError::NotSpatial);
     };
     let model = inputs.model(&spec.settings)?;
+    let predictor: Option<Box<dyn crate::planner::motion::ChangeCost>> =
+        match spec.dynamics_weight.map(|w| w.cost) {
+            None => None,
+            Some(DeviationCost::Twin) => Some(Box::new(TwinDeviation::new(
+                Arc::clone(&model),
+                crate::twin::replay::Settling {
+                    timeout_s: spec.commanding.longest_change_s(),
+                    tolerance: crate::twin::replay::MOTION_THRESHOLD,
+                },
+            ))),
+            Some(DeviationCost::Timing) => {
+                let t = timing.ok_or(ExperimentError::NoTimingModel)?;
+                Some(Box::new(DeviationPredictor::new(
+                    Arc::clone(&model),
+                    t.clone(),
+                )))
+            }
+        };
     let opts = spec.set.opts;
     if opts.tbt.ik == crate::planner::Ik::Tables {
         chain.suffix_tables(opts.tbt.w_rot_m_per_rad);
     }
+    let schedules = spec.schedule.as_ref().map(|options| Schedules {
+        cache,
+        options,
+        model: &model,
+        stroke_time_s: spec.commanding.stroke_time_s(),
+        memo: Mutex::new(HashMap::new()),
+    });
+    let valve_timing = |from: &Code, to: &Code| -> Result<Vec<f64>, TwinError> {
+        match &schedules {
+            Some(s) => s.offsets_s(from, to),
+            None => Ok(Vec::new()),
+        }
+    };
     let mut records = Vec::new();
+    let scatter = Scatter::dynamics(spec.set.seed);
+    let mut scattered = Vec::new();
     for case in DYNAMICS_CASES {
-        let field: ObstacleField = case.field();
+        let grid = GridChecker::for_field(
+            chain,
+            &ObstacleField::None,
+            spec.set.collision,
+            spec.set.cells,
+        )?
+        .grid;
+        let field = case.field(chain, &grid, &scatter)?;
+        if let ObstacleField::Boxes { boxes } = &field {
+            scattered.clone_from(boxes);
+        }
         let checker = GridChecker::for_field(chain, &field, spec.set.collision, spec.set.cells)?;
         let shapes = obstacles::shapes(&field, &checker.grid);
         let exact = ExactChecker::new(chain, &shapes)?;
@@ -312,19 +570,18 @@ pub fn dynamics_study(
             crate::collision::Confirmed::for_mode(spec.set.collision, &checker, Some(&exact));
         let scene = (!shapes.is_empty()).then(|| Arc::new(ContactScene::new(&model, &shapes)));
         let twin_checker = spec.dynamic.map(|d| {
-            TwinChecker::new(
+            let checker = TwinChecker::new(
                 &planner_checker,
                 Arc::clone(&model),
                 scene.clone(),
                 d.margin_m,
-                Settling {
-                    timeout_s: spec.commanding.longest_change_s(),
-                    tolerance: match spec.commanding {
-                        Commanding::Arrival { tolerance, .. } => tolerance,
-                        Commanding::Period { .. } => crate::twin::replay::MOTION_THRESHOLD,
-                    },
-                },
-            )
+                spec.commanding.settling(),
+            );
+            if schedules.is_some() {
+                checker.with_valve_timing(&valve_timing)
+            } else {
+                checker
+            }
         });
         let run = CaseRun {
             chain,
@@ -334,14 +591,16 @@ pub fn dynamics_study(
             twin_checker: twin_checker.as_ref(),
             model: &model,
             scene: scene.as_deref(),
+            schedules: schedules.as_ref(),
+            predictor: predictor.as_deref(),
         };
-        for &dynamic in checkers(spec) {
-            for method in [Method::Rfc, Method::Ga] {
+        for &variant in &variants(spec) {
+            for &method in variant.methods() {
                 let indices: Vec<usize> = spec.set.shard.indices(spec.set.problems).collect();
                 let mut these: Vec<DynamicsRecord> = indices
                     .into_par_iter()
                     .filter_map(|i| {
-                        let record = run.record(case, method, i, dynamic);
+                        let record = run.record(case, method, i, variant);
                         progress.tick();
                         record
                     })
@@ -354,6 +613,9 @@ pub fn dynamics_study(
     Ok(DynamicsStudy {
         settings: spec.settings.json(),
         commanding: spec.commanding.describe(),
+        valve_timing: describe_valve_timing(spec.schedule.as_ref()),
+        scatter: Some(scatter),
+        scattered,
         problems: spec.set.problems,
         seed: spec.set.seed,
         records,
@@ -364,8 +626,10 @@ pub fn dynamics_study(
 pub fn dynamics_work(spec: &DynamicsSpec) -> usize {
     spec.set.shard.indices(spec.set.problems).count()
         * DYNAMICS_CASES.len()
-        * 2
-        * checkers(spec).len()
+        * variants(spec)
+            .iter()
+            .map(|v| v.methods().len())
+            .sum::<usize>()
 }
 
 impl DynamicsStudy {
@@ -379,9 +643,25 @@ impl DynamicsStudy {
         };
         let (problems, seed) = (first.problems, first.seed);
         let (settings, commanding) = (first.settings.clone(), first.commanding.clone());
+        let valve_timing = first.valve_timing.clone();
+        let (scatter, scattered) = (first.scatter, first.scattered.clone());
         let order = |case: &str| DYNAMICS_CASES.iter().position(|c| c.name() == case);
         let mut records = Vec::new();
         for (k, part) in parts.into_iter().enumerate() {
+            if part.valve_timing != valve_timing {
+                return Err(format!(
+                    "part {k}: valve_timing {:?}, but {valve_timing:?} in part 0",
+                    part.valve_timing
+                ));
+            }
+            if part.scatter != scatter || part.scattered != scattered {
+                return Err(format!(
+                    "part {k}: scatter {:?} ({} boxes), but {scatter:?} ({} boxes) in part 0",
+                    part.scatter,
+                    part.scattered.len(),
+                    scattered.len()
+                ));
+            }
             if part.problems != problems || part.seed != seed {
                 return Err(format!(
                     "part {k}: {} problems of seed {}, but {problems} of seed {seed} in part 0",
@@ -408,6 +688,7 @@ impl DynamicsStudy {
             (
                 order(&r.case),
                 r.checker == "dynamic",
+                r.dynamics_weight > 0.0,
                 r.method == Method::Ga,
                 r.index,
             )
@@ -422,6 +703,9 @@ impl DynamicsStudy {
         Ok(DynamicsStudy {
             settings,
             commanding,
+            valve_timing,
+            scatter,
+            scattered,
             problems,
             seed,
             records,
@@ -432,18 +716,34 @@ impl DynamicsStudy {
     /// figures under constant speed, the same under dynamics.
     pub fn markdown(&self) -> String {
         let mut rows = Vec::new();
-        for (case, checker, method) in DYNAMICS_CASES.iter().flat_map(|case| {
-            ["constant_speed", "dynamic"]
-                .into_iter()
-                .flat_map(move |checker| {
-                    [Method::Rfc, Method::Ga].map(move |method| (case, checker, method))
-                })
+        // The ways the study planned: (checker, dynamics weight), in records' order.
+        let mut ways: Vec<(&str, f64)> = Vec::new();
+        for r in &self.records {
+            let way = (r.checker.as_str(), r.dynamics_weight);
+            if !ways.contains(&way) {
+                ways.push(way);
+            }
+        }
+        ways.sort_by(|a, b| {
+            (a.0 == "dynamic", a.1)
+                .partial_cmp(&(b.0 == "dynamic", b.1))
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        for (case, (checker, weight), method) in DYNAMICS_CASES.iter().flat_map(|case| {
+            ways.iter().flat_map(move |&way| {
+                [Method::Rfc, Method::Ga].map(move |method| (case, way, method))
+            })
         }) {
             {
                 let r: Vec<&DynamicsRecord> = self
                     .records
                     .iter()
-                    .filter(|r| r.case == case.name() && r.method == method && r.checker == checker)
+                    .filter(|r| {
+                        r.case == case.name()
+                            && r.method == method
+                            && r.checker == checker
+                            && r.dynamics_weight == weight
+                    })
                     .collect();
                 if r.is_empty() {
                     continue;
@@ -453,13 +753,22 @@ impl DynamicsStudy {
                     |f: &dyn Fn(&DynamicsRecord) -> f64| r.iter().map(|x| f(x)).sum::<f64>() / n;
                 let mut at_time: Vec<f64> = r.iter().map(|x| x.max_deviation_at_time_m).collect();
                 at_time.sort_by(f64::total_cmp);
+                let from_path = crate::twin::schedule::median(
+                    &r.iter()
+                        .map(|x| x.max_deviation_from_path_m)
+                        .collect::<Vec<_>>(),
+                );
                 let free: Vec<&&DynamicsRecord> =
                     r.iter().filter(|x| x.called_collision_free).collect();
                 let collide = free.iter().filter(|x| x.collides_under_dynamics).count();
                 rows.push(vec![
                     case.name().to_owned(),
                     format!("{method:?}"),
-                    checker.replace('_', " "),
+                    if weight > 0.0 {
+                        format!("{}, dynamics weight {weight}", checker.replace('_', " "))
+                    } else {
+                        checker.replace('_', " ")
+                    },
                     r.len().to_string(),
                     format!(
                         "{} / {}",
@@ -478,6 +787,7 @@ impl DynamicsStudy {
                     format!("{:.0}", at_time[at_time.len() / 2] * 1e3),
                     format!("{:.0}", at_time[at_time.len() - 1] * 1e3),
                     format!("{:.0}", mean(&|x| x.max_deviation_from_path_m) * 1e3),
+                    format!("{:.0}", from_path * 1e3),
                     format!("{} / {}", collide, free.len()),
                     format!(
                         "{} ({} plans)",
@@ -496,10 +806,11 @@ impl DynamicsStudy {
             }
         }
         format!(
-            "Table I under dynamics: {} problems per case (seed {}), each plan executed in its twin, commanded {}\n{}",
+            "Table I under dynamics: {} problems per case (seed {}), each plan executed in its twin, commanded {}; valve timing: {}\n{}",
             self.problems,
             self.seed,
             self.commanding,
+            self.valve_timing,
             markdown_table(
                 &[
                     "case",
@@ -515,6 +826,7 @@ impl DynamicsStudy {
                     "median max dev. at time [mm]",
                     "largest [mm]",
                     "mean max dev. from path [mm]",
+                    "median max dev. from path [mm]",
                     "collide under dynamics / called collision-free",
                     "re-plans (plans re-planned)",
                     "execution time ratio",

@@ -45,6 +45,12 @@ pub enum ExperimentError {
     Kinematics(#[from] crate::kinematics::KinematicsError),
     #[error("the twin needs a 3-RPS arm")]
     NotSpatial,
+    #[error(
+        "3d_scatter: {boxes} boxes clear of the upright arm not drawn from seed {seed} within 1000 draws per box"
+    )]
+    Scatter { boxes: usize, seed: u64 },
+    #[error("a dynamics weight needs a timing model (dahm twin timing -o FILE.json)")]
+    NoTimingModel,
 }
 
 /// The most codes a sweep settles: above it, codes are drawn at random instead of by
