@@ -737,9 +737,10 @@ pub enum BenchCommand {
     /// The twin's cost per 1 ms step against the number of modules, both engines in one
     /// run: the prototype's module (its pneumatics, uncalibrated) stacked n high.
     TwinScaling(BenchTwinScalingArgs),
-    /// Table I under dynamics: the 3D problems (crosses and obstacle-free) planned by RFC
-    /// and GA on the twin's arm and each plan executed in its twin.
-    Dynamics(BenchDynamicsArgs),
+    /// Table I under dynamics: the 3D problems (crosses, obstacle-free and boxes scattered
+    /// from the seed) planned by RFC and GA on the twin's arm and each plan executed in
+    /// its twin.
+    Dynamics(Box<BenchDynamicsArgs>),
 }
 
 #[derive(Debug, Args)]
@@ -1216,6 +1217,7 @@ impl Cli {
                 BenchCommand::Dynamics(a) => {
                     file(&mut out, "--json", &a.json);
                     file(&mut out, "--plot", &a.plot);
+                    file(&mut out, "--write-scatter", &a.write_scatter);
                 }
             },
         }

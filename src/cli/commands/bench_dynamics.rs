@@ -130,13 +130,26 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
         .schedule
         .as_ref()
         .map_or(0.0, |o| o.max_evaluations as f64 / 3.0);
+    // A weighted RFC plan (one per problem and case) runs in the twin each of the
+    // 1 + restarts candidates of its ~30 sub-sub-problems, about half a change long.
+    let weighing = match dynamics_weight.map(|w| w.cost) {
+        Some(twin_ex::DeviationCost::Twin) => {
+            (spec.set.shard.indices(spec.set.problems).count() * twin_ex::DYNAMICS_CASES.len())
+                as f64
+                * (1 + spec.set.opts.rfc_restarts) as f64
+                * 30.0
+                * 0.5
+        }
+        _ => 0.0,
+    };
     announce_work(
         args.no_budget,
-        plans
+        (plans
             * ((1 + spec.repairs + usize::from(dynamic.is_some())) as f64 + searches)
             * 15.0
-            * commanding.longest_change_s()
             * 2.0
+            + weighing)
+            * commanding.longest_change_s()
             * settings.cpu_s_per_simulated_s(n),
         &format!("bench dynamics, {plans} plans, {}", settings.describe()),
     )?;
