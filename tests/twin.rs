@@ -1944,6 +1944,54 @@ fn the_dynamic_checker_refuses_what_it_cannot_judge() {
         "timeout",
         &["--arrival-timeout-s"],
     );
+    // The valve schedules and the dynamics weight refuse what they cannot use.
+    let study = ["bench", "dynamics", "--problems", "1"];
+    bad(
+        &[
+            &study[..],
+            &["--schedule", "twin", "--schedule-evaluations", "1"],
+        ]
+        .concat(),
+        "one schedule run",
+        &["--schedule-evaluations", "1"],
+    );
+    for w in ["0", "-1", "NaN", "2000"] {
+        bad(
+            &[&study[..], &["--dynamics-weight", w]].concat(),
+            "weight",
+            &["--dynamics-weight", "above 0 and at most 1000"],
+        );
+    }
+    bad(
+        &[
+            &study[..],
+            &["--dynamics-weight", "1", "--dynamics-cost", "timing"],
+        ]
+        .concat(),
+        "timing cost without a model",
+        &["--dynamics-cost timing", "--timing"],
+    );
+    bad(
+        &[&study[..], &["--timing", "models/prototype.urdf"]].concat(),
+        "timing model without a weight",
+        &["--timing", "--dynamics-weight"],
+    );
+    bad(
+        &[
+            &study[..],
+            &[
+                "--dynamics-weight",
+                "1",
+                "--dynamics-cost",
+                "timing",
+                "--timing",
+                "models/prototype.urdf",
+            ],
+        ]
+        .concat(),
+        "a URDF for a timing model",
+        &["models/prototype.urdf", "expected a timing model"],
+    );
     bad(
         &["bench", "dynamics", "--replot", "no/such/study.json"],
         "replot",
@@ -2045,4 +2093,56 @@ fn plans_the_dynamic_checker_calls_collision_free_do_not_collide_when_executed()
     assert_eq!(table(&replot), table(&out));
     assert!(table(&out).iter().any(|l| l.contains("| dynamic |")));
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_changes_deviation_from_its_constant_speed_path_is_measured_on_the_twin_and_predicted() {
+    use dahm::planner::motion::ChangeCost;
+    use dahm::twin::deviation::{DeviationPredictor, TwinDeviation};
+    use dahm::twin::replay::Settling;
+    use std::sync::Arc;
+    let model = inputs().model(&TwinSettings::default()).unwrap();
+    let stroke_time = inputs().stroke_time_s();
+    let code = |s: &str| -> Code { s.parse().unwrap() };
+    let settling = Settling {
+        timeout_s: 5.0 * stroke_time,
+        tolerance: 0.02,
+    };
+    let measured = TwinDeviation::new(Arc::clone(&model), settling);
+    // One cylinder moving: its module's frame runs along the constant-speed path whatever
+    // the timing; only the held cylinders' give moves it off. Three cylinders of each
+    // module moving at their own pace (333 -> 666) leave the path far more.
+    let one = measured.measure_m(&code("888"), &code("887")).unwrap();
+    let many = measured.measure_m(&code("333"), &code("666")).unwrap();
+    // (Measured: 12 um and 34 mm.)
+    assert!(one < 1e-4, "one cylinder {one} m");
+    assert!(many > 0.02, "333 -> 666 {many} m");
+    // A change to itself is never run; a change is run once.
+    assert_eq!(measured.cost_m(&code("333"), &code("333")), 0.0);
+    assert_eq!(measured.cost_m(&code("333"), &code("666")), many);
+    assert_eq!(measured.runs(), 2);
+
+    // The timing model's prediction: on the path exactly for one cylinder (only the
+    // polyline's chords part them), off it for 333 -> 666.
+    let fit = dahm::twin::timing::fit(
+        &model,
+        stroke_time,
+        dahm::twin::timing::TimingSets {
+            fit: 40,
+            calibrate: 10,
+            test: 10,
+        },
+        1,
+        &|| {},
+    )
+    .unwrap();
+    let predicted = DeviationPredictor::new(Arc::clone(&model), fit.model);
+    let p_one = predicted.predict_m(&code("888"), &code("887")).unwrap();
+    let p_many = predicted.predict_m(&code("333"), &code("666")).unwrap();
+    // On the prototype the model is close to the twin (measured: 30 mm against 34 mm).
+    assert!(p_one < 1e-4, "{p_one} m");
+    assert!(
+        (p_many - many).abs() < 0.3 * many,
+        "predicted {p_many} m, the twin {many} m"
+    );
 }

@@ -173,7 +173,9 @@ pub struct DynamicsRecord {
     /// or `dynamic` (judged by the twin, `DynamicCheckSpec`).
     #[serde(default = "constant_speed")]
     pub checker: String,
-    /// The weight on the predicted deviation the plan was made with (0: none).
+    /// The weight on each candidate change's deviation from its constant-speed path the
+    /// plan was made with (0: none; how the deviation was found: the study's
+    /// `dynamics_cost`).
     #[serde(default)]
     pub dynamics_weight: f64,
     pub index: usize,
@@ -260,6 +262,9 @@ pub struct DynamicsStudy {
     pub scatter: Option<Scatter>,
     #[serde(default)]
     pub scattered: Vec<ObstacleBox>,
+    /// With a dynamics weight: how the deviations were found.
+    #[serde(default)]
+    pub dynamics_cost: Option<DeviationCost>,
     pub problems: usize,
     pub seed: u64,
     pub records: Vec<DynamicsRecord>,
@@ -616,6 +621,7 @@ pub fn dynamics_study(
         valve_timing: describe_valve_timing(spec.schedule.as_ref()),
         scatter: Some(scatter),
         scattered,
+        dynamics_cost: spec.dynamics_weight.map(|w| w.cost),
         problems: spec.set.problems,
         seed: spec.set.seed,
         records,
@@ -645,6 +651,7 @@ impl DynamicsStudy {
         let (settings, commanding) = (first.settings.clone(), first.commanding.clone());
         let valve_timing = first.valve_timing.clone();
         let (scatter, scattered) = (first.scatter, first.scattered.clone());
+        let dynamics_cost = first.dynamics_cost;
         let order = |case: &str| DYNAMICS_CASES.iter().position(|c| c.name() == case);
         let mut records = Vec::new();
         for (k, part) in parts.into_iter().enumerate() {
@@ -660,6 +667,12 @@ impl DynamicsStudy {
                     part.scatter,
                     part.scattered.len(),
                     scattered.len()
+                ));
+            }
+            if part.dynamics_cost != dynamics_cost {
+                return Err(format!(
+                    "part {k}: dynamics_cost {:?}, but {dynamics_cost:?} in part 0",
+                    part.dynamics_cost
                 ));
             }
             if part.problems != problems || part.seed != seed {
@@ -706,6 +719,7 @@ impl DynamicsStudy {
             valve_timing,
             scatter,
             scattered,
+            dynamics_cost,
             problems,
             seed,
             records,
@@ -806,11 +820,18 @@ impl DynamicsStudy {
             }
         }
         format!(
-            "Table I under dynamics: {} problems per case (seed {}), each plan executed in its twin, commanded {}; valve timing: {}\n{}",
+            "Table I under dynamics: {} problems per case (seed {}), each plan executed in its twin, commanded {}; valve timing: {}{}\n{}",
             self.problems,
             self.seed,
             self.commanding,
             self.valve_timing,
+            match self.dynamics_cost {
+                Some(DeviationCost::Twin) =>
+                    "; dynamics weight on each candidate change's deviation from its constant-speed path, measured on the twin",
+                Some(DeviationCost::Timing) =>
+                    "; dynamics weight on each candidate change's deviation from its constant-speed path, predicted by the timing model",
+                None => "",
+            },
             markdown_table(
                 &[
                     "case",
