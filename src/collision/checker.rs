@@ -124,11 +124,7 @@ impl<P: Pose> GridChecker<P> {
         mode: CheckMode,
         cells: Option<usize>,
     ) -> Result<Self, SetupError> {
-        let n = cells.unwrap_or(super::grid::default_cells_per_axis(
-            P::DIM,
-            chain.module_count(),
-        ));
-        let grid = Grid::new(P::DIM, n, chain.length_max_m)?;
+        let grid = Grid::for_chain(chain, cells)?;
         let obstacles = super::obstacles::rasterise(field, &grid)?;
         Ok(Self::new(chain, grid, obstacles, mode, 2)?)
     }

@@ -49,6 +49,18 @@ pub struct Grid {
 }
 
 impl Grid {
+    /// The case space of `chain` (side 2 L_max about its base) in `cells` per axis
+    /// (default: [`default_cells_per_axis`]).
+    pub fn for_chain<M: crate::kinematics::Module>(
+        chain: &crate::kinematics::Chain<M>,
+        cells: Option<usize>,
+    ) -> Result<Self, GridError> {
+        use crate::kinematics::Pose as _;
+        let dim = M::Pose::DIM;
+        let n = cells.unwrap_or(default_cells_per_axis(dim, chain.module_count()));
+        Self::new(dim, n, chain.length_max_m)
+    }
+
     pub fn new(dim: usize, cells_per_axis: usize, half_side_m: f64) -> Result<Self, GridError> {
         if cells_per_axis == 0 {
             return Err(GridError::ZeroCells(cells_per_axis));

@@ -557,13 +557,9 @@ pub fn dynamics_study(
     let scatter = Scatter::dynamics(spec.set.seed);
     let mut scattered = Vec::new();
     for case in DYNAMICS_CASES {
-        let grid = GridChecker::for_field(
-            chain,
-            &ObstacleField::None,
-            spec.set.collision,
-            spec.set.cells,
-        )?
-        .grid;
+        // The case space alone (the checker below is built for the field drawn in it).
+        let grid = crate::collision::Grid::for_chain(chain, spec.set.cells)
+            .map_err(crate::collision::SetupError::from)?;
         let field = case.field(chain, &grid, &scatter)?;
         if let ObstacleField::Boxes { boxes } = &field {
             scattered.clone_from(boxes);
