@@ -2146,3 +2146,87 @@ fn a_changes_deviation_from_its_constant_speed_path_is_measured_on_the_twin_and_
         "predicted {p_many} m, the twin {many} m"
     );
 }
+
+/// What leaves the constant-speed path on the counterbalanced 20-module arm is the arm
+/// above a moving module carried past it when that module's cylinder stops on its end:
+/// one cylinder of module 1 commanded from the upright arm moves the tip 641 mm off its
+/// path, the same cylinder of module 15 48 mm, and module 5 tilting against module 6
+/// (the arm above them only shifted) 52 mm; an axial stroke of module 1 (no tilt) leaves
+/// it by under a millimetre.
+#[test]
+fn a_base_cylinder_alone_whips_the_long_arm_off_its_path() {
+    let deviation = |to: &str| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dahm"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "twin",
+                "transition",
+                "--model",
+                "models/rps20_pneumatic.urdf",
+                "--gravity-m-per-s2",
+                "0",
+                "--from",
+                "88888888888888888888",
+                "--to",
+                to,
+                "--duration-s",
+                "5",
+                "--no-record",
+                "--json",
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        (
+            v["max_deviation_from_path_m"].as_f64().unwrap(),
+            v["max_deviation_from_path_module"].as_u64().unwrap(),
+        )
+    };
+    let (base, module) = deviation("78888888888888888888");
+    assert!((0.60..0.68).contains(&base), "{base}");
+    assert_eq!(module, 20, "the tip swings farthest");
+    let (upper, _) = deviation("88888888888888788888");
+    assert!((0.03..0.07).contains(&upper), "{upper}");
+    let (against, _) = deviation("88884588888888888888");
+    assert!(against < 0.1 * base, "{against} vs {base}");
+    let (axial, _) = deviation("18888888888888888888");
+    assert!(axial < 1e-3, "{axial}");
+}
+
+/// The displacement cost's gain is a least-squares fit through the origin: fitted on one
+/// set of twin-measured changes, tested on another, and its cost is that gain times the
+/// change's frame displacement, which the IK can carry.
+#[test]
+fn the_displacement_cost_is_its_fitted_gain_times_the_frame_displacement() {
+    use dahm::planner::motion::ChangeCost;
+    use dahm::planner::tbt::frame_displacement_m;
+    use dahm::twin::deviation::{DisplacementCost, TwinDeviation};
+    use dahm::twin::replay::{MOTION_THRESHOLD, Settling};
+    let model = inputs().model(&TwinSettings::default()).unwrap();
+    let twin = TwinDeviation::new(
+        std::sync::Arc::clone(&model),
+        Settling {
+            timeout_s: 3.0,
+            tolerance: MOTION_THRESHOLD,
+        },
+    );
+    let cost = DisplacementCost::fit(&twin, 7, 12, 12).unwrap();
+    let fit = cost.fit_report();
+    assert_eq!((fit.fitted, fit.held_out, fit.seed), (12, 12, 7));
+    assert_eq!(twin.runs(), 24, "every change measured once");
+    assert!(fit.gain > 0.0 && fit.gain.is_finite(), "{fit:?}");
+    assert!(fit.median_error_m <= fit.max_error_m, "{fit:?}");
+    let (a, b): (Code, Code) = ("333".parse().unwrap(), "666".parse().unwrap());
+    let expected = fit.gain * frame_displacement_m(model.chain(), &a, &b);
+    assert_eq!(cost.cost_m(&a, &b), expected);
+    assert!(expected > 0.0);
+    assert_eq!(cost.displacement_gain(), Some(fit.gain));
+    // Refitting from the same seed measures the same changes: the same gain.
+    let again = DisplacementCost::fit(&twin, 7, 12, 12).unwrap();
+    assert_eq!(again.fit_report(), fit);
+}

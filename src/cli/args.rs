@@ -801,9 +801,12 @@ pub struct BenchDynamicsArgs {
     /// keeps the best scored of those that get closer.
     #[arg(long)]
     pub dynamics_weight: Option<f64>,
-    /// How the deviation is found: twin (each change run in the twin from rest, cached)
-    /// or timing (predicted by the timing model of --timing).
-    #[arg(long, default_value = "twin", value_parser = ["twin", "timing"])]
+    /// How the deviation is found: twin (each change run in the twin from rest, cached),
+    /// timing (predicted by the timing model of --timing) or displacement (the frames'
+    /// root-sum-square displacement times a gain fitted on 32 random changes run in the
+    /// twin and tested on 32 others; weighed by the IK on every combination it tries,
+    /// which is then two-by-two with the penalty instead of the suffix tables).
+    #[arg(long, default_value = "twin", value_parser = ["twin", "timing", "displacement"])]
     pub dynamics_cost: String,
     /// A timing model written by `dahm twin timing -o FILE.json` for this arm and
     /// settings (with --dynamics-cost timing).

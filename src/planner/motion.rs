@@ -147,6 +147,18 @@ impl<'a, M: Module> PlanContext<'a, M> {
             .map_or(0.0, |d| d.weight * d.cost.cost_m(from, to))
     }
 
+    /// The IK's penalty on the size of a change from `from`, when the dynamics cost is
+    /// one the IK can carry ([`ChangeCost::displacement_gain`]).
+    pub fn displacement_penalty(&self, from: &Code) -> Option<super::tbt::Displacement> {
+        let d = self.dynamics?;
+        let gain = d.cost.displacement_gain()?;
+        Some(super::tbt::Displacement::new(
+            self.chain,
+            from,
+            d.weight * gain,
+        ))
+    }
+
     pub fn distance(&self, code: &Code, target: &M::Pose) -> f64 {
         self.chain
             .tip(code)
@@ -160,6 +172,12 @@ impl<'a, M: Module> PlanContext<'a, M> {
 pub trait ChangeCost: Sync {
     fn cost_m(&self, from: &Code, to: &Code) -> f64;
     fn name(&self) -> &'static str;
+    /// `Some(g)` when the cost is `g` x [`super::tbt::frame_displacement_m`]: the IK
+    /// itself can then weigh it on every combination it tries (RFC's searches become
+    /// [`super::tbt::two_by_two_displacement`]), not only on the attempts' results.
+    fn displacement_gain(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// A change cost and its weight (dimensionless: metres of cost per metre of distance).

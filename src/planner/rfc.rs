@@ -16,6 +16,7 @@ use rand::{Rng, RngCore};
 
 use super::ik::solve;
 use super::motion::{PlanContext, SubSubSolver};
+use super::tbt::two_by_two_displacement;
 use crate::collision::Verdict;
 use crate::kinematics::{Code, Module, STATES_PER_MODULE};
 
@@ -97,7 +98,13 @@ impl Rfc {
     ) -> Option<Code> {
         let &lowest = changeable.first()?;
         let tbt = &ctx.opts.tbt;
-        let mut candidate = solve(ctx.chain, seed, target, changeable, tbt, rng).code;
+        // With a displacement cost the IK weighs every combination's change from `current`.
+        let penalty = ctx.displacement_penalty(current);
+        let ik = |from: &Code, modules: &[usize], rng: &mut dyn RngCore| match &penalty {
+            Some(p) => two_by_two_displacement(ctx.chain, from, target, modules, tbt, p, rng).code,
+            None => solve(ctx.chain, from, target, modules, tbt, rng).code,
+        };
+        let mut candidate = ik(seed, changeable, rng);
         self.last_rounds = 0;
         // The closest collision-free change seen on the way: returned when the removal
         // fails (the paper would report no solution for this sub-sub-problem).
@@ -126,7 +133,7 @@ impl Rfc {
             candidate = removed;
             let anterior: Vec<usize> = changeable.iter().copied().filter(|&k| k > m_f).collect();
             if !anterior.is_empty() {
-                candidate = solve(ctx.chain, &candidate, target, &anterior, tbt, rng).code;
+                candidate = ik(&candidate, &anterior, rng);
             }
         }
         best_free.map(|(_, c)| c)

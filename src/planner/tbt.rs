@@ -123,6 +123,179 @@ pub fn two_by_two<M: Module, R: Rng + ?Sized>(
     }
 }
 
+/// The root sum of squares of every module-frame origin's displacement between two
+/// configurations, m: a change's kinematic size. The twin's deviation of a change from
+/// its constant-speed path grows with it (fitted by `twin::deviation::DisplacementCost`),
+/// because what leaves the path is the arm above a moving module carried past it when
+/// that module's cylinders stop on their ends.
+pub fn frame_displacement_m<M: Module>(chain: &Chain<M>, from: &Code, to: &Code) -> f64 {
+    let (a, b) = (ChainCache::new(chain, from), ChainCache::new(chain, to));
+    a.prefix[1..]
+        .iter()
+        .zip(&b.prefix[1..])
+        .map(|(x, y)| (x.origin_m() - y.origin_m()).norm_squared())
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// A penalty on the size of the change the search proposes: `weight_per_m` x
+/// [`frame_displacement_m`]`(from, candidate)` is added to the frame distance.
+#[derive(Debug, Clone)]
+pub struct Displacement {
+    /// Every module-frame origin in the configuration the change starts from.
+    pub from_origins_m: Vec<nalgebra::Vector3<f64>>,
+    pub weight_per_m: f64,
+}
+
+impl Displacement {
+    pub fn new<M: Module>(chain: &Chain<M>, from: &Code, weight_per_m: f64) -> Self {
+        let cache = ChainCache::new(chain, from);
+        Self {
+            from_origins_m: cache.prefix[1..].iter().map(|f| f.origin_m()).collect(),
+            weight_per_m,
+        }
+    }
+
+    /// The penalty of frames `frames` (module order, top frames), m.
+    fn penalty<P: Pose>(&self, frames: impl Iterator<Item = P>) -> f64 {
+        let sq: f64 = frames
+            .zip(&self.from_origins_m)
+            .map(|(f, o)| (f.origin_m() - o).norm_squared())
+            .sum();
+        self.weight_per_m * sq.sqrt()
+    }
+}
+
+/// Every module frame of a configuration with the states of modules `i <= j` replaced,
+/// from the prefix products of the configuration and the frames above `i` and `j`
+/// relative to their tops (`i == j`: one module).
+struct PairFrames<P> {
+    i: usize,
+    j: usize,
+    /// Frames of modules `i..j` relative to the top of `i`.
+    between: Vec<P>,
+    /// Frames of modules `j..n` relative to the top of `j`.
+    above: Vec<P>,
+    /// The base of `j` relative to the top of `i`.
+    middle_to_j: P,
+}
+
+impl<P: Pose> PairFrames<P> {
+    fn new<M: Module<Pose = P>>(
+        chain: &Chain<M>,
+        cache: &ChainCache<P>,
+        i: usize,
+        j: usize,
+    ) -> Self {
+        let n = chain.module_count();
+        let top_i_inv = cache.prefix[i + 1].inverse();
+        let top_j_inv = cache.prefix[j + 1].inverse();
+        Self {
+            i,
+            j,
+            between: (i..j)
+                .map(|m| top_i_inv.compose(&cache.prefix[m + 1]))
+                .collect(),
+            above: (j..n)
+                .map(|m| top_j_inv.compose(&cache.prefix[m + 1]))
+                .collect(),
+            middle_to_j: if j > i {
+                top_i_inv.compose(&cache.prefix[j])
+            } else {
+                P::identity()
+            },
+        }
+    }
+
+    /// The module frames (base frame, module order) with states `si` and `sj`, and the tip.
+    fn frames<'a, M: Module<Pose = P>>(
+        &'a self,
+        chain: &Chain<M>,
+        cache: &'a ChainCache<P>,
+        si: u8,
+        sj: u8,
+    ) -> (impl Iterator<Item = P> + 'a, P) {
+        let (i, j) = (self.i, self.j);
+        let top_i = cache.prefix[i].compose(chain.top_from_base(i, si));
+        let top_j = if j > i {
+            top_i
+                .compose(&self.middle_to_j)
+                .compose(chain.top_from_base(j, sj))
+        } else {
+            top_i
+        };
+        let tip = top_j.compose(&self.above[self.above.len() - 1]);
+        let frames = cache.prefix[1..=i]
+            .iter()
+            .copied()
+            .chain(self.between.iter().map(move |f| top_i.compose(f)))
+            .chain(self.above.iter().map(move |f| top_j.compose(f)));
+        (frames, tip)
+    }
+}
+
+/// [`two_by_two`] scoring every combination by distance + the change's
+/// [`Displacement`] penalty from the configuration the change starts from (the
+/// suffix tables cannot carry a penalty on the frames below them). Every module frame is
+/// composed for each of the 64 combinations: O(n) a combination.
+pub fn two_by_two_displacement<M: Module, R: Rng + ?Sized>(
+    chain: &Chain<M>,
+    start: &Code,
+    target: &M::Pose,
+    changeable: &[usize],
+    opts: &TbtOptions,
+    penalty: &Displacement,
+    rng: &mut R,
+) -> TbtResult {
+    let w = opts.w_rot_m_per_rad;
+    let mut code = start.clone();
+    let mut cache = ChainCache::new(chain, &code);
+    let score = |cache: &ChainCache<M::Pose>| {
+        cache.tip().distance(target, w) + penalty.penalty(cache.prefix[1..].iter().copied())
+    };
+    let mut best_score = score(&cache);
+    let mut evaluations = 0;
+    let n_states = STATES_PER_MODULE as u8;
+    for _ in 0..opts.iterations_per_module * changeable.len() {
+        if changeable.is_empty() {
+            break;
+        }
+        let (i, j) = if changeable.len() == 1 {
+            (changeable[0], changeable[0])
+        } else {
+            pick_pair(changeable, rng)
+        };
+        let pair = PairFrames::new(chain, &cache, i, j);
+        let mut best: Option<(f64, u8, u8)> = None;
+        let sj_states = if j > i { n_states } else { 1 };
+        for si in 0..n_states {
+            for sj in 0..sj_states {
+                let (frames, tip) = pair.frames(chain, &cache, si, sj);
+                let e = tip.distance(target, w) + penalty.penalty(frames);
+                evaluations += 1;
+                if best.is_none_or(|b| e < b.0) {
+                    best = Some((e, si, sj));
+                }
+            }
+        }
+        if let Some((e, si, sj)) = best
+            && e < best_score - 1e-12
+        {
+            code.set_state(i, si);
+            if j > i {
+                code.set_state(j, sj);
+            }
+            cache = ChainCache::new(chain, &code);
+            best_score = score(&cache);
+        }
+    }
+    TbtResult {
+        distance: cache.tip().distance(target, w),
+        code,
+        evaluations,
+    }
+}
+
 /// The multi-module search from `start` (`opts.pending` = K modules a step), changing
 /// only `changeable` (sorted, 0-based): `iterations_per_module x changeable` steps as
 /// two-by-two, each over all 8^K state combinations of K distinct random changeable
@@ -275,6 +448,104 @@ mod tests {
     use crate::kinematics::VgtModule;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    fn rps20() -> Chain<crate::kinematics::RpsModule> {
+        Chain::new("r", vec![crate::kinematics::RpsModule::case_study(); 20]).unwrap()
+    }
+
+    #[test]
+    fn an_axial_stroke_of_module_1_displaces_every_frame_by_the_stroke() {
+        let chain = rps20();
+        let long: Code = "88888888888888888888".parse().unwrap();
+        let short: Code = "18888888888888888888".parse().unwrap();
+        // Equal radii and equal legs: module 1 shortens by 1/20 x (1.5 - 1) = 25 mm and
+        // carries the 19 frames above it along, unrotated.
+        let expected = 0.025 * 20f64.sqrt();
+        let d = frame_displacement_m(&chain, &long, &short);
+        assert!((d - expected).abs() < 1e-12, "{d} vs {expected}");
+        assert_eq!(frame_displacement_m(&chain, &long, &long), 0.0);
+    }
+
+    #[test]
+    fn pair_frames_are_the_chains_frames_for_every_combination() {
+        let chain = rps20();
+        let code: Code = "53771734736813156843".parse().unwrap();
+        let cache = ChainCache::new(&chain, &code);
+        for (i, j) in [(3, 7), (5, 6), (4, 4), (0, 19), (19, 19)] {
+            let pair = PairFrames::new(&chain, &cache, i, j);
+            for si in 0..8u8 {
+                for sj in 0..8u8 {
+                    let mut c = code.clone();
+                    c.set_state(i, si);
+                    c.set_state(j, sj);
+                    if i == j {
+                        c.set_state(i, si);
+                    }
+                    let (frames, tip) = pair.frames(&chain, &cache, si, sj);
+                    let frames: Vec<_> = frames.collect();
+                    let want = chain.frames(&c);
+                    assert_eq!(frames.len(), want.len());
+                    for (f, g) in frames.iter().zip(&want) {
+                        assert!(
+                            f.distance(g, 1.0) < 1e-12,
+                            "pair ({i}, {j}) states ({si}, {sj})"
+                        );
+                    }
+                    assert!(tip.distance(&chain.tip(&c), 1.0) < 1e-12);
+                }
+                if i == j {
+                    break;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_displacement_penalty_trades_distance_for_a_smaller_change() {
+        let chain = rps20();
+        let start: Code = "88888888888888888888".parse().unwrap();
+        // A frame a change of the top three modules reaches: the plain search, free to
+        // move all 20, lands on other configurations that reach it too.
+        let goal: Code = "88888888888888888537".parse().unwrap();
+        let target = chain.tip(&goal);
+        let changeable: Vec<usize> = (0..20).collect();
+        let opts = TbtOptions {
+            ik: Ik::TwoByTwo,
+            ..TbtOptions::default()
+        };
+        let run = |weight: f64, seed: u64| {
+            let penalty = Displacement::new(&chain, &start, weight);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            two_by_two_displacement(
+                &chain,
+                &start,
+                &target,
+                &changeable,
+                &opts,
+                &penalty,
+                &mut rng,
+            )
+        };
+        let (mut plain_size, mut penalised_size) = (0.0, 0.0);
+        for seed in 0..10 {
+            // Without a weight it is the two-by-two search, pair for pair.
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let plain = two_by_two(&chain, &start, &target, &changeable, &opts, &mut rng);
+            let zero = run(0.0, seed);
+            assert!((zero.distance - plain.distance).abs() < 1e-9, "seed {seed}");
+            assert!(plain.distance < 0.05, "seed {seed}: {}", plain.distance);
+            // A weight no distance gain can pay keeps the start.
+            assert_eq!(run(1e6, seed).code, start);
+            let some = run(0.2, seed);
+            plain_size += frame_displacement_m(&chain, &start, &plain.code);
+            penalised_size += frame_displacement_m(&chain, &start, &some.code);
+        }
+        // Measured: 0.89 m against 1.28 m over the ten seeds.
+        assert!(
+            penalised_size < 0.8 * plain_size,
+            "{penalised_size} vs {plain_size}"
+        );
+    }
 
     #[test]
     fn pairs_are_non_adjacent_when_possible() {

@@ -29,6 +29,7 @@ use super::state::Twin;
 use super::timing::TimingModel;
 use crate::kinematics::Code;
 use crate::planner::motion::ChangeCost;
+use crate::planner::tbt::frame_displacement_m;
 
 /// Every module-frame origin's constant-speed path over a change, as a polyline of
 /// [`DEVIATION_SAMPLES`] points.
@@ -75,6 +76,30 @@ fn origins(model: &TwinModel, lengths_m: &[f64]) -> Result<Vec<Vector3<f64>>, Tw
         .frames_at_lengths(&per_module)
         .map_err(|e| TwinError::Joint("deviation".to_owned(), e.to_string()))?;
     Ok(frames.iter().map(|f| f.translation.vector).collect())
+}
+
+/// The largest distance of a module-frame origin from its constant-speed path over a
+/// recorded run of `from -> to` (`lengths_m[cylinder][sample]`, model order), m, and the
+/// module (1-based): what `dahm twin transition` reports beside the cylinders.
+pub fn series_deviation_m(
+    model: &TwinModel,
+    from: &Code,
+    to: &Code,
+    lengths_m: &[Vec<f64>],
+) -> Result<(f64, usize), TwinError> {
+    let tube = PathTube::new(model, from, to)?;
+    let samples = lengths_m.iter().map(Vec::len).min().unwrap_or(0);
+    let mut worst = (0.0_f64, 1);
+    for k in 0..samples {
+        let at: Vec<f64> = lengths_m.iter().map(|l| l[k]).collect();
+        for (m, o) in origins(model, &at)?.iter().enumerate() {
+            let d = tube.distance(m, o);
+            if d > worst.0 {
+                worst = (d, m + 1);
+            }
+        }
+    }
+    Ok(worst)
 }
 
 /// A change's deviation measured on the twin (module docs), cached per change.
@@ -162,6 +187,118 @@ impl ChangeCost for TwinDeviation {
 
     fn name(&self) -> &'static str {
         "twin-measured deviation"
+    }
+}
+
+/// A change's deviation predicted from its kinematic size: `gain` x the root sum of
+/// squares of the module-frame origins' displacements ([`frame_displacement_m`]), the
+/// gain fitted on twin runs ([`DisplacementCost::fit`]). What the counterbalanced
+/// 20-module arm's deviation is made of: when a module's cylinders stop on their ends the
+/// arm above it carries on and pushes held cylinders off theirs (a single cylinder of
+/// module 1 commanded from `88...8` leaves the path by 641 mm, one of module 15 by 48 mm),
+/// so the deviation grows with how far the change moves the arm's mass, and two adjacent
+/// modules tilting against each other (the arm above only shifted) leave it by a tenth
+/// of one module tilting alone. Microseconds a change against half a second measured, so
+/// the IK weighs it on every combination it tries ([`ChangeCost::displacement_gain`]).
+#[derive(Debug, Clone)]
+pub struct DisplacementCost {
+    model: Arc<TwinModel>,
+    fit: DisplacementFit,
+}
+
+/// How a [`DisplacementCost`]'s gain was fitted and how well it predicts changes it was
+/// not fitted on.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DisplacementFit {
+    /// Metres of deviation per metre of root-sum-square frame displacement.
+    pub gain: f64,
+    pub seed: u64,
+    pub fitted: usize,
+    pub held_out: usize,
+    /// On the held-out changes: the twin's median deviation, and the prediction's median
+    /// and largest absolute error, m.
+    pub median_deviation_m: f64,
+    pub median_error_m: f64,
+    pub max_error_m: f64,
+}
+
+impl DisplacementCost {
+    /// Fit the gain by least squares through the origin on `fitted` random changes
+    /// measured by `twin` and test it on `held_out` others, all drawn from `seed` as the
+    /// planner makes them: a random configuration, and new random states for its last k
+    /// modules, k uniform in 1..=n (drawn again until something changes). The changes
+    /// run on the current rayon pool.
+    pub fn fit(
+        twin: &TwinDeviation,
+        seed: u64,
+        fitted: usize,
+        held_out: usize,
+    ) -> Result<Self, TwinError> {
+        use rand::{Rng, SeedableRng};
+        use rayon::prelude::*;
+        let model = Arc::clone(&twin.model);
+        let chain = model.chain();
+        let n = chain.module_count();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let states = crate::kinematics::STATES_PER_MODULE as u8;
+        let changes: Vec<(Code, Code)> = (0..fitted + held_out)
+            .map(|_| {
+                let mut from = Code::uniform(n, 0);
+                for m in 0..n {
+                    from.set_state(m, rng.random_range(0..states));
+                }
+                let mut to = from.clone();
+                // A change that changes something.
+                while to == from {
+                    let k = rng.random_range(1..=n);
+                    for m in n - k..n {
+                        to.set_state(m, rng.random_range(0..states));
+                    }
+                }
+                (from, to)
+            })
+            .collect();
+        let measured: Vec<(f64, f64)> = changes
+            .par_iter()
+            .map(|(a, b)| Ok((frame_displacement_m(chain, a, b), twin.measure_m(a, b)?)))
+            .collect::<Result<_, TwinError>>()?;
+        let (train, test) = measured.split_at(fitted);
+        let sxx: f64 = train.iter().map(|(x, _)| x * x).sum();
+        let sxy: f64 = train.iter().map(|(x, y)| x * y).sum();
+        let gain = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        let errors: Vec<f64> = test.iter().map(|(x, y)| (gain * x - y).abs()).collect();
+        let fit = DisplacementFit {
+            gain,
+            seed,
+            fitted,
+            held_out,
+            median_deviation_m: median(test.iter().map(|(_, y)| *y).collect()),
+            median_error_m: median(errors.clone()),
+            max_error_m: errors.iter().copied().fold(0.0, f64::max),
+        };
+        Ok(Self { model, fit })
+    }
+
+    pub fn fit_report(&self) -> DisplacementFit {
+        self.fit
+    }
+}
+
+impl ChangeCost for DisplacementCost {
+    fn cost_m(&self, from: &Code, to: &Code) -> f64 {
+        self.fit.gain * frame_displacement_m(self.model.chain(), from, to)
+    }
+
+    fn name(&self) -> &'static str {
+        "displacement-predicted deviation"
+    }
+
+    fn displacement_gain(&self) -> Option<f64> {
+        Some(self.fit.gain)
     }
 }
 

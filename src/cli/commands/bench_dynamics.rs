@@ -83,10 +83,10 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
             }
             Ok(twin_ex::DynamicsWeight {
                 weight,
-                cost: if args.dynamics_cost == "timing" {
-                    twin_ex::DeviationCost::Timing
-                } else {
-                    twin_ex::DeviationCost::Twin
+                cost: match args.dynamics_cost.as_str() {
+                    "timing" => twin_ex::DeviationCost::Timing,
+                    "displacement" => twin_ex::DeviationCost::Displacement,
+                    _ => twin_ex::DeviationCost::Twin,
                 },
             })
         })
@@ -139,6 +139,10 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
                 * (1 + spec.set.opts.rfc_restarts) as f64
                 * 30.0
                 * 0.5
+        }
+        // The gain's fit: its random changes, each about half a change long.
+        Some(twin_ex::DeviationCost::Displacement) => {
+            twin_ex::DISPLACEMENT_FIT_CHANGES.iter().sum::<usize>() as f64 * 0.5
         }
         _ => 0.0,
     };

@@ -93,9 +93,14 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         eprintln!("plot: {}", path.display());
     }
     let mirror = crate::twin::replay::mirror_defect(twin.model(), &from, &to, &run);
+    let (deviation_m, deviation_module) =
+        crate::twin::deviation::series_deviation_m(twin.model(), &from, &to, &run.lengths_m)
+            .map_err(Failure::run)?;
     if args.json {
         let mut j = run.json(args.series);
         j["settings"] = settings.json();
+        j["max_deviation_from_path_m"] = serde_json::json!(deviation_m);
+        j["max_deviation_from_path_module"] = serde_json::json!(deviation_module);
         j["mirror_defect"] = serde_json::to_value(mirror).map_err(Failure::run)?;
         if let Some(e) = &ensemble {
             j["ensemble"] = serde_json::to_value(e).map_err(Failure::run)?;
@@ -103,6 +108,11 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         print_json(&j)?;
     } else {
         outln!("{}", run.markdown());
+        outln!(
+            "module frames leave their constant-speed paths by at most {:.1} mm (module {deviation_module}, sampled every {:.0} ms)",
+            1e3 * deviation_m,
+            1e3 * run.times_s.get(1).map_or(0.0, |t| t - run.times_s[0])
+        );
         if let Some(m) = &mirror {
             outln!("{}", m.line());
         }

@@ -31,7 +31,9 @@ use crate::table::markdown_table;
 use crate::twin::TwinError;
 use crate::twin::checker::TwinChecker;
 use crate::twin::contacts::ContactScene;
-use crate::twin::deviation::{DeviationPredictor, TwinDeviation};
+use crate::twin::deviation::{
+    DeviationPredictor, DisplacementCost, DisplacementFit, TwinDeviation,
+};
 use crate::twin::execution::{Commanding, PlannedMotion, execute_plan};
 use crate::twin::inputs::TwinInputs;
 use crate::twin::replay::NoSink;
@@ -80,7 +82,13 @@ pub enum DeviationCost {
     Twin,
     /// Predicted by a fitted timing model (`twin::deviation::DeviationPredictor`).
     Timing,
+    /// Predicted from the change's frame displacement with a gain fitted on twin runs
+    /// (`twin::deviation::DisplacementCost`), weighed inside the IK.
+    Displacement,
 }
+
+/// Random changes the displacement cost's gain is fitted on, and tested on.
+pub const DISPLACEMENT_FIT_CHANGES: [usize; 2] = [32, 32];
 
 /// One way a study plans its problems: the checker, and the dynamics weight (0: none).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -265,6 +273,9 @@ pub struct DynamicsStudy {
     /// With a dynamics weight: how the deviations were found.
     #[serde(default)]
     pub dynamics_cost: Option<DeviationCost>,
+    /// With `--dynamics-cost displacement`: the gain's fit.
+    #[serde(default)]
+    pub displacement_fit: Option<DisplacementFit>,
     pub problems: usize,
     pub seed: u64,
     pub records: Vec<DynamicsRecord>,
@@ -518,16 +529,26 @@ pub fn dynamics_study(
         return Err(ExperimentError::NotSpatial);
     };
     let model = inputs.model(&spec.settings)?;
+    let measured = || {
+        TwinDeviation::new(
+            Arc::clone(&model),
+            crate::twin::replay::Settling {
+                timeout_s: spec.commanding.longest_change_s(),
+                tolerance: crate::twin::replay::MOTION_THRESHOLD,
+            },
+        )
+    };
+    let mut displacement_fit = None;
     let predictor: Option<Box<dyn crate::planner::motion::ChangeCost>> =
         match spec.dynamics_weight.map(|w| w.cost) {
             None => None,
-            Some(DeviationCost::Twin) => Some(Box::new(TwinDeviation::new(
-                Arc::clone(&model),
-                crate::twin::replay::Settling {
-                    timeout_s: spec.commanding.longest_change_s(),
-                    tolerance: crate::twin::replay::MOTION_THRESHOLD,
-                },
-            ))),
+            Some(DeviationCost::Twin) => Some(Box::new(measured())),
+            Some(DeviationCost::Displacement) => {
+                let [fitted, held_out] = DISPLACEMENT_FIT_CHANGES;
+                let cost = DisplacementCost::fit(&measured(), spec.set.seed, fitted, held_out)?;
+                displacement_fit = Some(cost.fit_report());
+                Some(Box::new(cost))
+            }
             Some(DeviationCost::Timing) => {
                 let t = timing.ok_or(ExperimentError::NoTimingModel)?;
                 Some(Box::new(DeviationPredictor::new(
@@ -547,12 +568,11 @@ pub fn dynamics_study(
         stroke_time_s: spec.commanding.stroke_time_s(),
         memo: Mutex::new(HashMap::new()),
     });
-    let valve_timing = |from: &Code, to: &Code| -> Result<Vec<f64>, TwinError> {
-        match &schedules {
-            Some(s) => s.offsets_s(from, to),
-            None => Ok(Vec::new()),
-        }
-    };
+    // The dynamic checker's valve timing: the schedules' offsets (the valves switched at
+    // the command without them).
+    let valve_timing = schedules
+        .as_ref()
+        .map(|s| move |from: &Code, to: &Code| s.offsets_s(from, to));
     let mut records = Vec::new();
     let scatter = Scatter::dynamics(spec.set.seed);
     let mut scattered = Vec::new();
@@ -578,10 +598,9 @@ pub fn dynamics_study(
                 d.margin_m,
                 spec.commanding.settling(),
             );
-            if schedules.is_some() {
-                checker.with_valve_timing(&valve_timing)
-            } else {
-                checker
+            match &valve_timing {
+                Some(timing) => checker.with_valve_timing(timing),
+                None => checker,
             }
         });
         let run = CaseRun {
@@ -618,6 +637,7 @@ pub fn dynamics_study(
         scatter: Some(scatter),
         scattered,
         dynamics_cost: spec.dynamics_weight.map(|w| w.cost),
+        displacement_fit,
         problems: spec.set.problems,
         seed: spec.set.seed,
         records,
@@ -634,6 +654,22 @@ pub fn dynamics_work(spec: &DynamicsSpec) -> usize {
             .sum::<usize>()
 }
 
+/// `Ok` when part `k`'s `field` equals part 0's, else the one-line refusal naming both.
+fn same_field<T: PartialEq + std::fmt::Debug>(
+    k: usize,
+    field: &str,
+    part: &T,
+    first: &T,
+) -> Result<(), String> {
+    if part == first {
+        Ok(())
+    } else {
+        Err(format!(
+            "part {k}: {field} {part:?}, but {first:?} in part 0"
+        ))
+    }
+}
+
 impl DynamicsStudy {
     /// The parts of a sharded study (`--shard K/N`) as the unsharded run writes it: the
     /// records of every part in (case, method, index) order. Refused, naming the record,
@@ -647,36 +683,28 @@ impl DynamicsStudy {
         let (settings, commanding) = (first.settings.clone(), first.commanding.clone());
         let valve_timing = first.valve_timing.clone();
         let (scatter, scattered) = (first.scatter, first.scattered.clone());
-        let dynamics_cost = first.dynamics_cost;
+        let (dynamics_cost, displacement_fit) = (first.dynamics_cost, first.displacement_fit);
         let order = |case: &str| DYNAMICS_CASES.iter().position(|c| c.name() == case);
         let mut records = Vec::new();
         for (k, part) in parts.into_iter().enumerate() {
-            if part.valve_timing != valve_timing {
+            same_field(k, "valve_timing", &part.valve_timing, &valve_timing)?;
+            same_field(k, "scatter", &part.scatter, &scatter)?;
+            if part.scattered != scattered {
                 return Err(format!(
-                    "part {k}: valve_timing {:?}, but {valve_timing:?} in part 0",
-                    part.valve_timing
-                ));
-            }
-            if part.scatter != scatter || part.scattered != scattered {
-                return Err(format!(
-                    "part {k}: scatter {:?} ({} boxes), but {scatter:?} ({} boxes) in part 0",
-                    part.scatter,
+                    "part {k}: scattered boxes differ from part 0's ({} and {} boxes)",
                     part.scattered.len(),
                     scattered.len()
                 ));
             }
-            if part.dynamics_cost != dynamics_cost {
-                return Err(format!(
-                    "part {k}: dynamics_cost {:?}, but {dynamics_cost:?} in part 0",
-                    part.dynamics_cost
-                ));
-            }
-            if part.problems != problems || part.seed != seed {
-                return Err(format!(
-                    "part {k}: {} problems of seed {}, but {problems} of seed {seed} in part 0",
-                    part.problems, part.seed
-                ));
-            }
+            same_field(k, "dynamics_cost", &part.dynamics_cost, &dynamics_cost)?;
+            same_field(
+                k,
+                "displacement_fit",
+                &part.displacement_fit,
+                &displacement_fit,
+            )?;
+            same_field(k, "problems", &part.problems, &problems)?;
+            same_field(k, "seed", &part.seed, &seed)?;
             for r in part.records {
                 if order(&r.case).is_none() {
                     return Err(format!(
@@ -716,6 +744,7 @@ impl DynamicsStudy {
             scatter,
             scattered,
             dynamics_cost,
+            displacement_fit,
             problems,
             seed,
             records,
@@ -823,10 +852,17 @@ impl DynamicsStudy {
             self.valve_timing,
             match self.dynamics_cost {
                 Some(DeviationCost::Twin) =>
-                    "; dynamics weight on each candidate change's deviation from its constant-speed path, measured on the twin",
+                    "; dynamics weight on each candidate change's deviation from its constant-speed path, measured on the twin".to_owned(),
                 Some(DeviationCost::Timing) =>
-                    "; dynamics weight on each candidate change's deviation from its constant-speed path, predicted by the timing model",
-                None => "",
+                    "; dynamics weight on each candidate change's deviation from its constant-speed path, predicted by the timing model".to_owned(),
+                Some(DeviationCost::Displacement) => match self.displacement_fit {
+                    Some(f) => format!(
+                        "; dynamics weight on each combination the IK tries: its deviation from the constant-speed path predicted as {:.3} x the frames' root-sum-square displacement (fitted on {} random changes of seed {}; on {} others the twin's median deviation {:.0} mm, the prediction's median error {:.0} mm, largest {:.0} mm)",
+                        f.gain, f.fitted, f.seed, f.held_out, 1e3 * f.median_deviation_m, 1e3 * f.median_error_m, 1e3 * f.max_error_m
+                    ),
+                    None => "; dynamics weight predicted from the frames' displacement".to_owned(),
+                },
+                None => String::new(),
             },
             markdown_table(
                 &[
@@ -851,5 +887,39 @@ impl DynamicsStudy {
                 rows
             )
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn part(valve_timing: &str, seed: u64) -> DynamicsStudy {
+        DynamicsStudy {
+            settings: serde_json::json!({"substeps": 1}),
+            commanding: "period".to_owned(),
+            valve_timing: valve_timing.to_owned(),
+            scatter: Some(Scatter::dynamics(seed)),
+            scattered: Vec::new(),
+            dynamics_cost: None,
+            displacement_fit: None,
+            problems: 4,
+            seed,
+            records: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn merge_refuses_parts_that_differ_and_names_the_field() {
+        let e = DynamicsStudy::merge(vec![part("none", 1), part("twin", 1)]).unwrap_err();
+        assert_eq!(e, r#"part 1: valve_timing "twin", but "none" in part 0"#);
+        // The scatter is drawn from the seed, so it is the first field to differ.
+        let e = DynamicsStudy::merge(vec![part("none", 1), part("none", 2)]).unwrap_err();
+        assert!(e.starts_with("part 1: scatter "), "{e}");
+        let mut other = part("none", 1);
+        other.problems = 5;
+        let e = DynamicsStudy::merge(vec![part("none", 1), other]).unwrap_err();
+        assert_eq!(e, "part 1: problems 5, but 4 in part 0");
+        assert!(DynamicsStudy::merge(vec![part("none", 1), part("none", 1)]).is_ok());
     }
 }
