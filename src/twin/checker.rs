@@ -32,7 +32,7 @@ use serde::Serialize;
 
 use super::contacts::ContactScene;
 pub use super::replay::Settling;
-use super::replay::{Valves, commanded_lengths_m, unsettled};
+use super::replay::{ChangeEnd, Valves, commanded_lengths_m, unsettled};
 use super::state::Twin;
 use super::{TwinError, TwinModel};
 use crate::collision::{ValidityChecker, Verdict};
@@ -250,7 +250,8 @@ impl<'a> TwinChecker<'a> {
                     clearance_m: distance_m,
                 };
             }
-            if settle.step(&twin, &ends) {
+            let end = settle.step(&twin, &ends);
+            if end == ChangeEnd::Settled {
                 return ChangeCheck {
                     verdict: Verdict::Free,
                     judgement: Judgement::Free,
@@ -258,7 +259,7 @@ impl<'a> TwinChecker<'a> {
                     clearance_m: self.margin_m,
                 };
             }
-            if elapsed >= self.settling.timeout_s - 0.5 * dt {
+            if end == ChangeEnd::TimedOut {
                 // The lowest module with a cylinder away from its end is to blame.
                 let module = unsettled(&twin, &ends, self.settling.tolerance)
                     .map(|i| self.model.cylinders()[i].module)

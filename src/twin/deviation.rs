@@ -160,8 +160,7 @@ impl TwinDeviation {
         loop {
             twin.step()?;
             k += 1;
-            let ended =
-                settle.step(&twin, &ends) || k as f64 * dt >= self.settling.timeout_s - 0.5 * dt;
+            let ended = settle.step(&twin, &ends).ended();
             if ended || k.is_multiple_of(every) {
                 for (m, f) in twin.module_frames().iter().enumerate() {
                     worst = worst.max(tube.distance(m, &f.translation.vector));

@@ -285,9 +285,7 @@ pub fn execute_plan(
                         stroke_time_s,
                         settle_s,
                     } => elapsed >= stroke_time_s + settle_s - 0.5 * dt,
-                    Commanding::Arrival { timeout_s, .. } => {
-                        settle.step(twin, &ends) || elapsed >= timeout_s - 0.5 * dt
-                    }
+                    Commanding::Arrival { .. } => settle.step(twin, &ends).ended(),
                 };
                 if done {
                     break;

@@ -262,35 +262,64 @@ pub struct Settling {
 }
 
 impl Settling {
-    /// A tracker for one change on a twin stepping `dt_s`.
+    /// A tracker for one change on a twin stepping `dt_s`, made at its command.
     pub fn tracker(&self, dt_s: f64) -> Settle {
         Settle {
             hold_steps: (STOPPED_HOLD_S / dt_s).round().max(1.0) as usize,
+            // The step at which `timeout_s` has passed, to half a step.
+            timeout_steps: ((self.timeout_s / dt_s) - 0.5).ceil().max(1.0) as usize,
             tolerance: self.tolerance,
             still: 0,
+            steps: 0,
         }
     }
 }
 
-/// Counts the steps every cylinder has stayed within the tolerance of its end
-/// ([`Settling::tracker`]). Held for 0.25 s, a change cannot count as settled sooner
-/// than 0.25 s after its command.
+/// Where a change stands after a step ([`Settle::step`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChangeEnd {
+    /// Still moving, within its time.
+    Moving,
+    /// Every cylinder has stayed within the tolerance of its end for the hold time.
+    Settled,
+    /// Its time is up and it has not settled.
+    TimedOut,
+}
+
+impl ChangeEnd {
+    pub fn ended(self) -> bool {
+        self != ChangeEnd::Moving
+    }
+}
+
+/// Counts the steps since the command and those every cylinder has stayed within the
+/// tolerance of its end ([`Settling::tracker`]). Held for 0.25 s, a change cannot count
+/// as settled sooner than 0.25 s after its command.
 #[derive(Debug, Clone)]
 pub struct Settle {
     hold_steps: usize,
+    timeout_steps: usize,
     tolerance: f64,
     still: usize,
+    steps: usize,
 }
 
 impl Settle {
-    /// After a step of `twin` commanded to `ends_m`: has the change settled?
-    pub fn step(&mut self, twin: &Twin, ends_m: &[f64]) -> bool {
+    /// After a step of `twin` commanded to `ends_m`: has the change settled, or timed out?
+    pub fn step(&mut self, twin: &Twin, ends_m: &[f64]) -> ChangeEnd {
+        self.steps += 1;
         self.still = if unsettled(twin, ends_m, self.tolerance).next().is_none() {
             self.still + 1
         } else {
             0
         };
-        self.still >= self.hold_steps
+        if self.still >= self.hold_steps {
+            ChangeEnd::Settled
+        } else if self.steps >= self.timeout_steps {
+            ChangeEnd::TimedOut
+        } else {
+            ChangeEnd::Moving
+        }
     }
 }
 
@@ -530,7 +559,7 @@ pub fn execute(
             let ends = commanded_lengths_m(twin.model(), code);
             let mut settle = settling.tracker(dt);
             let mut k = 0usize;
-            while (k as f64) * dt < timeout_s {
+            loop {
                 twin.step()?;
                 k += 1;
                 sink.step(twin, &[]);
@@ -538,7 +567,7 @@ pub fn execute(
                     path.push(tip(twin));
                     drift = drift.max(twin.closure_drift_m());
                 }
-                if settle.step(twin, &ends) {
+                if settle.step(twin, &ends).ended() {
                     break;
                 }
             }
@@ -588,17 +617,16 @@ pub fn audit(
         twin.command(&w[1]);
         let ends = commanded_lengths_m(twin.model(), &w[1]);
         let mut settle = settling.tracker(dt);
-        let (mut contact_steps, mut depth, mut k) = (0, 0.0_f64, 0usize);
-        while (k as f64) * dt < timeout_s {
+        let (mut contact_steps, mut depth) = (0, 0.0_f64);
+        loop {
             twin.step()?;
-            k += 1;
             sink.step(twin, &ends);
             let contacts = twin.obstacle_contacts();
             if contacts.points > 0 {
                 contact_steps += 1;
                 depth = depth.max(contacts.max_penetration_m);
             }
-            if settle.step(twin, &ends) {
+            if settle.step(twin, &ends).ended() {
                 break;
             }
         }

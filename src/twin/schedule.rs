@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::model::{TwinError, TwinModel};
-use super::replay::{MOTION_THRESHOLD, commanded_lengths_m};
+use super::replay::{MOTION_THRESHOLD, Valves, commanded_lengths_m};
 use super::state::Twin;
 use crate::kinematics::Code;
 
@@ -131,19 +131,14 @@ fn run(
     let dt = twin.settings().dt_s;
     let stroke_m = model.params().stroke_m;
     let n = change.ends_m.len();
-    let mut switched = vec![false; n];
+    // A held cylinder's valve already stands where the change commands it.
+    let mut valves = Valves::new(Some(offsets_s), n, dt);
     let (mut start, mut arrival) = (vec![None; n], vec![None; n]);
     let (mut spread, mut spread_at) = (0.0_f64, 0.0);
     let mut duration = None;
     let steps = (limit_s / dt).ceil() as usize;
     for k in 0..steps {
-        let t_command = k as f64 * dt;
-        for &i in &change.moving {
-            if !switched[i] && offsets_s[i] <= t_command + 0.5 * dt {
-                twin.command_cylinder(i, &change.to);
-                switched[i] = true;
-            }
-        }
+        valves.switch(&mut twin, &change.to, k as f64 * dt);
         twin.step()?;
         let t = (k + 1) as f64 * dt;
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
