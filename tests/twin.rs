@@ -2156,31 +2156,22 @@ fn a_changes_deviation_from_its_constant_speed_path_is_measured_on_the_twin_and_
 #[test]
 fn a_base_cylinder_alone_whips_the_long_arm_off_its_path() {
     let deviation = |to: &str| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dahm"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args([
-                "twin",
-                "transition",
-                "--model",
-                "models/rps20_pneumatic.urdf",
-                "--gravity-m-per-s2",
-                "0",
-                "--from",
-                "88888888888888888888",
-                "--to",
-                to,
-                "--duration-s",
-                "5",
-                "--no-record",
-                "--json",
-            ])
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let out = crate::cli::dahm_ok(&[
+            "twin",
+            "transition",
+            "--model",
+            "models/rps20_pneumatic.urdf",
+            "--gravity-m-per-s2",
+            "0",
+            "--from",
+            "88888888888888888888",
+            "--to",
+            to,
+            "--duration-s",
+            "5",
+            "--no-record",
+            "--json",
+        ]);
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         (
             v["max_deviation_from_path_m"].as_f64().unwrap(),
