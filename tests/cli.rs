@@ -89,6 +89,60 @@ fn bad_input_exits_2_with_one_line() {
             &["model", "generate", "rps", "--extended-m", "0.01"],
             "--extended-m",
         ),
+        (
+            &[
+                "twin",
+                "transition",
+                "--from",
+                "333",
+                "--to",
+                "666",
+                "--brake-s",
+                "2,1",
+            ],
+            "--brake-s",
+        ),
+        (
+            &[
+                "twin",
+                "transition",
+                "--from",
+                "333",
+                "--to",
+                "666",
+                "--brake-s",
+                "1,NaN",
+            ],
+            "--brake-s",
+        ),
+        (
+            // Beyond the default duration of 2.5 stroke times.
+            &[
+                "twin",
+                "transition",
+                "--from",
+                "333",
+                "--to",
+                "666",
+                "--brake-s",
+                "1,9",
+            ],
+            "2.5 s",
+        ),
+        (
+            &[
+                "twin",
+                "transition",
+                "--from",
+                "333",
+                "--to",
+                "666",
+                "--brake-s",
+                "1,2",
+                "--brake-search",
+            ],
+            "--brake-search",
+        ),
     ];
     for (args, needle) in cases {
         assert_bad_input(&dahm(args), &format!("{args:?}"), &[needle]);

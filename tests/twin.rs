@@ -2221,3 +2221,55 @@ fn the_displacement_cost_is_its_fitted_gain_times_the_frame_displacement() {
     let again = DisplacementCost::fit(&twin, 7, 12, 12).unwrap();
     assert_eq!(again.fit_report(), fit);
 }
+
+/// The valves commanded back for a while before the cylinders' ends brake the change
+/// with the cylinders' own air: one cylinder of module 1 from the upright arm leaves its
+/// path by 641 mm unbraked and is still off its end 8 s later; braked from 2.4 s to 3.9 s
+/// it leaves it by 34 mm and settles before 5 s. The search finds a window for module 10's
+/// cylinder that cuts its 399 mm by more than 5 and settles.
+#[test]
+fn braking_a_change_with_its_own_valves_keeps_the_long_arm_on_its_path() {
+    use dahm::twin::experiments::{brake_search, brake_trial};
+    let path = crate::repo("models/rps20_pneumatic.urdf");
+    let inputs = TwinInputs::load(
+        dahm::model::load(&path).unwrap(),
+        &path,
+        None,
+        None,
+        MissingCalibration::Fail,
+    )
+    .unwrap();
+    let settings = TwinSettings {
+        gravity_m_per_s2: 0.0,
+        ..TwinSettings::default()
+    };
+    let model = inputs.model(&settings).unwrap();
+    let stroke_time = inputs.stroke_time_s();
+    let upright: Code = "88888888888888888888".parse().unwrap();
+    let base: Code = "78888888888888888888".parse().unwrap();
+    let (unbraked, _) = brake_trial(&model, &upright, &base, stroke_time, 8.0, None).unwrap();
+    assert!((0.60..0.68).contains(&unbraked.deviation_m), "{unbraked:?}");
+    assert_eq!(unbraked.settled_after_s, None, "{unbraked:?}");
+    let (braked, _) =
+        brake_trial(&model, &upright, &base, stroke_time, 8.0, Some((2.4, 3.9))).unwrap();
+    assert!(braked.deviation_m < 0.05, "{braked:?}");
+    let settled = braked.settled_after_s.expect("the braked change settles");
+    assert!((3.9..5.5).contains(&settled), "{braked:?}");
+    assert!(braked.final_tip_error_m < 0.005, "{braked:?}");
+
+    let middle: Code = "88888888878888888888".parse().unwrap();
+    let search = brake_search(
+        &model,
+        &upright,
+        &middle,
+        stroke_time,
+        5.0,
+        &dahm::progress::Silent,
+    )
+    .unwrap();
+    let (none, best) = (&search.trials[0], &search.trials[search.best]);
+    assert_eq!(none.brake_s, None);
+    assert_eq!(search.trials.len(), 41);
+    assert!(best.deviation_m < 0.2 * none.deviation_m, "{search:?}");
+    assert!(best.settled_after_s.is_some(), "{search:?}");
+}

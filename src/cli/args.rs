@@ -504,6 +504,17 @@ pub struct TwinTransitionArgs {
     /// could see (the plot and the recording show the nominal run).
     #[arg(long, value_name = "K")]
     pub ensemble: Option<usize>,
+    /// Brake: every valve commanded back to --from from ON to OFF seconds after the
+    /// command (0 <= ON < OFF <= the duration), then to --to again, so that the
+    /// cylinders' own air slows them before their ends.
+    #[arg(long, value_name = "ON,OFF")]
+    pub brake_s: Option<String>,
+    /// Also search one brake window for the change (onsets 0.5-0.95 x the unbraked run's
+    /// latest arrival, lengths 0.25-1.5 s: 40 runs of the duration, on every core) and
+    /// print the unbraked run beside the window that leaves the path least among those
+    /// that settle. Give a --duration-s long enough to settle in.
+    #[arg(long)]
+    pub brake_search: bool,
     #[command(flatten)]
     pub record: RecordArgs,
 }

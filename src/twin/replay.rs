@@ -346,6 +346,22 @@ pub fn run_transition(
     duration_s: f64,
     sink: &mut dyn TwinSink,
 ) -> Result<TransitionRun, TwinError> {
+    run_braked_transition(twin, from, to, stroke_time_s, duration_s, None, sink)
+}
+
+/// [`run_transition`] with every valve commanded back to `from` over the window
+/// `brake_s = (on, off)` (seconds after the command) and to `to` again after it: a brake
+/// before the cylinders reach their ends, whose air then cushions them (`dahm twin
+/// transition --brake-s ON,OFF`).
+pub fn run_braked_transition(
+    twin: &mut Twin,
+    from: &Code,
+    to: &Code,
+    stroke_time_s: f64,
+    duration_s: f64,
+    brake_s: Option<(f64, f64)>,
+    sink: &mut dyn TwinSink,
+) -> Result<TransitionRun, TwinError> {
     let stroke = twin.model().params().stroke_m;
     let ends: Vec<(f64, f64)> = commanded_lengths_m(twin.model(), from)
         .into_iter()
@@ -363,7 +379,19 @@ pub fn run_transition(
     let mut max_dev = vec![0.0_f64; n];
     let mut start = vec![None; n];
     let mut arrival = vec![None; n];
+    let half_step = 0.5 * twin.settings().dt_s;
+    let mut braking = false;
     for _ in 0..steps {
+        if let Some((on, off)) = brake_s {
+            let t = twin.time_s() - t0;
+            if !braking && t + half_step >= on && t + half_step < off {
+                twin.command(from);
+                braking = true;
+            } else if braking && t + half_step >= off {
+                twin.command(to);
+                braking = false;
+            }
+        }
         twin.step()?;
         let t = twin.time_s() - t0;
         let ideal_now: Vec<f64> = ends

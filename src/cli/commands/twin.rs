@@ -12,7 +12,7 @@ use crate::cli::outln;
 use crate::telemetry::rerun_log::TwinRecorder;
 use crate::twin::experiments as ex;
 use crate::twin::inputs::MissingCalibration;
-use crate::twin::replay::{self, TransitionRun, run_transition};
+use crate::twin::replay::{self, TransitionRun, run_braked_transition};
 
 pub fn calibrate(args: &TwinCalibrateArgs) -> Result<(), Failure> {
     seconds_in("--stroke-time-s", args.stroke_time_s, 0.05, 30.0)?;
@@ -55,8 +55,28 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     if let Some(k) = args.ensemble {
         count_in("--ensemble", k, 2, 64)?;
     }
+    let brake = args
+        .brake_s
+        .as_deref()
+        .map(|text| parse_brake(text, duration))
+        .transpose()?;
+    if brake.is_some() && args.ensemble.is_some() {
+        return Err(Failure::bad(
+            "--brake-s: not with --ensemble (the ensemble's runs are not braked)".to_owned(),
+        ));
+    }
+    if brake.is_some() && args.brake_search {
+        return Err(Failure::bad(
+            "--brake-search: not with --brake-s (the search tries its own windows)".to_owned(),
+        ));
+    }
     let modules = inputs.arm().module_count();
-    let runs = args.ensemble.unwrap_or(1) as f64;
+    let runs = (args.ensemble.unwrap_or(1)
+        + if args.brake_search {
+            1 + ex::BRAKE_ONSETS.len() * ex::BRAKE_LENGTHS_S.len()
+        } else {
+            0
+        }) as f64;
     announce_work(
         args.files.no_budget,
         runs * duration * settings.cpu_s_per_simulated_s(modules),
@@ -68,12 +88,13 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     // A disabled recorder's sink records nothing.
     let run: TransitionRun = {
         let mut sink = TwinRecorder::new(&rec, twin.settings().dt_s);
-        run_transition(
+        run_braked_transition(
             &mut twin,
             &from,
             &to,
             inputs.stroke_time_s(),
             duration,
+            brake,
             &mut sink,
         )
         .map_err(Failure::run)?
@@ -88,6 +109,25 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         }
         None => None,
     };
+    let brake_search = if args.brake_search {
+        let bar = Bar::new(
+            ex::BRAKE_ONSETS.len() * ex::BRAKE_LENGTHS_S.len(),
+            "brake search",
+        );
+        Some(
+            ex::brake_search(
+                twin.model(),
+                &from,
+                &to,
+                inputs.stroke_time_s(),
+                duration,
+                &bar,
+            )
+            .map_err(Failure::run)?,
+        )
+    } else {
+        None
+    };
     if let Some(path) = &args.plot {
         crate::telemetry::plot::plot_cylinders(path, &run).map_err(Failure::run)?;
         eprintln!("plot: {}", path.display());
@@ -99,6 +139,10 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     if args.json {
         let mut j = run.json(args.series);
         j["settings"] = settings.json();
+        j["brake_s"] = serde_json::json!(brake.map(|(on, off)| [on, off]));
+        if let Some(b) = &brake_search {
+            j["brake_search"] = serde_json::to_value(b).map_err(Failure::run)?;
+        }
         j["max_deviation_from_path_m"] = serde_json::json!(deviation_m);
         j["max_deviation_from_path_module"] = serde_json::json!(deviation_module);
         j["mirror_defect"] = serde_json::to_value(mirror).map_err(Failure::run)?;
@@ -108,6 +152,9 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         print_json(&j)?;
     } else {
         outln!("{}", run.markdown());
+        if let Some((on, off)) = brake {
+            outln!("braked: every valve back to {from} from {on} s to {off} s after the command");
+        }
         outln!(
             "module frames leave their constant-speed paths by at most {:.1} mm (module {deviation_module}, sampled every {:.0} ms)",
             1e3 * deviation_m,
@@ -119,11 +166,32 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         if let Some(e) = &ensemble {
             outln!("\n{}", e.markdown());
         }
+        if let Some(b) = &brake_search {
+            outln!("\n{}", b.markdown());
+        }
     }
     if let Some(path) = finish_recorder(rec)? {
         eprintln!("recording: {}", path.display());
     }
     Ok(())
+}
+
+/// `--brake-s ON,OFF`: two seconds after the command, `0 <= ON < OFF <= duration_s`.
+fn parse_brake(text: &str, duration_s: f64) -> Result<(f64, f64), Failure> {
+    let bad = || {
+        Failure::bad(format!(
+            "--brake-s: expected ON,OFF in seconds with 0 <= ON < OFF <= the duration ({duration_s} s), found {text:?}"
+        ))
+    };
+    let (on, off) = text.split_once(',').ok_or_else(bad)?;
+    let (on, off): (f64, f64) = (
+        on.trim().parse().map_err(|_| bad())?,
+        off.trim().parse().map_err(|_| bad())?,
+    );
+    if !(on.is_finite() && off.is_finite() && 0.0 <= on && on < off && off <= duration_s) {
+        return Err(bad());
+    }
+    Ok((on, off))
 }
 
 pub fn static_fidelity(args: &TwinStaticArgs) -> Result<(), Failure> {
