@@ -89,63 +89,31 @@ fn bad_input_exits_2_with_one_line() {
             &["model", "generate", "rps", "--extended-m", "0.01"],
             "--extended-m",
         ),
-        (
-            &[
-                "twin",
-                "transition",
-                "--from",
-                "333",
-                "--to",
-                "666",
-                "--brake-s",
-                "2,1",
-            ],
-            "--brake-s",
-        ),
-        (
-            &[
-                "twin",
-                "transition",
-                "--from",
-                "333",
-                "--to",
-                "666",
-                "--brake-s",
-                "1,NaN",
-            ],
-            "--brake-s",
-        ),
-        (
-            // Beyond the default duration of 2.5 stroke times.
-            &[
-                "twin",
-                "transition",
-                "--from",
-                "333",
-                "--to",
-                "666",
-                "--brake-s",
-                "1,9",
-            ],
-            "2.5 s",
-        ),
-        (
-            &[
-                "twin",
-                "transition",
-                "--from",
-                "333",
-                "--to",
-                "666",
-                "--brake-s",
-                "1,2",
-                "--brake-search",
-            ],
-            "--brake-search",
-        ),
     ];
     for (args, needle) in cases {
         assert_bad_input(&dahm(args), &format!("{args:?}"), &[needle]);
+    }
+    // A brake window: ON < OFF, finite, within the duration (2.5 stroke times by
+    // default), and not beside the search of its own windows.
+    let transition = [
+        "twin",
+        "transition",
+        "--from",
+        "333",
+        "--to",
+        "666",
+        "--brake-s",
+    ];
+    for (window, extra, needle) in [
+        ("2,1", None, "--brake-s"),
+        ("1,NaN", None, "--brake-s"),
+        ("1,9", None, "2.5 s"),
+        ("1,2", Some("--brake-search"), "--brake-search"),
+    ] {
+        let mut args = transition.to_vec();
+        args.push(window);
+        args.extend(extra);
+        assert_bad_input(&dahm(&args), &format!("{args:?}"), &[needle]);
     }
 }
 
