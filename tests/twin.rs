@@ -2258,11 +2258,13 @@ fn braking_a_change_with_its_own_valves_keeps_the_long_arm_on_its_path() {
     assert!(braked.final_tip_error_m < 0.005, "{braked:?}");
 
     let middle: Code = "88888888878888888888".parse().unwrap();
+    let (_, unbraked_middle) =
+        brake_trial(&model, &upright, &middle, stroke_time, 5.0, None).unwrap();
     let search = brake_search(
         &model,
         &upright,
         &middle,
-        stroke_time,
+        &unbraked_middle,
         5.0,
         &dahm::progress::Silent,
     )

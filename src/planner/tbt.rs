@@ -129,13 +129,7 @@ pub fn two_by_two<M: Module, R: Rng + ?Sized>(
 /// because what leaves the path is the arm above a moving module carried past it when
 /// that module's cylinders stop on their ends.
 pub fn frame_displacement_m<M: Module>(chain: &Chain<M>, from: &Code, to: &Code) -> f64 {
-    let (a, b) = (ChainCache::new(chain, from), ChainCache::new(chain, to));
-    a.prefix[1..]
-        .iter()
-        .zip(&b.prefix[1..])
-        .map(|(x, y)| (x.origin_m() - y.origin_m()).norm_squared())
-        .sum::<f64>()
-        .sqrt()
+    Displacement::new(chain, from, 1.0).penalty(chain.frames(to).into_iter())
 }
 
 /// A penalty on the size of the change the search proposes: `weight_per_m` x
@@ -149,9 +143,8 @@ pub struct Displacement {
 
 impl Displacement {
     pub fn new<M: Module>(chain: &Chain<M>, from: &Code, weight_per_m: f64) -> Self {
-        let cache = ChainCache::new(chain, from);
         Self {
-            from_origins_m: cache.prefix[1..].iter().map(|f| f.origin_m()).collect(),
+            from_origins_m: chain.frames(from).iter().map(|f| f.origin_m()).collect(),
             weight_per_m,
         }
     }
@@ -473,14 +466,13 @@ mod tests {
         let cache = ChainCache::new(&chain, &code);
         for (i, j) in [(3, 7), (5, 6), (4, 4), (0, 19), (19, 19)] {
             let pair = PairFrames::new(&chain, &cache, i, j);
+            // One module (i == j): its 8 states, sj unused.
+            let sj_states = if j > i { 8u8 } else { 1 };
             for si in 0..8u8 {
-                for sj in 0..8u8 {
+                for sj in 0..sj_states {
                     let mut c = code.clone();
-                    c.set_state(i, si);
                     c.set_state(j, sj);
-                    if i == j {
-                        c.set_state(i, si);
-                    }
+                    c.set_state(i, si);
                     let (frames, tip) = pair.frames(&chain, &cache, si, sj);
                     let frames: Vec<_> = frames.collect();
                     let want = chain.frames(&c);
@@ -492,9 +484,6 @@ mod tests {
                         );
                     }
                     assert!(tip.distance(&chain.tip(&c), 1.0) < 1e-12);
-                }
-                if i == j {
-                    break;
                 }
             }
         }

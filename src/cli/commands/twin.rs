@@ -73,7 +73,7 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     let modules = inputs.arm().module_count();
     let runs = (args.ensemble.unwrap_or(1)
         + if args.brake_search {
-            1 + ex::BRAKE_ONSETS.len() * ex::BRAKE_LENGTHS_S.len()
+            ex::BRAKE_ONSETS.len() * ex::BRAKE_LENGTHS_S.len()
         } else {
             0
         }) as f64;
@@ -115,15 +115,8 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
             "brake search",
         );
         Some(
-            ex::brake_search(
-                twin.model(),
-                &from,
-                &to,
-                inputs.stroke_time_s(),
-                duration,
-                &bar,
-            )
-            .map_err(Failure::run)?,
+            ex::brake_search(twin.model(), &from, &to, &run, duration, &bar)
+                .map_err(Failure::run)?,
         )
     } else {
         None

@@ -93,28 +93,41 @@ pub fn brake_trial(
         brake_s,
         &mut NoSink,
     )?;
+    Ok((measure(model, from, to, brake_s, &run)?, run))
+}
+
+/// The figures of a run of `from -> to` braked over `brake_s` (or not).
+fn measure(
+    model: &TwinModel,
+    from: &Code,
+    to: &Code,
+    brake_s: Option<(f64, f64)>,
+    run: &TransitionRun,
+) -> Result<BrakeTrial, TwinError> {
     let (deviation_m, deviation_module) = series_deviation_m(model, from, to, &run.lengths_m)?;
-    let trial = BrakeTrial {
+    Ok(BrakeTrial {
         brake_s,
         deviation_m,
         deviation_module,
-        settled_after_s: settled_after_s(model, &run, to),
+        settled_after_s: settled_after_s(model, run, to),
         final_tip_error_m: run.final_tip_error_m,
-    };
-    Ok((trial, run))
+    })
 }
 
-/// The search (module docs); the windows run on the current rayon pool, `progress`
-/// ticking once per window.
+/// The search (module docs) around `unbraked`, the change's unbraked run of `duration_s`
+/// (the one `twin transition` has already made); the windows run on the current rayon
+/// pool, `progress` ticking once per window.
 pub fn brake_search(
     model: &Arc<TwinModel>,
     from: &Code,
     to: &Code,
-    stroke_time_s: f64,
+    unbraked: &TransitionRun,
     duration_s: f64,
     progress: &dyn crate::progress::Progress,
 ) -> Result<BrakeSearch, TwinError> {
-    let (unbraked, run) = brake_trial(model, from, to, stroke_time_s, duration_s, None)?;
+    let run = unbraked;
+    let stroke_time_s = run.stroke_time_s;
+    let unbraked = measure(model, from, to, None, run)?;
     // The latest arrival of a commanded cylinder (the run's end when one never arrives).
     let arrival = run
         .cylinders
