@@ -1362,6 +1362,135 @@ fn a_plan_scheduled_by_the_twin_carries_its_valve_offsets_and_executes_with_them
     std::fs::remove_dir_all(&dir).ok();
 }
 
+#[test]
+fn a_plan_braked_by_the_twin_carries_its_brake_windows_and_executes_with_them() {
+    let dir = std::env::temp_dir().join(format!("dahm_brake_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = prototype_plan(&dir);
+    let braked = dir.join("braked.json");
+    let cache = dir.join("cache");
+    let search = || {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dahm"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .env("DAHM_CACHE_DIR", &cache)
+            .args([
+                "twin",
+                "schedule",
+                "--plan",
+                plan.to_str().unwrap(),
+                "-o",
+                braked.to_str().unwrap(),
+                "--brake",
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let first = search();
+    let original: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&plan).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&braked).unwrap()).unwrap();
+    assert_eq!(v["sequence"], original["sequence"]);
+    assert_eq!(v["valve_brakes"]["provenance"]["command"], "twin schedule");
+    // One entry per cylinder for every change of every sub-problem: null, or a window of
+    // whole ms that closes after it opens and within the 8 s of a search's runs.
+    let subs = original["sub_problems"].as_array().unwrap();
+    let brakes = v["valve_brakes_ms"].as_array().unwrap();
+    assert_eq!(brakes.len(), subs.len());
+    let mut changes = 0;
+    for (b, sub) in brakes.iter().zip(subs) {
+        let b = b.as_array().unwrap();
+        assert_eq!(b.len(), sub["commanded"].as_array().unwrap().len());
+        for change in b {
+            let c = change.as_array().unwrap();
+            assert_eq!(c.len(), 9);
+            for w in c {
+                if let Some(w) = w.as_array() {
+                    let (on, off) = (w[0].as_f64().unwrap(), w[1].as_f64().unwrap());
+                    assert!(0.0 <= on && on < off && off <= 8000.0, "{w:?}");
+                    assert_eq!((on.fract(), off.fract()), (0.0, 0.0));
+                } else {
+                    assert!(w.is_null(), "{w}");
+                }
+            }
+            changes += 1;
+        }
+    }
+    assert!(changes >= 2);
+    assert!(
+        first.contains(&format!("{changes} changes searched (0 from the cache)")),
+        "{first}"
+    );
+    let again = search();
+    assert!(
+        again.contains(&format!("({changes} from the cache)")),
+        "{again}"
+    );
+    let v2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&braked).unwrap()).unwrap();
+    assert_eq!(v2["valve_brakes_ms"], v["valve_brakes_ms"]);
+
+    // Executed with --schedule brake, the plan runs the windows it carries.
+    let out = crate::cli::dahm_ok(&[
+        "twin",
+        "execute",
+        "--plan",
+        braked.to_str().unwrap(),
+        "--schedule",
+        "brake",
+        "--on-arrival",
+        "--json",
+        "--no-record",
+    ]);
+    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(run["schedule"], "brake");
+    assert_eq!(run["valve_brakes_ms"], v["valve_brakes_ms"]);
+    assert_eq!(run["valve_offsets_ms"], serde_json::Value::Null);
+
+    // A window that closes before it opens, or of the wrong shape, is refused naming the
+    // entry.
+    for (bad, needle) in [
+        (serde_json::json!([[[5.0, 3.0]]]), "valve_brakes_ms"),
+        (serde_json::json!("soon"), "valve_brakes_ms"),
+    ] {
+        let mut w = v.clone();
+        w["valve_brakes_ms"] = bad;
+        let f = dir.join("bad.json");
+        std::fs::write(&f, w.to_string()).unwrap();
+        let out = crate::cli::dahm(&[
+            "twin",
+            "execute",
+            "--plan",
+            f.to_str().unwrap(),
+            "--no-record",
+        ]);
+        crate::cli::assert_bad_input(&out, "bad brakes", &["bad.json", needle]);
+    }
+    let mut w = v.clone();
+    w["valve_brakes_ms"][0][0][2] = serde_json::json!([400.0, 100.0]);
+    let f = dir.join("backwards.json");
+    std::fs::write(&f, w.to_string()).unwrap();
+    let out = crate::cli::dahm(&[
+        "twin",
+        "execute",
+        "--plan",
+        f.to_str().unwrap(),
+        "--no-record",
+    ]);
+    crate::cli::assert_bad_input(
+        &out,
+        "backwards window",
+        &["backwards.json", "valve_brakes_ms[0][0][2]", "on < off"],
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// No change a bench dynamics record refused is in the plan it kept.
 fn assert_no_refused_change_kept(r: &serde_json::Value) {
     let seq: Vec<&str> = r["sequence"]
@@ -1762,8 +1891,12 @@ fn the_dynamic_checker_judges_a_change_by_the_twins_own_motion() {
     // With a valve timing the change is run as scheduled: every valve switched 0.3 s
     // after the command (the arm standing at rest until then) settles it 0.3 s later; a
     // change whose timing cannot be found is refused as failed.
-    let late = |_: &Code, _: &Code| -> Result<Vec<f64>, dahm::twin::TwinError> {
-        Ok(vec![0.3; model.cylinders().len()])
+    use dahm::twin::replay::ValveTimes;
+    let late = |_: &Code, _: &Code| -> Result<ValveTimes, dahm::twin::TwinError> {
+        Ok(ValveTimes {
+            offsets_s: Some(vec![0.3; model.cylinders().len()]),
+            brakes_s: None,
+        })
     };
     let scheduled =
         TwinChecker::new(&none, Arc::clone(&model), None, 0.005, settling).with_valve_timing(&late);
@@ -1775,7 +1908,7 @@ fn the_dynamic_checker_judges_a_change_by_the_twins_own_motion() {
         s.time_s,
         c.time_s
     );
-    let unknown = |_: &Code, _: &Code| -> Result<Vec<f64>, dahm::twin::TwinError> {
+    let unknown = |_: &Code, _: &Code| -> Result<ValveTimes, dahm::twin::TwinError> {
         Err(dahm::twin::TwinError::NoCylinders)
     };
     let failing = TwinChecker::new(&none, Arc::clone(&model), None, 0.005, settling)
@@ -2229,7 +2362,7 @@ fn the_displacement_cost_is_its_fitted_gain_times_the_frame_displacement() {
 /// cylinder that cuts its 399 mm by more than 5 and settles.
 #[test]
 fn braking_a_change_with_its_own_valves_keeps_the_long_arm_on_its_path() {
-    use dahm::twin::experiments::{brake_search, brake_trial};
+    use dahm::twin::brake::{BrakeOptions, brake_search, brake_trial};
     let path = crate::repo("models/rps20_pneumatic.urdf");
     let inputs = TwinInputs::load(
         dahm::model::load(&path).unwrap(),
@@ -2247,11 +2380,21 @@ fn braking_a_change_with_its_own_valves_keeps_the_long_arm_on_its_path() {
     let stroke_time = inputs.stroke_time_s();
     let upright: Code = "88888888888888888888".parse().unwrap();
     let base: Code = "78888888888888888888".parse().unwrap();
-    let (unbraked, _) = brake_trial(&model, &upright, &base, stroke_time, 8.0, None).unwrap();
+    let (unbraked, _) =
+        brake_trial(&model, &upright, &base, stroke_time, 8.0, None, false).unwrap();
     assert!((0.60..0.68).contains(&unbraked.deviation_m), "{unbraked:?}");
     assert_eq!(unbraked.settled_after_s, None, "{unbraked:?}");
-    let (braked, _) =
-        brake_trial(&model, &upright, &base, stroke_time, 8.0, Some((2.4, 3.9))).unwrap();
+    let window = vec![Some((2.4, 3.9)); model.cylinders().len()];
+    let (braked, _) = brake_trial(
+        &model,
+        &upright,
+        &base,
+        stroke_time,
+        8.0,
+        Some(&window),
+        false,
+    )
+    .unwrap();
     assert!(braked.deviation_m < 0.05, "{braked:?}");
     let settled = braked.settled_after_s.expect("the braked change settles");
     assert!((3.9..5.5).contains(&settled), "{braked:?}");
@@ -2259,19 +2402,129 @@ fn braking_a_change_with_its_own_valves_keeps_the_long_arm_on_its_path() {
 
     let middle: Code = "88888888878888888888".parse().unwrap();
     let (_, unbraked_middle) =
-        brake_trial(&model, &upright, &middle, stroke_time, 5.0, None).unwrap();
+        brake_trial(&model, &upright, &middle, stroke_time, 5.0, None, false).unwrap();
     let search = brake_search(
         &model,
         &upright,
         &middle,
         &unbraked_middle,
-        5.0,
+        &BrakeOptions::full(5.0),
         &dahm::progress::Silent,
     )
     .unwrap();
     let (none, best) = (&search.trials[0], &search.trials[search.best]);
-    assert_eq!(none.brake_s, None);
-    assert_eq!(search.trials.len(), 41);
+    assert_eq!(none.placement, None);
+    assert_eq!(search.trials.len(), 81);
     assert!(best.deviation_m < 0.2 * none.deviation_m, "{search:?}");
     assert!(best.settled_after_s.is_some(), "{search:?}");
+}
+
+/// A plan's brake windows act in its execution: the one-change plan that takes module 1's
+/// cylinder in from the upright arm leaves the path by over 600 mm with its valves
+/// switched once, and by under 100 mm braked as the search braked it (every valve back
+/// from 2.29 s to 3.79 s); braked and commanded on arrival within 0.2 % of stroke, it
+/// also ends within the allowable error of its frame.
+/// The search's per-valve placement puts each window on its own cylinder's arrival.
+#[test]
+fn a_plan_executed_with_brake_windows_stays_near_its_path() {
+    use dahm::planner::metrics::ErrorSampling;
+    use dahm::twin::execution::{Commanding, PlannedMotion, execute_plan};
+    let path = crate::repo("models/rps20_pneumatic.urdf");
+    let inputs = TwinInputs::load(
+        dahm::model::load(&path).unwrap(),
+        &path,
+        None,
+        None,
+        MissingCalibration::Fail,
+    )
+    .unwrap();
+    let settings = TwinSettings {
+        gravity_m_per_s2: 0.0,
+        ..TwinSettings::default()
+    };
+    let model = inputs.model(&settings).unwrap();
+    let upright: Code = "88888888888888888888".parse().unwrap();
+    let base: Code = "78888888888888888888".parse().unwrap();
+    let chain = model.chain();
+    let frames = [chain.tip(&upright), chain.tip(&base)];
+    let commanded = vec![vec![base.clone()]];
+    let n = model.cylinders().len();
+    let windows = vec![vec![vec![Some((2.29, 3.79)); n]]];
+    // On arrival within 0.2 % of stroke (2 % leaves the 20-module tip some 20 mm off).
+    let commanding = Commanding::Arrival {
+        stroke_time_s: inputs.stroke_time_s(),
+        timeout_s: 15.0,
+        tolerance: 0.002,
+    };
+    let run = |brakes: Option<&[Vec<dahm::twin::brake::BrakeWindows>]>| {
+        let mut twin = Twin::new(std::sync::Arc::clone(&model), &upright).unwrap();
+        let plan = PlannedMotion {
+            start: &upright,
+            commanded: &commanded,
+            precision_frames: &frames,
+            w_rot_m_per_rad: 0.1,
+            sampling: ErrorSampling::default(),
+            valve_offsets_s: None,
+            valve_brakes_s: brakes,
+        };
+        execute_plan(&mut twin, &plan, commanding, None, &mut NoSink).unwrap()
+    };
+    let (plain, braked) = (run(None), run(Some(&windows)));
+    assert!(plain.max_deviation_from_path_m > 0.6, "{plain:?}");
+    assert!(braked.max_deviation_from_path_m < 0.1, "{braked:?}");
+    assert!(braked.max_precision_error_twin < 0.005, "{braked:?}");
+    // Braked, the change ends later than the stroke time but within the timeout.
+    assert!((3.8..15.0).contains(&braked.duration_s), "{braked:?}");
+
+    // Aligned windows: each moving cylinder's from its own arrival's fraction; a held
+    // cylinder is never braked.
+    use dahm::twin::brake::{BrakeOptions, brake_search, brake_trial};
+    let both: Code = "78888888888888888887".parse().unwrap();
+    let (_, unbraked) = brake_trial(
+        &model,
+        &upright,
+        &both,
+        inputs.stroke_time_s(),
+        6.0,
+        None,
+        false,
+    )
+    .unwrap();
+    let options = BrakeOptions {
+        onsets: vec![0.8],
+        lengths_s: vec![0.5],
+        common: false,
+        aligned: true,
+        duration_s: 6.0,
+    };
+    let search = brake_search(
+        &model,
+        &upright,
+        &both,
+        &unbraked,
+        &options,
+        &dahm::progress::Silent,
+    )
+    .unwrap();
+    assert_eq!(search.trials.len(), 2);
+    let w = &search.trials[1].windows_s;
+    assert_eq!(w.len(), n);
+    let arrivals: Vec<(usize, f64)> = unbraked
+        .cylinders
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.moves)
+        .map(|(i, c)| (i, c.arrival_s.unwrap()))
+        .collect();
+    assert_eq!(arrivals.len(), 2);
+    for (i, window) in w.iter().enumerate() {
+        match arrivals.iter().find(|(k, _)| *k == i) {
+            Some(&(_, arrival)) => {
+                let (on, off) = window.expect("a moving cylinder's window");
+                assert!((on - 0.8 * arrival).abs() < 1e-9, "{on} vs {arrival}");
+                assert!((off - on - 0.5).abs() < 1e-9);
+            }
+            None => assert_eq!(*window, None, "cylinder {i}"),
+        }
+    }
 }

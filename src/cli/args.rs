@@ -242,10 +242,13 @@ pub struct TwinExecuteArgs {
     #[command(flatten)]
     pub commanding: CommandingArgs,
     /// Valve timing: none (every valve of a change switches at its command, as the
-    /// planner assumes) or twin (each change's valve schedule: the plan file's
+    /// planner assumes), twin (each change's valve schedule: the plan file's
     /// `valve_offsets_ms` when it has them, else searched with the twin as `dahm twin
-    /// schedule` does, and cached).
-    #[arg(long, default_value = "none", value_parser = ["none", "twin"])]
+    /// schedule` does, and cached) or brake (each change's brake windows, the valves
+    /// commanded back to the change's start before their cylinders' ends: the plan file's
+    /// `valve_brakes_ms` when it has them, else searched change by change as `dahm twin
+    /// transition --brake-search` does, on the plan grid, and cached).
+    #[arg(long, default_value = "none", value_parser = ["none", "twin", "brake"])]
     pub schedule: String,
     /// With --schedule twin: at most this many runs of a change per search, 10..=100000.
     #[arg(long, default_value_t = 2000)]
@@ -354,6 +357,11 @@ pub struct TwinScheduleArgs {
     /// Where --plan's scheduled plan goes.
     #[arg(long, short = 'o', requires = "plan")]
     pub output: Option<PathBuf>,
+    /// With --plan: brake windows instead of switching offsets (field `valve_brakes_ms`,
+    /// for `dahm twin execute --schedule brake`): every change searched as `dahm twin
+    /// transition --brake-search` does, on the plan grid (24 braked runs of at most 8 s).
+    #[arg(long, requires = "plan")]
+    pub brake: bool,
     #[command(flatten)]
     pub cache: ScheduleCacheArgs,
     /// No valve switches later than this after the change's command, 1..=5000 ms.
@@ -792,10 +800,11 @@ pub struct BenchDynamicsArgs {
     #[arg(long, default_value_t = 20)]
     pub dynamic_rounds: usize,
     /// Valve timing: none (every valve of a change switches at its command, as the
-    /// planner assumes) or twin (each change's valve schedule, searched with the twin as
-    /// `dahm twin schedule` does and cached, in the executions and in the dynamic
-    /// checker's runs alike).
-    #[arg(long, default_value = "none", value_parser = ["none", "twin"])]
+    /// planner assumes), twin (each change's valve schedule, searched with the twin as
+    /// `dahm twin schedule` does and cached) or brake (each change's brake windows, as
+    /// `dahm twin transition --brake-search` finds them on the plan grid, and cached), in
+    /// the executions and in the dynamic checker's runs alike.
+    #[arg(long, default_value = "none", value_parser = ["none", "twin", "brake"])]
     pub schedule: String,
     /// With --schedule twin: at most this many runs of a change per search, 2..=100000.
     /// The default 2 is the unscheduled run and the offsets that line up its cylinders'

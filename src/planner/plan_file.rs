@@ -57,6 +57,9 @@ pub struct PlanFile {
     /// Valve schedules (`dahm twin schedule --plan`), aligned with `commanded`: each
     /// change's switching offset per cylinder after its command, s (the file holds ms).
     pub valve_offsets_s: Option<Vec<Vec<Vec<f64>>>>,
+    /// Brake windows (`twin::brake`), aligned with `commanded`: each change's window per
+    /// cylinder after its command, s (the file holds ms).
+    pub valve_brakes_s: Option<Vec<Vec<Vec<ValveWindow>>>>,
 }
 
 /// The plan-file field that holds valve schedules: per sub-problem, per change, per
@@ -66,6 +69,18 @@ pub const VALVE_OFFSETS_FIELD: &str = "valve_offsets_ms";
 
 /// The latest switching offset a plan file may hold, ms.
 pub const MAX_VALVE_OFFSET_MS: f64 = 5000.0;
+
+/// The plan-file field that holds brake windows (`dahm twin schedule --plan --brake`):
+/// per sub-problem, per change, per cylinder, null or `[on, off]`, the window after the
+/// change's command in which the valve is commanded back to the change's start, ms.
+pub const VALVE_BRAKES_FIELD: &str = "valve_brakes_ms";
+
+/// One valve's brake window in a change: `(on, off)` s after the change's command, or
+/// None for a valve not braked.
+pub type ValveWindow = Option<(f64, f64)>;
+
+/// The latest brake window end a plan file may hold, ms.
+pub const MAX_BRAKE_MS: f64 = 60_000.0;
 
 /// A plan file that cannot be replayed; one line naming the file and the entry.
 #[derive(Debug, thiserror::Error)]
@@ -204,6 +219,13 @@ pub fn read_plan(path: &Path, modules: usize, arm: &str) -> Result<PlanFile, Pla
                 .map_err(|(field, expected)| fail(field, expected))?,
         ),
     };
+    let valve_brakes_s = match json.get(VALVE_BRAKES_FIELD) {
+        None | Some(serde_json::Value::Null) => None,
+        Some(v) => Some(
+            valve_brakes(v, &commanded, 3 * modules)
+                .map_err(|(field, expected)| fail(field, expected))?,
+        ),
+    };
     Ok(PlanFile {
         sequence,
         commanded,
@@ -211,6 +233,7 @@ pub fn read_plan(path: &Path, modules: usize, arm: &str) -> Result<PlanFile, Pla
         w_rot_m_per_rad,
         sampling,
         valve_offsets_s,
+        valve_brakes_s,
     })
 }
 
@@ -222,14 +245,66 @@ fn valve_offsets(
     commanded: &[Vec<Code>],
     cylinders: usize,
 ) -> Result<Vec<Vec<Vec<f64>>>, (String, &'static str)> {
-    let shape = "one list per sub-problem, one list per change in it, one offset per cylinder";
+    per_cylinder(
+        v,
+        VALVE_OFFSETS_FIELD,
+        commanded,
+        cylinders,
+        "one offset per cylinder of this arm, ms",
+        "an offset from 0 to 5000 ms",
+        |o| {
+            o.as_f64()
+                .filter(|x| x.is_finite() && (0.0..=MAX_VALVE_OFFSET_MS).contains(x))
+                .map(|ms| ms * 1e-3)
+        },
+    )
+}
+
+/// The brake windows of a plan file (`[on, off]` ms in the file or null, s returned),
+/// checked as [`valve_offsets`] checks the offsets.
+fn valve_brakes(
+    v: &serde_json::Value,
+    commanded: &[Vec<Code>],
+    cylinders: usize,
+) -> Result<Vec<Vec<Vec<ValveWindow>>>, (String, &'static str)> {
+    per_cylinder(
+        v,
+        VALVE_BRAKES_FIELD,
+        commanded,
+        cylinders,
+        "one window (or null) per cylinder of this arm",
+        "null, or [on, off] ms with 0 <= on < off <= 60000",
+        |w| match w {
+            serde_json::Value::Null => Some(None),
+            serde_json::Value::Array(a) if a.len() == 2 => {
+                let (on, off) = (a[0].as_f64()?, a[1].as_f64()?);
+                (on.is_finite() && off.is_finite() && 0.0 <= on && on < off && off <= MAX_BRAKE_MS)
+                    .then_some(Some((on * 1e-3, off * 1e-3)))
+            }
+            _ => None,
+        },
+    )
+}
+
+/// A per-sub-problem, per-change, per-cylinder field of a plan file read by `entry`
+/// (None: not what the field holds); or the entry at fault and what it should be.
+fn per_cylinder<T>(
+    v: &serde_json::Value,
+    name: &str,
+    commanded: &[Vec<Code>],
+    cylinders: usize,
+    per_change: &'static str,
+    expected: &'static str,
+    entry: impl Fn(&serde_json::Value) -> Option<T>,
+) -> Result<Vec<Vec<Vec<T>>>, (String, &'static str)> {
+    let shape = "one list per sub-problem, one list per change in it, one entry per cylinder";
     let subs = v
         .as_array()
         .filter(|s| s.len() == commanded.len())
-        .ok_or_else(|| (VALVE_OFFSETS_FIELD.to_owned(), shape))?;
+        .ok_or_else(|| (name.to_owned(), shape))?;
     let mut out = Vec::with_capacity(subs.len());
     for (i, (sub, codes)) in subs.iter().zip(commanded).enumerate() {
-        let field = format!("{VALVE_OFFSETS_FIELD}[{i}]");
+        let field = format!("{name}[{i}]");
         let changes = sub
             .as_array()
             .filter(|c| c.len() == codes.len())
@@ -237,19 +312,15 @@ fn valve_offsets(
         let mut these = Vec::with_capacity(changes.len());
         for (j, change) in changes.iter().enumerate() {
             let field = format!("{field}[{j}]");
-            let offsets = change
+            let values = change
                 .as_array()
                 .filter(|o| o.len() == cylinders)
-                .ok_or_else(|| (field.clone(), "one offset per cylinder of this arm, ms"))?;
-            let mut ms = Vec::with_capacity(cylinders);
-            for (k, o) in offsets.iter().enumerate() {
-                let value = o
-                    .as_f64()
-                    .filter(|x| x.is_finite() && (0.0..=MAX_VALVE_OFFSET_MS).contains(x))
-                    .ok_or_else(|| (format!("{field}[{k}]"), "an offset from 0 to 5000 ms"))?;
-                ms.push(value * 1e-3);
+                .ok_or_else(|| (field.clone(), per_change))?;
+            let mut parsed = Vec::with_capacity(cylinders);
+            for (k, o) in values.iter().enumerate() {
+                parsed.push(entry(o).ok_or_else(|| (format!("{field}[{k}]"), expected))?);
             }
-            these.push(ms);
+            these.push(parsed);
         }
         out.push(these);
     }

@@ -32,7 +32,7 @@ use serde::Serialize;
 
 use super::contacts::ContactScene;
 pub use super::replay::Settling;
-use super::replay::{ChangeEnd, Valves, commanded_lengths_m, unsettled};
+use super::replay::{ChangeEnd, ValveTimes, commanded_lengths_m, unsettled};
 use super::state::Twin;
 use super::{TwinError, TwinModel};
 use crate::collision::{ValidityChecker, Verdict};
@@ -54,9 +54,9 @@ pub const DYNAMIC_TIMEOUT_STROKES: f64 = 15.0;
 /// (mean error I of the first plans), three times the allowable error.
 pub const DYNAMIC_TOLERANCE: f64 = 0.002;
 
-/// When each valve of a change switches after its command, s, one offset per cylinder
-/// (a valve schedule, `twin::schedule`); the checker runs every change so.
-pub type ValveTiming<'a> = &'a (dyn Fn(&Code, &Code) -> Result<Vec<f64>, TwinError> + Sync);
+/// How a change's valves are timed (switching offsets, `twin::schedule`; brake windows,
+/// `twin::brake`); the checker runs every change so.
+pub type ValveTiming<'a> = &'a (dyn Fn(&Code, &Code) -> Result<ValveTimes, TwinError> + Sync);
 
 /// Why a change was refused, or that it was not.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -214,8 +214,8 @@ impl<'a> TwinChecker<'a> {
             time_s: 0.0,
             clearance_m: self.margin_m,
         };
-        let offsets = match self.valve_timing.map(|timing| timing(from, to)).transpose() {
-            Ok(o) => o,
+        let times = match self.valve_timing.map(|timing| timing(from, to)).transpose() {
+            Ok(t) => t.unwrap_or_default(),
             Err(_) => return failed,
         };
         let Ok(mut twin) = Twin::new(Arc::clone(&self.model), from) else {
@@ -223,7 +223,7 @@ impl<'a> TwinChecker<'a> {
         };
         let dt = twin.settings().dt_s;
         let ends = commanded_lengths_m(&self.model, to);
-        let mut valves = Valves::new(offsets.as_deref(), ends.len(), dt);
+        let mut valves = times.valves(from, ends.len(), dt);
         let mut settle = self.settling.tracker(dt);
         let mut k = 0usize;
         loop {

@@ -114,6 +114,9 @@ pub struct PlannedMotion<'a> {
     /// switching offset per cylinder after its command, s (None: every valve switches at
     /// the command).
     pub valve_offsets_s: Option<&'a [Vec<Vec<f64>>]>,
+    /// Brake windows (`twin::brake`), aligned with `commanded`: each change's window per
+    /// cylinder after its command, s (None: that valve is not braked).
+    pub valve_brakes_s: Option<&'a [Vec<crate::twin::brake::BrakeWindows>]>,
 }
 
 /// The executed motion's first overlap with an obstacle.
@@ -207,7 +210,12 @@ pub fn execute_plan(
                 .and_then(|o| o.get(si))
                 .and_then(|o| o.get(ci))
                 .map(Vec::as_slice);
-            let mut valves = Valves::new(offsets, cylinders, dt);
+            let brakes = plan
+                .valve_brakes_s
+                .and_then(|b| b.get(si))
+                .and_then(|b| b.get(ci))
+                .map(Vec::as_slice);
+            let mut valves = Valves::new(offsets, cylinders, dt).with_brakes(brakes, &previous);
             valves.switch(twin, code, 0.0);
             let commanded_at = twin.time_s();
             let ends = commanded_lengths_m(twin.model(), code);

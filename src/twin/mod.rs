@@ -11,11 +11,14 @@
 //! - `inputs` (the files), `replay` (transitions, calibration, plan execution, audits)
 //!   and `experiments` (the studies behind `dahm bench twin` and `dahm twin …`).
 //!
-//! - `checker`: `--collision dynamic`, a change judged by the twin's own motion.
+//! - `checker`: `--collision dynamic`, a change judged by the twin's own motion;
+//!   `schedule` and `brake`: valve schedules (switching offsets, brake windows) searched
+//!   with the twin.
 //!
 //! Files import downward only: settings ← model ← contacts ← engine ← {reduced, rapier}
-//! ← state ← replay ← checker ← schedule ← timing ← experiments.
+//! ← state ← replay ← checker ← brake ← schedule ← timing ← experiments.
 
+pub mod brake;
 pub mod checker;
 pub mod contacts;
 pub mod deviation;

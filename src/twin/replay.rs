@@ -210,12 +210,40 @@ pub(super) fn unsettled<'t>(
         .map(|(i, _)| i)
 }
 
+pub use crate::planner::plan_file::ValveWindow;
+
+/// One brake window per cylinder (model order): `(on, off)` s after the change's command,
+/// or None for a valve not braked (`twin::brake`).
+pub type BrakeWindows = Vec<ValveWindow>;
+
+/// How one change's valves are timed: a switching offset per cylinder (`twin::schedule`),
+/// a brake window per cylinder (`twin::brake`), either, both or neither (every valve at
+/// the command).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ValveTimes {
+    pub offsets_s: Option<Vec<f64>>,
+    pub brakes_s: Option<BrakeWindows>,
+}
+
+impl ValveTimes {
+    /// The valves of this change, `from` its start, on a twin with `cylinders` cylinders.
+    pub fn valves(&self, from: &Code, cylinders: usize, dt_s: f64) -> Valves<'_> {
+        Valves::new(self.offsets_s.as_deref(), cylinders, dt_s)
+            .with_brakes(self.brakes_s.as_deref(), from)
+    }
+}
+
 /// A change's valves, switched on a schedule: valve `i` at `offsets_s[i]` after the
-/// change's command (rounded to the twin's step), or every valve at the command.
+/// change's command (rounded to the twin's step), or every valve at the command; and, with
+/// brake windows, valve `i` back to the change's start over `brakes_s[i] = (on, off)` s
+/// after the command (the cylinder's own air slows it before its end stop), then to the
+/// target again.
 #[derive(Debug, Clone)]
 pub struct Valves<'a> {
     offsets_s: Option<&'a [f64]>,
     switched: Vec<bool>,
+    brakes: Option<(&'a [ValveWindow], Code)>,
+    braking: Vec<bool>,
     dt_s: f64,
 }
 
@@ -226,12 +254,25 @@ impl<'a> Valves<'a> {
         Self {
             offsets_s: offsets_s.filter(|o| o.len() == cylinders),
             switched: vec![false; cylinders],
+            brakes: None,
+            braking: vec![false; cylinders],
             dt_s,
         }
     }
 
-    /// Switch toward `code` every valve due `elapsed_s` after the command (each once).
+    /// These valves with brake windows, one per cylinder (None: not braked; another
+    /// length: none braked), `from` the change's start configuration.
+    pub fn with_brakes(mut self, brakes_s: Option<&'a [ValveWindow]>, from: &Code) -> Self {
+        self.brakes = brakes_s
+            .filter(|b| b.len() == self.switched.len())
+            .map(|b| (b, from.clone()));
+        self
+    }
+
+    /// Switch toward `code` every valve due `elapsed_s` after the command (each once),
+    /// and every brake window's valve that opens or closes by then.
     pub fn switch(&mut self, twin: &mut Twin, code: &Code, elapsed_s: f64) {
+        let due = elapsed_s + 0.5 * self.dt_s;
         match self.offsets_s {
             None => {
                 if !self.switched.iter().all(|&s| s) {
@@ -241,10 +282,25 @@ impl<'a> Valves<'a> {
             }
             Some(o) => {
                 for (i, &offset) in o.iter().enumerate() {
-                    if !self.switched[i] && offset <= elapsed_s + 0.5 * self.dt_s {
+                    if !self.switched[i] && offset <= due {
                         twin.command_cylinder(i, code);
                         self.switched[i] = true;
                     }
+                }
+            }
+        }
+        if let Some((brakes, from)) = &self.brakes {
+            for (i, window) in brakes.iter().enumerate() {
+                let Some((on, off)) = *window else { continue };
+                if !self.switched[i] {
+                    continue;
+                }
+                if !self.braking[i] && due >= on && due < off {
+                    twin.command_cylinder(i, from);
+                    self.braking[i] = true;
+                } else if self.braking[i] && due >= off {
+                    twin.command_cylinder(i, code);
+                    self.braking[i] = false;
                 }
             }
         }
@@ -346,20 +402,24 @@ pub fn run_transition(
     duration_s: f64,
     sink: &mut dyn TwinSink,
 ) -> Result<TransitionRun, TwinError> {
-    run_braked_transition(twin, from, to, stroke_time_s, duration_s, None, sink)
+    run_braked_transition(twin, from, to, stroke_time_s, duration_s, None, None, sink)
 }
 
-/// [`run_transition`] with every valve commanded back to `from` over the window
-/// `brake_s = (on, off)` (seconds after the command) and to `to` again after it: a brake
-/// before the cylinders reach their ends, whose air then cushions them (`dahm twin
-/// transition --brake-s ON,OFF`).
+/// [`run_transition`] with valve `i` commanded back to `from` over its window
+/// `brakes_s[i] = (on, off)` (seconds after the command) and to `to` again after it: a
+/// brake before the cylinder reaches its end, whose air then cushions it (`dahm twin
+/// transition --brake-s ON,OFF` gives every valve one window). With `until_settled`, the
+/// run ends early once every cylinder has stayed within that fraction of its stroke of its
+/// end for [`STOPPED_HOLD_S`].
+#[allow(clippy::too_many_arguments)]
 pub fn run_braked_transition(
     twin: &mut Twin,
     from: &Code,
     to: &Code,
     stroke_time_s: f64,
     duration_s: f64,
-    brake_s: Option<(f64, f64)>,
+    brakes_s: Option<&[Option<(f64, f64)>]>,
+    until_settled: Option<f64>,
     sink: &mut dyn TwinSink,
 ) -> Result<TransitionRun, TwinError> {
     let stroke = twin.model().params().stroke_m;
@@ -368,9 +428,26 @@ pub fn run_braked_transition(
         .zip(commanded_lengths_m(twin.model(), to))
         .collect();
     let t0 = twin.time_s();
-    twin.command(to);
-    let steps = (duration_s / twin.settings().dt_s).round() as usize;
     let n = twin.model().cylinders().len();
+    let dt = twin.settings().dt_s;
+    let mut valves = Valves::new(None, n, dt).with_brakes(brakes_s, from);
+    valves.switch(twin, to, 0.0);
+    let steps = (duration_s / dt).round() as usize;
+    let target = commanded_lengths_m(twin.model(), to);
+    // No early end before the last window has closed.
+    let last_window_s = brakes_s
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|w| w.1)
+        .fold(0.0_f64, f64::max);
+    let mut settle = until_settled.map(|tolerance| {
+        Settling {
+            timeout_s: duration_s,
+            tolerance,
+        }
+        .tracker(dt)
+    });
     let mut lengths = vec![Vec::with_capacity(steps); n];
     let mut ideals = vec![Vec::with_capacity(steps); n];
     let mut times = Vec::with_capacity(steps);
@@ -379,19 +456,8 @@ pub fn run_braked_transition(
     let mut max_dev = vec![0.0_f64; n];
     let mut start = vec![None; n];
     let mut arrival = vec![None; n];
-    let half_step = 0.5 * twin.settings().dt_s;
-    let mut braking = false;
     for _ in 0..steps {
-        if let Some((on, off)) = brake_s {
-            let t = twin.time_s() - t0;
-            if !braking && t + half_step >= on && t + half_step < off {
-                twin.command(from);
-                braking = true;
-            } else if braking && t + half_step >= off {
-                twin.command(to);
-                braking = false;
-            }
-        }
+        valves.switch(twin, to, twin.time_s() - t0);
         twin.step()?;
         let t = twin.time_s() - t0;
         let ideal_now: Vec<f64> = ends
@@ -416,6 +482,12 @@ pub fn run_braked_transition(
             ideals[i].push(ideal_now[i]);
         }
         drift = drift.max(twin.closure_drift_m());
+        if let Some(tracker) = &mut settle
+            && tracker.step(twin, &target) == ChangeEnd::Settled
+            && t + 0.5 * dt >= last_window_s
+        {
+            break;
+        }
     }
     let tip = twin.tip_error(to);
     Ok(TransitionRun {
@@ -431,7 +503,7 @@ pub fn run_braked_transition(
                 module: c.module + 1,
                 cylinder: c.leg + 1,
                 max_dev: max_dev[i],
-                rms_dev: (sq[i] / steps.max(1) as f64).sqrt(),
+                rms_dev: (sq[i] / times.len().max(1) as f64).sqrt(),
                 start_delay_s: start[i],
                 arrival_s: arrival[i],
                 moves: ends[i].0 != ends[i].1,

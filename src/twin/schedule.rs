@@ -442,12 +442,15 @@ impl ScheduleCache {
         Self::new(None, serde_json::Value::Null)
     }
 
+    /// The file of one search: `kind` and a hash of the identity, the search's options,
+    /// the stroke time and the change.
     fn path(
         &self,
+        kind: &str,
         from: &Code,
         to: &Code,
         stroke_time_s: f64,
-        options: &ScheduleOptions,
+        options: &impl Serialize,
     ) -> Option<std::path::PathBuf> {
         let dir = self.dir.as_ref()?;
         let key = serde_json::json!({
@@ -458,13 +461,34 @@ impl ScheduleCache {
             "to": to.to_string(),
         });
         let hash = crate::provenance::settings_hash(&key);
-        Some(dir.join(format!("schedule-{hash}.json")))
+        Some(dir.join(format!("{kind}-{hash}.json")))
+    }
+
+    /// A search's result read from its file when the file holds one that `fits`, else
+    /// `search`ed and stored; and whether it was read. A file that cannot be read or does
+    /// not fit is searched again and replaced; one that cannot be written is skipped (the
+    /// result is the same either way).
+    fn cached<T: Serialize + serde::de::DeserializeOwned>(
+        path: Option<std::path::PathBuf>,
+        fits: impl Fn(&T) -> bool,
+        search: impl FnOnce() -> Result<T, TwinError>,
+    ) -> Result<(T, bool), TwinError> {
+        if let Some(p) = &path
+            && let Ok(text) = std::fs::read_to_string(p)
+            && let Ok(s) = serde_json::from_str::<T>(&text)
+            && fits(&s)
+        {
+            return Ok((s, true));
+        }
+        let s = search()?;
+        if let (Some(p), Ok(text)) = (&path, serde_json::to_string(&s)) {
+            let _ = store(p, &text);
+        }
+        Ok((s, false))
     }
 
     /// The schedule of `from -> to` ([`schedule`]), read from the cache when it holds
-    /// it, searched and stored otherwise; and whether it was read. A cache file that
-    /// cannot be read or does not match is searched again and replaced; a cache that
-    /// cannot be written is skipped (the schedule is the same either way).
+    /// it, searched and stored otherwise; and whether it was read.
     pub fn schedule(
         &self,
         model: &Arc<TwinModel>,
@@ -473,22 +497,53 @@ impl ScheduleCache {
         stroke_time_s: f64,
         options: &ScheduleOptions,
     ) -> Result<(ValveSchedule, bool), TwinError> {
-        let path = self.path(from, to, stroke_time_s, options);
-        if let Some(p) = &path
-            && let Ok(text) = std::fs::read_to_string(p)
-            && let Ok(s) = serde_json::from_str::<ValveSchedule>(&text)
-            && s.from == from.to_string()
-            && s.to == to.to_string()
-            && s.with.offsets_s.len() == model.cylinders().len()
-            && s.options == *options
-        {
-            return Ok((s, true));
-        }
-        let s = schedule(model, from, to, stroke_time_s, options)?;
-        if let (Some(p), Ok(text)) = (&path, serde_json::to_string(&s)) {
-            let _ = store(p, &text);
-        }
-        Ok((s, false))
+        let path = self.path("schedule", from, to, stroke_time_s, options);
+        Self::cached(
+            path,
+            |s: &ValveSchedule| {
+                s.from == from.to_string()
+                    && s.to == to.to_string()
+                    && s.with.offsets_s.len() == model.cylinders().len()
+                    && s.options == *options
+            },
+            || schedule(model, from, to, stroke_time_s, options),
+        )
+    }
+
+    /// The brake windows of `from -> to` ([`crate::twin::brake::search_brakes`]), read
+    /// from the cache when it holds them, searched and stored otherwise; and whether they
+    /// were read.
+    pub fn brakes(
+        &self,
+        model: &Arc<TwinModel>,
+        from: &Code,
+        to: &Code,
+        stroke_time_s: f64,
+        options: &crate::twin::brake::BrakeOptions,
+    ) -> Result<(crate::twin::brake::BrakeSearch, bool), TwinError> {
+        use crate::twin::brake::{BrakeSearch, search_brakes};
+        let path = self.path("brakes", from, to, stroke_time_s, options);
+        let n = model.cylinders().len();
+        Self::cached(
+            path,
+            |s: &BrakeSearch| {
+                s.from == from.to_string()
+                    && s.to == to.to_string()
+                    && s.options == *options
+                    && s.best < s.trials.len()
+                    && s.windows_s().is_none_or(|w| w.len() == n)
+            },
+            || {
+                search_brakes(
+                    model,
+                    from,
+                    to,
+                    stroke_time_s,
+                    options,
+                    &crate::progress::Silent,
+                )
+            },
+        )
     }
 }
 

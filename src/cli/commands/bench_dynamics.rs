@@ -59,9 +59,9 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     if dynamic.is_some() && !args.commanding.on_arrival {
         eprintln!("--collision dynamic: every plan is commanded on arrival (--on-arrival)");
     }
-    let schedule = (args.schedule == "twin")
-        .then(|| -> Result<_, Failure> {
-            Ok(crate::twin::schedule::ScheduleOptions {
+    let schedule = match args.schedule.as_str() {
+        "twin" => Some(twin_ex::ValveScheduling::Offsets(
+            crate::twin::schedule::ScheduleOptions {
                 max_evaluations: super::count_in(
                     "--schedule-evaluations",
                     args.schedule_evaluations,
@@ -69,9 +69,13 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
                     100_000,
                 )?,
                 ..Default::default()
-            })
-        })
-        .transpose()?;
+            },
+        )),
+        "brake" => Some(twin_ex::ValveScheduling::Brakes(
+            crate::twin::brake::BrakeOptions::plans(),
+        )),
+        _ => None,
+    };
     let cache = super::schedule_cache(&args.cache, &files, &inputs, &settings)?;
     let dynamics_weight = args
         .dynamics_weight
@@ -125,11 +129,14 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     let pool = pool(args.threads)?;
     // The dynamic checker's plans (half the plans then) verify about 15 changes more a
     // plan, as long as the execution's; a schedule search runs each change up to its
-    // evaluations, each run about a third of a change's longest.
-    let searches = spec
-        .schedule
-        .as_ref()
-        .map_or(0.0, |o| o.max_evaluations as f64 / 3.0);
+    // evaluations, each run about a third of a change's longest; a brake search runs
+    // the change once unbraked and its braked runs, each ended once settled (about a
+    // third of the longest too).
+    let searches = match &spec.schedule {
+        None => 0.0,
+        Some(twin_ex::ValveScheduling::Offsets(o)) => o.max_evaluations as f64 / 3.0,
+        Some(twin_ex::ValveScheduling::Brakes(o)) => 1.0 + o.windows() as f64 / 3.0,
+    };
     // A weighted RFC plan (one per problem and case) runs in the twin each of the
     // 1 + restarts candidates of its ~30 sub-sub-problems, about half a change long.
     let weighing = match dynamics_weight.map(|w| w.cost) {

@@ -235,6 +235,59 @@ pub(crate) fn schedule_plan(
     Ok((found, cached))
 }
 
+/// The brake search of every change of `plan`, in the order of its sequence (from the
+/// cache where it holds them), `bar` ticked after each; and how many came from the cache.
+pub(crate) fn brake_plan(
+    cache: &crate::twin::schedule::ScheduleCache,
+    model: &std::sync::Arc<crate::twin::TwinModel>,
+    plan: &crate::planner::plan_file::PlanFile,
+    stroke_time_s: f64,
+    options: &crate::twin::brake::BrakeOptions,
+    bar: &Bar,
+) -> Result<(Vec<crate::twin::brake::BrakeSearch>, usize), Failure> {
+    let mut found = Vec::with_capacity(plan.sequence.len().saturating_sub(1));
+    let mut cached = 0;
+    for w in plan.sequence.windows(2) {
+        let (s, hit) = cache
+            .brakes(model, &w[0], &w[1], stroke_time_s, options)
+            .map_err(Failure::run)?;
+        cached += usize::from(hit);
+        found.push(s);
+        bar.tick();
+    }
+    Ok((found, cached))
+}
+
+/// A search's kept windows, or no window on any of the `cylinders` valves when the
+/// unbraked run was kept.
+pub(crate) fn windows_or_none(
+    search: &crate::twin::brake::BrakeSearch,
+    cylinders: usize,
+) -> crate::twin::brake::BrakeWindows {
+    search
+        .windows_s()
+        .map_or_else(|| vec![None; cylinders], <[_]>::to_vec)
+}
+
+/// Brake windows in s as plan files and results write them: whole ms, `[on, off]` or null.
+pub(crate) fn brakes_ms(
+    brakes_s: &[Vec<crate::twin::brake::BrakeWindows>],
+) -> Vec<Vec<Vec<Option<[f64; 2]>>>> {
+    brakes_s
+        .iter()
+        .map(|sub| {
+            sub.iter()
+                .map(|change| {
+                    change
+                        .iter()
+                        .map(|w| w.map(|(on, off)| [(on * 1e3).round(), (off * 1e3).round()]))
+                        .collect()
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Per-change values (in the plan's sequence order) grouped as the plan's sub-problems
 /// command them: one list per sub-problem, one entry per change in it.
 pub(crate) fn by_sub_problem<T>(

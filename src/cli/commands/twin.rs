@@ -10,6 +10,7 @@ use crate::cli::args::seconds_in;
 use crate::cli::args::{TwinCalibrateArgs, TwinStaticArgs, TwinTransitionArgs};
 use crate::cli::outln;
 use crate::telemetry::rerun_log::TwinRecorder;
+use crate::twin::brake::{BrakeOptions, brake_search};
 use crate::twin::experiments as ex;
 use crate::twin::inputs::MissingCalibration;
 use crate::twin::replay::{self, TransitionRun, run_braked_transition};
@@ -70,10 +71,11 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
             "--brake-search: not with --brake-s (the search tries its own windows)".to_owned(),
         ));
     }
+    let brake_options = BrakeOptions::full(duration);
     let modules = inputs.arm().module_count();
     let runs = (args.ensemble.unwrap_or(1)
         + if args.brake_search {
-            ex::BRAKE_ONSETS.len() * ex::BRAKE_LENGTHS_S.len()
+            brake_options.windows()
         } else {
             0
         }) as f64;
@@ -88,13 +90,15 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
     // A disabled recorder's sink records nothing.
     let run: TransitionRun = {
         let mut sink = TwinRecorder::new(&rec, twin.settings().dt_s);
+        let windows = brake.map(|w| vec![Some(w); twin.model().cylinders().len()]);
         run_braked_transition(
             &mut twin,
             &from,
             &to,
             inputs.stroke_time_s(),
             duration,
-            brake,
+            windows.as_deref(),
+            None,
             &mut sink,
         )
         .map_err(Failure::run)?
@@ -110,12 +114,9 @@ pub fn transition(args: &TwinTransitionArgs) -> Result<(), Failure> {
         None => None,
     };
     let brake_search = if args.brake_search {
-        let bar = Bar::new(
-            ex::BRAKE_ONSETS.len() * ex::BRAKE_LENGTHS_S.len(),
-            "brake search",
-        );
+        let bar = Bar::new(brake_options.windows(), "brake search");
         Some(
-            ex::brake_search(twin.model(), &from, &to, &run, duration, &bar)
+            brake_search(twin.model(), &from, &to, &run, &brake_options, &bar)
                 .map_err(Failure::run)?,
         )
     } else {

@@ -3,6 +3,7 @@
 
 use super::twin_inputs;
 use super::{announce_work, finish_recorder, grid_checker, open_recorder, parse_obstacles};
+use super::{brake_plan, brakes_ms, windows_or_none};
 use super::{by_sub_problem, count_in, offsets_ms, print_json, schedule_cache, schedule_plan};
 use crate::cli::Failure;
 use crate::cli::args::TwinExecuteArgs;
@@ -10,6 +11,7 @@ use crate::cli::outln;
 use crate::collision::{CheckMode, obstacles};
 use crate::telemetry::rerun_log::{TwinRecorder, log_scene};
 use crate::twin::Twin;
+use crate::twin::brake::BrakeOptions;
 use crate::twin::contacts::ContactScene;
 use crate::twin::execution::{PlanExecution, PlannedMotion, execute_plan};
 
@@ -79,6 +81,29 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
         }
         _ => None,
     };
+    let brakes = match (args.schedule.as_str(), &plan.valve_brakes_s) {
+        ("brake", Some(b)) => Some(b.clone()),
+        ("brake", None) => {
+            let options = BrakeOptions::plans();
+            let cache = schedule_cache(&args.cache, &args.files, &inputs, &settings)?;
+            let bar = super::Bar::new(changes, "brake windows");
+            let (found, _) = brake_plan(
+                &cache,
+                &model,
+                &plan,
+                inputs.stroke_time_s(),
+                &options,
+                &bar,
+            )?;
+            Some(by_sub_problem(
+                &plan,
+                found
+                    .iter()
+                    .map(|s| windows_or_none(s, model.cylinders().len())),
+            ))
+        }
+        _ => None,
+    };
     let mut twin = Twin::new(model, &plan.sequence[0]).map_err(Failure::run)?;
     let rec = open_recorder(&args.record, "recordings/twin_execute.rrd")?;
     log_scene(&rec, &checker.grid, &checker.obstacles, &shapes).map_err(Failure::run)?;
@@ -89,6 +114,7 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
         w_rot_m_per_rad: plan.w_rot_m_per_rad,
         sampling: plan.sampling,
         valve_offsets_s: offsets.as_deref(),
+        valve_brakes_s: brakes.as_deref(),
     };
     let report = {
         let mut sink = TwinRecorder::new(&rec, twin.settings().dt_s);
@@ -102,6 +128,7 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
             "obstacles": args.obstacles,
             "schedule": args.schedule,
             "valve_offsets_ms": offsets.as_deref().map(offsets_ms),
+            "valve_brakes_ms": brakes.as_deref().map(brakes_ms),
             "execution": report,
         }))?;
     } else {

@@ -3,11 +3,13 @@
 //! timing model fitted from the twin (`twin::timing`). Printed as tables, with JSON.
 
 use super::{Bar, announce_work, by_sub_problem, count_in, note_uncalibrated, offsets_ms};
+use super::{brake_plan, brakes_ms, windows_or_none};
 use super::{parse_code, print_json, schedule_cache, schedule_plan, twin_inputs};
 use crate::cli::Failure;
 use crate::cli::args::{TwinScheduleArgs, TwinTimingArgs};
 use crate::cli::outln;
 use crate::planner::experiments::Progress as _;
+use crate::twin::brake::BrakeOptions;
 use crate::twin::experiments::compared_transitions;
 use crate::twin::schedule::{self, ScheduleOptions};
 
@@ -55,6 +57,11 @@ pub fn schedule(args: &TwinScheduleArgs) -> Result<(), Failure> {
         }
     };
     let stroke_time = inputs.stroke_time_s();
+    if args.brake
+        && let (Some(plan), Some(path), Some(output)) = (&plan, &args.plan, &args.output)
+    {
+        return brake_plan_file(args, &inputs, &settings, plan, path, output, changes.len());
+    }
     // Each candidate run lasts at most the longest offset plus 2.5 stroke times.
     let run_s = max_offset_s + options.stroke_times * stroke_time;
     announce_work(
@@ -153,6 +160,75 @@ fn write_scheduled_plan(
     // The plan keeps its own provenance; the schedules' is theirs.
     let json = crate::provenance::with_provenance(json);
     super::write_json(output, &json)
+}
+
+/// `twin schedule --plan P --output OUT --brake`: every change's brake windows searched
+/// (cached), written into the plan as `valve_brakes_ms` with how they were found as
+/// `valve_brakes`.
+fn brake_plan_file(
+    args: &TwinScheduleArgs,
+    inputs: &crate::twin::inputs::TwinInputs,
+    settings: &crate::twin::TwinSettings,
+    plan: &crate::planner::plan_file::PlanFile,
+    path: &std::path::Path,
+    output: &std::path::Path,
+    changes: usize,
+) -> Result<(), Failure> {
+    use crate::planner::plan_file::VALVE_BRAKES_FIELD;
+    let options = BrakeOptions::plans();
+    let n = inputs.arm().module_count();
+    announce_work(
+        args.files.no_budget,
+        changes as f64
+            * (1 + options.windows()) as f64
+            * options.duration_s
+            * settings.cpu_s_per_simulated_s(n),
+        &format!(
+            "{} braked runs and one unbraked of at most {} s per change, {changes} change(s), {}",
+            options.windows(),
+            options.duration_s,
+            settings.describe()
+        ),
+    )?;
+    note_uncalibrated(inputs);
+    let model = inputs.model(settings).map_err(Failure::run)?;
+    let cache = schedule_cache(&args.cache, &args.files, inputs, settings)?;
+    let stroke_time_s = inputs.stroke_time_s();
+    let (found, cached) = {
+        let bar = Bar::new(changes, "brake windows");
+        brake_plan(&cache, &model, plan, stroke_time_s, &options, &bar)?
+    };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Failure::bad(format!("{}: cannot read: {e}", path.display())))?;
+    let mut json: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| Failure::bad(format!("{}: not JSON: {e}", path.display())))?;
+    let cylinders = model.cylinders().len();
+    let windows = by_sub_problem(plan, found.iter().map(|s| windows_or_none(s, cylinders)));
+    json[VALVE_BRAKES_FIELD] = serde_json::to_value(brakes_ms(&windows)).map_err(Failure::run)?;
+    let without: Vec<f64> = found.iter().map(|s| s.trials[0].deviation_m).collect();
+    let with: Vec<f64> = found.iter().map(|s| s.trials[s.best].deviation_m).collect();
+    json["valve_brakes"] = serde_json::json!({
+        "what": "per sub-problem, per change, per cylinder (module-major, leg-minor): null, or the window [on, off] after the change's command in which the valve is commanded back to the change's start, ms (dahm twin schedule --brake)",
+        "settings": settings.json(),
+        "stroke_time_s": stroke_time_s,
+        "options": options,
+        "deviation_without_m": without,
+        "deviation_with_m": with,
+        "provenance": crate::provenance::Provenance::current(),
+    });
+    let json = crate::provenance::with_provenance(json);
+    super::write_json(output, &json)?;
+    let braked = found.iter().filter(|s| s.best != 0).count();
+    outln!(
+        "{} changes searched ({cached} from the cache), {braked} braked: median largest distance from the constant-speed path {:.1} mm unbraked, {:.1} mm with the windows (each change from rest, until settled); largest {:.1} and {:.1} mm",
+        found.len(),
+        schedule::median(&without) * 1e3,
+        schedule::median(&with) * 1e3,
+        without.iter().fold(0.0_f64, |a, &b| a.max(b)) * 1e3,
+        with.iter().fold(0.0_f64, |a, &b| a.max(b)) * 1e3,
+    );
+    eprintln!("braked plan: {}", output.display());
+    Ok(())
 }
 
 /// `dahm twin timing`: fit the timing model and measure it on held-out changes.

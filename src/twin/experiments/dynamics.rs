@@ -29,6 +29,7 @@ use crate::planner::problem::random_real_problem;
 use crate::planner::{Method, PlanStatus, evaluate, plan_weighted};
 use crate::table::markdown_table;
 use crate::twin::TwinError;
+use crate::twin::brake::BrakeOptions;
 use crate::twin::checker::TwinChecker;
 use crate::twin::contacts::ContactScene;
 use crate::twin::deviation::{
@@ -37,6 +38,7 @@ use crate::twin::deviation::{
 use crate::twin::execution::{Commanding, PlannedMotion, execute_plan};
 use crate::twin::inputs::TwinInputs;
 use crate::twin::replay::NoSink;
+use crate::twin::replay::ValveTimes;
 use crate::twin::schedule::{ScheduleCache, ScheduleOptions};
 use crate::twin::{Twin, TwinSettings};
 
@@ -53,16 +55,27 @@ pub struct DynamicsSpec {
     /// Also plan every problem with the dynamic checker (`--collision dynamic`), beside
     /// the constant-speed one in the same run.
     pub dynamic: Option<DynamicCheckSpec>,
-    /// `--schedule twin`: every change's valves switched on its valve schedule
-    /// (`twin::schedule`, searched with these options and cached), in the executions and
-    /// in the dynamic checker's runs alike; None: every valve at its change's command.
-    pub schedule: Option<ScheduleOptions>,
+    /// `--schedule twin|brake`: every change's valves timed by its valve schedule
+    /// (`twin::schedule`) or its brake windows (`twin::brake`), searched with these
+    /// options and cached, in the executions and in the dynamic checker's runs alike;
+    /// None: every valve at its change's command.
+    pub schedule: Option<ValveScheduling>,
     /// `--dynamics-weight`: also plan every problem by RFC with the constant-speed
     /// checker and this weight on each candidate change's deviation from its
     /// constant-speed path (`twin::deviation`), beside the unweighted plans in the same
     /// run. GA is not weighted: its fitness is evaluated on about a thousand chromosomes
     /// per sub-sub-problem, each a change the cost would run in the twin.
     pub dynamics_weight: Option<DynamicsWeight>,
+}
+
+/// How a study times each change's valves, and the search that finds the times.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ValveScheduling {
+    /// One switching offset per valve (`--schedule twin`).
+    Offsets(ScheduleOptions),
+    /// Brake windows (`--schedule brake`).
+    Brakes(BrakeOptions),
 }
 
 /// The weight on a change's deviation and how the deviation is found.
@@ -112,35 +125,53 @@ impl Variant {
 /// [`ScheduleCache`], and kept in memory for the run (plans and checkers repeat changes).
 struct Schedules<'a> {
     cache: &'a ScheduleCache,
-    options: &'a ScheduleOptions,
+    scheduling: &'a ValveScheduling,
     model: &'a Arc<crate::twin::TwinModel>,
     stroke_time_s: f64,
-    memo: Mutex<HashMap<(Code, Code), Vec<f64>>>,
+    memo: Mutex<HashMap<(Code, Code), ValveTimes>>,
 }
 
 impl Schedules<'_> {
-    /// When each valve of `from -> to` switches after the command, s (the schedule found).
-    fn offsets_s(&self, from: &Code, to: &Code) -> Result<Vec<f64>, TwinError> {
+    /// How the valves of `from -> to` are timed (the schedule or brake windows found).
+    fn times(&self, from: &Code, to: &Code) -> Result<ValveTimes, TwinError> {
         let key = (from.clone(), to.clone());
         if let Some(o) = self.memo.lock().ok().and_then(|m| m.get(&key).cloned()) {
             return Ok(o);
         }
-        let (schedule, _) =
-            self.cache
-                .schedule(self.model, from, to, self.stroke_time_s, self.options)?;
-        let offsets = schedule.with.offsets_s;
+        let (model, stroke_s) = (self.model, self.stroke_time_s);
+        let times = match self.scheduling {
+            ValveScheduling::Offsets(options) => ValveTimes {
+                offsets_s: Some(
+                    self.cache
+                        .schedule(model, from, to, stroke_s, options)?
+                        .0
+                        .with
+                        .offsets_s,
+                ),
+                brakes_s: None,
+            },
+            ValveScheduling::Brakes(options) => ValveTimes {
+                offsets_s: None,
+                brakes_s: self
+                    .cache
+                    .brakes(model, from, to, stroke_s, options)?
+                    .0
+                    .windows_s()
+                    .map(<[_]>::to_vec),
+            },
+        };
         if let Ok(mut m) = self.memo.lock() {
-            m.insert(key, offsets.clone());
+            m.insert(key, times.clone());
         }
-        Ok(offsets)
+        Ok(times)
     }
 
-    /// Per sub-problem and change, the offsets of `commanded` from `start`.
+    /// Per sub-problem and change, the valve times of `commanded` from `start`.
     fn of_plan(
         &self,
         start: &Code,
         commanded: &[Vec<Code>],
-    ) -> Result<Vec<Vec<Vec<f64>>>, TwinError> {
+    ) -> Result<Vec<Vec<ValveTimes>>, TwinError> {
         let mut previous = start;
         commanded
             .iter()
@@ -148,7 +179,7 @@ impl Schedules<'_> {
                 codes
                     .iter()
                     .map(|code| {
-                        let o = self.offsets_s(previous, code);
+                        let o = self.times(previous, code);
                         previous = code;
                         o
                     })
@@ -242,12 +273,25 @@ fn valves_at_command() -> String {
 }
 
 /// `valve_timing` of a study run with `schedule`.
-pub fn describe_valve_timing(schedule: Option<&ScheduleOptions>) -> String {
+pub fn describe_valve_timing(schedule: Option<&ValveScheduling>) -> String {
     match schedule {
         None => valves_at_command(),
-        Some(o) => format!(
+        Some(ValveScheduling::Offsets(o)) => format!(
             "twin (each change's valve schedule, at most {} runs of the change searched, offsets within {} s)",
             o.max_evaluations, o.max_offset_s
+        ),
+        Some(ValveScheduling::Brakes(o)) => format!(
+            "brake (each change's brake windows, {} braked runs of at most {} s searched: onsets {:?} of the unbraked arrivals, lengths {:?} s{}{})",
+            o.windows(),
+            o.duration_s,
+            o.onsets,
+            o.lengths_s,
+            if o.common {
+                ", one window for every valve"
+            } else {
+                ""
+            },
+            if o.aligned { ", one per valve" } else { "" },
         ),
     }
 }
@@ -417,10 +461,31 @@ impl CaseRun<'_> {
                     }
                 }
                 let t1 = cpu_time::ThreadTime::now();
-                let offsets = self
+                let times = self
                     .schedules
                     .map(|s| s.of_plan(&problem.start, &p.commanded))
                     .transpose()?;
+                let split = |f: fn(&ValveTimes) -> Option<Vec<_>>| {
+                    times.as_ref().and_then(|t| {
+                        t.iter()
+                            .map(|sub| sub.iter().map(f).collect::<Option<Vec<_>>>())
+                            .collect::<Option<Vec<_>>>()
+                    })
+                };
+                let offsets = split(|t| t.offsets_s.clone());
+                let n = self.model.cylinders().len();
+                let brakes: Option<Vec<Vec<crate::twin::brake::BrakeWindows>>> = times
+                    .as_ref()
+                    .filter(|_| matches!(spec.schedule, Some(ValveScheduling::Brakes(_))))
+                    .map(|t| {
+                        t.iter()
+                            .map(|sub| {
+                                sub.iter()
+                                    .map(|c| c.brakes_s.clone().unwrap_or_else(|| vec![None; n]))
+                                    .collect()
+                            })
+                            .collect()
+                    });
                 let mut twin = Twin::new(Arc::clone(self.model), &problem.start)?;
                 let motion = PlannedMotion {
                     start: &problem.start,
@@ -429,6 +494,7 @@ impl CaseRun<'_> {
                     w_rot_m_per_rad: opts.tbt.w_rot_m_per_rad,
                     sampling: opts.sampling,
                     valve_offsets_s: offsets.as_deref(),
+                    valve_brakes_s: brakes.as_deref(),
                 };
                 let run =
                     execute_plan(&mut twin, &motion, spec.commanding, self.scene, &mut NoSink)?;
@@ -561,9 +627,9 @@ pub fn dynamics_study(
     if opts.tbt.ik == crate::planner::Ik::Tables {
         chain.suffix_tables(opts.tbt.w_rot_m_per_rad);
     }
-    let schedules = spec.schedule.as_ref().map(|options| Schedules {
+    let schedules = spec.schedule.as_ref().map(|scheduling| Schedules {
         cache,
-        options,
+        scheduling,
         model: &model,
         stroke_time_s: spec.commanding.stroke_time_s(),
         memo: Mutex::new(HashMap::new()),
@@ -572,7 +638,7 @@ pub fn dynamics_study(
     // the command without them).
     let valve_timing = schedules
         .as_ref()
-        .map(|s| move |from: &Code, to: &Code| s.offsets_s(from, to));
+        .map(|s| move |from: &Code, to: &Code| s.times(from, to));
     let mut records = Vec::new();
     let scatter = Scatter::dynamics(spec.set.seed);
     let mut scattered = Vec::new();

@@ -2,19 +2,16 @@
 //! compare with forward kinematics), the study behind `dahm bench twin` (`bench`: each
 //! engine's cost, the engines compared, both against the converged model, the
 //! sensitivity floor), the ensemble behind `dahm twin transition --ensemble`, and the
-//! trace of a planned line executed in the twin (the paper's Figs. 14-15), the brake
-//! search of `dahm twin transition --brake-search`. Each returns
+//! trace of a planned line executed in the twin (the paper's Figs. 14-15). Each returns
 //! a serialisable result; the CLI prints and writes it.
 
 mod bench;
-mod brake;
 mod dynamics;
 mod hold;
 mod robustness;
 mod scaling;
 
 pub use bench::*;
-pub use brake::*;
 pub use dynamics::*;
 pub use hold::*;
 pub use robustness::*;
