@@ -19,7 +19,11 @@ fn main() {
     };
     println!("cargo:rustc-env=DAHM_GIT_COMMIT={commit}");
     println!("cargo:rustc-env=DAHM_GIT_DIRTY={dirty}");
-    // A new commit, a staged change or an edited source changes what is recorded.
+    // A new commit, a staged change or an edited source changes what is recorded. A
+    // commit on a branch leaves .git/HEAD as it is ("ref: refs/heads/main") and moves the
+    // branch's ref, so that file is watched too (and packed-refs, where a ref may live;
+    // only files that exist: cargo reruns a script whose watched file is missing every
+    // time).
     for path in [
         ".git/HEAD",
         ".git/index",
@@ -29,5 +33,14 @@ fn main() {
         "Cargo.lock",
     ] {
         println!("cargo:rerun-if-changed={path}");
+    }
+    let branch = std::fs::read_to_string(".git/HEAD").ok().and_then(|head| {
+        head.strip_prefix("ref: ")
+            .map(|r| format!(".git/{}", r.trim()))
+    });
+    for path in branch.into_iter().chain([".git/packed-refs".to_owned()]) {
+        if std::path::Path::new(&path).exists() {
+            println!("cargo:rerun-if-changed={path}");
+        }
     }
 }

@@ -2355,14 +2355,9 @@ fn the_displacement_cost_is_its_fitted_gain_times_the_frame_displacement() {
     assert_eq!(again.fit_report(), fit);
 }
 
-/// The valves commanded back for a while before the cylinders' ends brake the change
-/// with the cylinders' own air: one cylinder of module 1 from the upright arm leaves its
-/// path by 641 mm unbraked and is still off its end 8 s later; braked from 2.4 s to 3.9 s
-/// it leaves it by 34 mm and settles before 5 s. The search finds a window for module 10's
-/// cylinder that cuts its 399 mm by more than 5 and settles.
-#[test]
-fn braking_a_change_with_its_own_valves_keeps_the_long_arm_on_its_path() {
-    use dahm::twin::brake::{BrakeOptions, brake_search, brake_trial};
+/// The committed pneumatic 20-module arm, counterbalanced (gravity 0), at the default
+/// settings.
+fn counterbalanced_rps20() -> (TwinInputs, std::sync::Arc<dahm::twin::TwinModel>) {
     let path = crate::repo("models/rps20_pneumatic.urdf");
     let inputs = TwinInputs::load(
         dahm::model::load(&path).unwrap(),
@@ -2377,6 +2372,18 @@ fn braking_a_change_with_its_own_valves_keeps_the_long_arm_on_its_path() {
         ..TwinSettings::default()
     };
     let model = inputs.model(&settings).unwrap();
+    (inputs, model)
+}
+
+/// The valves commanded back for a while before the cylinders' ends brake the change
+/// with the cylinders' own air: one cylinder of module 1 from the upright arm leaves its
+/// path by 641 mm unbraked and is still off its end 8 s later; braked from 2.4 s to 3.9 s
+/// it leaves it by 34 mm and settles before 5 s. The search finds a window for module 10's
+/// cylinder that cuts its 399 mm by more than 5 and settles.
+#[test]
+fn braking_a_change_with_its_own_valves_keeps_the_long_arm_on_its_path() {
+    use dahm::twin::brake::{BrakeOptions, brake_search, brake_trial};
+    let (inputs, model) = counterbalanced_rps20();
     let stroke_time = inputs.stroke_time_s();
     let upright: Code = "88888888888888888888".parse().unwrap();
     let base: Code = "78888888888888888888".parse().unwrap();
@@ -2429,20 +2436,7 @@ fn braking_a_change_with_its_own_valves_keeps_the_long_arm_on_its_path() {
 fn a_plan_executed_with_brake_windows_stays_near_its_path() {
     use dahm::planner::metrics::ErrorSampling;
     use dahm::twin::execution::{Commanding, PlannedMotion, execute_plan};
-    let path = crate::repo("models/rps20_pneumatic.urdf");
-    let inputs = TwinInputs::load(
-        dahm::model::load(&path).unwrap(),
-        &path,
-        None,
-        None,
-        MissingCalibration::Fail,
-    )
-    .unwrap();
-    let settings = TwinSettings {
-        gravity_m_per_s2: 0.0,
-        ..TwinSettings::default()
-    };
-    let model = inputs.model(&settings).unwrap();
+    let (inputs, model) = counterbalanced_rps20();
     let upright: Code = "88888888888888888888".parse().unwrap();
     let base: Code = "78888888888888888888".parse().unwrap();
     let chain = model.chain();

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use super::super::Failure;
 use crate::collision::{CheckMode, GridChecker, ObstacleField, SetupError};
-use crate::kinematics::{Chain, Module};
+use crate::kinematics::{Chain, Code, Module};
 use crate::model::{Arm, Model};
 use crate::planner::experiments::Progress;
 use crate::twin::TwinSettings;
@@ -212,8 +212,26 @@ pub(crate) fn note_uncalibrated(inputs: &TwinInputs) {
     }
 }
 
-/// The schedule of every change of `plan`, in the order of its sequence (from the
-/// cache where it holds them), `bar` ticked after each; and how many came from the cache.
+/// `search` (a cached search of one change: its result and whether the cache held it)
+/// on every change of `plan`, in the order of its sequence, `bar` ticked after each; and
+/// how many came from the cache.
+fn each_change<T>(
+    plan: &crate::planner::plan_file::PlanFile,
+    bar: &Bar,
+    search: impl Fn(&Code, &Code) -> Result<(T, bool), crate::twin::TwinError>,
+) -> Result<(Vec<T>, usize), Failure> {
+    let mut found = Vec::with_capacity(plan.sequence.len().saturating_sub(1));
+    let mut cached = 0;
+    for w in plan.sequence.windows(2) {
+        let (s, hit) = search(&w[0], &w[1]).map_err(Failure::run)?;
+        cached += usize::from(hit);
+        found.push(s);
+        bar.tick();
+    }
+    Ok((found, cached))
+}
+
+/// The valve schedule of every change of `plan` ([`each_change`]).
 pub(crate) fn schedule_plan(
     cache: &crate::twin::schedule::ScheduleCache,
     model: &std::sync::Arc<crate::twin::TwinModel>,
@@ -222,21 +240,12 @@ pub(crate) fn schedule_plan(
     options: &crate::twin::schedule::ScheduleOptions,
     bar: &Bar,
 ) -> Result<(Vec<crate::twin::schedule::ValveSchedule>, usize), Failure> {
-    let mut found = Vec::with_capacity(plan.sequence.len().saturating_sub(1));
-    let mut cached = 0;
-    for w in plan.sequence.windows(2) {
-        let (s, hit) = cache
-            .schedule(model, &w[0], &w[1], stroke_time_s, options)
-            .map_err(Failure::run)?;
-        cached += usize::from(hit);
-        found.push(s);
-        bar.tick();
-    }
-    Ok((found, cached))
+    each_change(plan, bar, |from, to| {
+        cache.schedule(model, from, to, stroke_time_s, options)
+    })
 }
 
-/// The brake search of every change of `plan`, in the order of its sequence (from the
-/// cache where it holds them), `bar` ticked after each; and how many came from the cache.
+/// The brake search of every change of `plan` ([`each_change`]).
 pub(crate) fn brake_plan(
     cache: &crate::twin::schedule::ScheduleCache,
     model: &std::sync::Arc<crate::twin::TwinModel>,
@@ -245,17 +254,9 @@ pub(crate) fn brake_plan(
     options: &crate::twin::brake::BrakeOptions,
     bar: &Bar,
 ) -> Result<(Vec<crate::twin::brake::BrakeSearch>, usize), Failure> {
-    let mut found = Vec::with_capacity(plan.sequence.len().saturating_sub(1));
-    let mut cached = 0;
-    for w in plan.sequence.windows(2) {
-        let (s, hit) = cache
-            .brakes(model, &w[0], &w[1], stroke_time_s, options)
-            .map_err(Failure::run)?;
-        cached += usize::from(hit);
-        found.push(s);
-        bar.tick();
-    }
-    Ok((found, cached))
+    each_change(plan, bar, |from, to| {
+        cache.brakes(model, from, to, stroke_time_s, options)
+    })
 }
 
 /// A search's kept windows, or no window on any of the `cylinders` valves when the

@@ -26,10 +26,18 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
     };
     let commanding = args.commanding.commanding(inputs.stroke_time_s())?;
     let changes = plan.sequence.len() - 1;
+    // A brake search per change the plan file has no windows for: one unbraked run and
+    // its braked ones, each at most the search's duration.
+    let brake_search_s = if args.schedule == "brake" && plan.valve_brakes_s.is_none() {
+        let o = BrakeOptions::plans();
+        (1 + o.windows()) as f64 * o.duration_s
+    } else {
+        0.0
+    };
     announce_work(
         args.files.no_budget,
         changes as f64
-            * commanding.longest_change_s()
+            * (commanding.longest_change_s() + brake_search_s)
             * settings.cpu_s_per_simulated_s(arm.module_count()),
         &format!(
             "{changes} changes of at most {} s, {}",
