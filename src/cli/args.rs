@@ -517,10 +517,12 @@ pub struct TwinTransitionArgs {
     /// cylinders' own air slows them before their ends.
     #[arg(long, value_name = "ON,OFF")]
     pub brake_s: Option<String>,
-    /// Also search one brake window for the change (onsets 0.5-0.95 x the unbraked run's
-    /// latest arrival, lengths 0.25-1.5 s: 40 runs of the duration, on every core) and
-    /// print the unbraked run beside the window that leaves the path least among those
-    /// that settle. Give a --duration-s long enough to settle in.
+    /// Also search brake windows for the change (onsets 0.5-0.95 x the unbraked run's
+    /// arrivals, lengths 0.25-1.5 s; one window for every valve at the latest arrival's
+    /// fraction, and one per valve at its own cylinder's: 80 runs of at most the duration,
+    /// each ended once settled, on every core) and print the unbraked run beside the one
+    /// that leaves the path least among those that settle. Give a --duration-s long
+    /// enough to settle in.
     #[arg(long)]
     pub brake_search: bool,
     #[command(flatten)]
