@@ -188,6 +188,32 @@ impl<M: Module> Chain<M> {
             .collect()
     }
 
+    /// Frames at `lengths_m` (as [`Self::frames_at_lengths`]) for lengths on the
+    /// constant-speed change `from -> to`: a module the change holds takes its state's
+    /// pose from the table (the same function of the same lengths, not solved again).
+    pub fn frames_between(
+        &self,
+        from: &Code,
+        to: &Code,
+        lengths_m: &[[f64; 3]],
+    ) -> Result<Vec<M::Pose>, KinematicsError> {
+        let mut acc = M::Pose::identity();
+        self.modules
+            .iter()
+            .zip(lengths_m)
+            .enumerate()
+            .map(|(k, (m, l))| {
+                let s = from.state(k);
+                acc = if s == to.state(k) {
+                    acc.compose(self.top_from_base(k, s))
+                } else {
+                    acc.compose(&m.top_from_base(*l)?)
+                };
+                Ok(acc)
+            })
+            .collect()
+    }
+
     /// Actuator lengths of every module at fraction `t` of the constant-speed motion
     /// `from -> to` (spec "Constant-speed assumption").
     pub fn lengths_between(&self, from: &Code, to: &Code, t: f64) -> Vec<[f64; 3]> {
@@ -321,5 +347,24 @@ mod tests {
         let rps = Chain::new("r", vec![RpsModule::case_study(); 20]).unwrap();
         assert!((vgt.length_max_m - 1.5).abs() < 1e-12);
         assert!((rps.length_max_m - 1.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn frames_between_are_the_frames_at_those_lengths() {
+        // The plan executor's shortcut must give the very numbers of the full solve:
+        // execution results are compared bit for bit across versions.
+        let chain = Chain::new("rps6", vec![RpsModule::case_study(); 6]).unwrap();
+        let (from, to): (Code, Code) = ("183746".parse().unwrap(), "183261".parse().unwrap());
+        for t in [0.0, 0.37, 1.0] {
+            let lengths = chain.lengths_between(&from, &to, t);
+            let full = chain.frames_at_lengths(&lengths).unwrap();
+            let short = chain.frames_between(&from, &to, &lengths).unwrap();
+            assert_eq!(full, short, "t = {t}");
+        }
+        // Held modules 1-3 are the table's; moved ones are not (at t = 0.37).
+        let lengths = chain.lengths_between(&from, &to, 0.37);
+        let frames = chain.frames_between(&from, &to, &lengths).unwrap();
+        assert_eq!(frames[2], chain.frames(&from)[2]);
+        assert_ne!(frames[5], chain.frames(&from)[5]);
     }
 }

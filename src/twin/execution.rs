@@ -12,7 +12,6 @@
 //! the executed motion collides, by the exact checker on the arm's link poses at every
 //! step (the obstacles are not colliders: the motion is the free one, as planned).
 
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Isometry3;
 use serde::Serialize;
 
@@ -241,7 +240,7 @@ pub fn execute_plan(
                 if !held {
                     let fraction = ((t - commanded_at) / stroke_s).min(1.0);
                     let lengths = chain.lengths_between(&previous, code, fraction);
-                    ideal = chain.frames_at_lengths(&lengths)?;
+                    ideal = chain.frames_between(&previous, code, &lengths)?;
                     ideal_lengths = lengths.iter().flatten().copied().collect();
                     held = fraction >= 1.0;
                 }
@@ -361,28 +360,179 @@ pub fn execute_plan(
 
 /// The largest distance of an executed origin from its module's planned path (every
 /// step's origins), m, and the module (1-based).
+///
+/// Exact (the nearest planned point of every executed one), but most points are not
+/// searched: a point's distance is at most its distance from the planned point of the
+/// same step, and at most the last searched point's distance plus how far the origin has
+/// moved since (distance to a set is 1-Lipschitz), so a point whose bound is below the
+/// worst so far cannot change it. A search scans the planned points in chunks of
+/// consecutive ones, each skipped when its bounding ball is farther than the best so far:
+/// the arm's paths are curves, so a folded arm's points metres away (where a k-d tree's
+/// axis-aligned bounds prune nothing) cost a scan of the balls and a few chunks.
 fn deviation_from_paths(executed: &[Vec<[f64; 3]>], planned: &[Vec<[f64; 3]>]) -> (f64, usize) {
     let mut worst = (0.0_f64, 0usize);
-    for (m, (points, path)) in executed.iter().zip(planned).enumerate() {
+    for (m, (points, planned)) in executed.iter().zip(planned).enumerate() {
         // The path holds still between changes: one point per place.
-        let mut path = path.clone();
+        let mut path = planned.clone();
         path.dedup();
-        if path.is_empty() {
+        let Some(chunks) = PointChunks::new(path) else {
             continue;
-        }
-        let tree: ImmutableKdTree<f64, 3> =
-            ImmutableKdTree::new_from_slice(&path).unwrap_or_default();
-        for p in points {
-            let d = tree
-                .query(p)
-                .nearest_one::<SquaredEuclidean<f64>>()
-                .execute()
-                .distance
-                .sqrt();
+        };
+        // The last searched point and its distance, and how far the origin moved since.
+        let mut last: Option<([f64; 3], f64)> = None;
+        let mut moved = 0.0_f64;
+        let mut hint = 0usize;
+        for (k, p) in points.iter().enumerate() {
+            if let Some((q, _)) = last {
+                moved += distance(p, &q);
+            }
+            let same_step = planned.get(k).map_or(f64::INFINITY, |b| distance(p, b));
+            let bound = last
+                .map_or(f64::INFINITY, |(_, d)| d + moved)
+                .min(same_step);
+            // A margin far above rounding keeps the skip exact.
+            if bound + 1e-9 <= worst.0 {
+                if let Some((q, _)) = &mut last {
+                    *q = *p;
+                }
+                continue;
+            }
+            let (d2, nearest_chunk) = chunks.nearest_squared(p, hint);
+            hint = nearest_chunk;
+            let d = d2.sqrt();
+            last = Some((*p, d));
+            moved = 0.0;
             if d > worst.0 {
                 worst = (d, m + 1);
             }
         }
     }
     worst
+}
+
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    squared(a, b).sqrt()
+}
+
+fn squared(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    let (x, y, z) = (a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+    x * x + y * y + z * z
+}
+
+/// A module's planned points in chunks of [`CHUNK`] consecutive ones, each with a
+/// bounding ball (centre, radius), for exact nearest-point searches.
+struct PointChunks {
+    points: Vec<[f64; 3]>,
+    balls: Vec<([f64; 3], f64)>,
+}
+
+/// Points per chunk: about the square root of a plan's points per module (10^4).
+const CHUNK: usize = 64;
+
+impl PointChunks {
+    fn new(points: Vec<[f64; 3]>) -> Option<Self> {
+        if points.is_empty() {
+            return None;
+        }
+        let balls = points
+            .chunks(CHUNK)
+            .map(|c| {
+                let n = c.len() as f64;
+                let mut centre = [0.0; 3];
+                for p in c {
+                    for (s, v) in centre.iter_mut().zip(p) {
+                        *s += v / n;
+                    }
+                }
+                let radius = c.iter().map(|p| distance(p, &centre)).fold(0.0, f64::max);
+                (centre, radius)
+            })
+            .collect();
+        Some(Self { points, balls })
+    }
+
+    /// The squared distance of `p` from its nearest point, and that point's chunk;
+    /// `hint` (a chunk likely near, e.g. the previous answer's) is searched first.
+    fn nearest_squared(&self, p: &[f64; 3], hint: usize) -> (f64, usize) {
+        let hint = hint.min(self.balls.len() - 1);
+        let mut best = (self.scan(hint, p), hint);
+        for (i, (centre, radius)) in self.balls.iter().enumerate() {
+            if i == hint {
+                continue;
+            }
+            // Every point of the chunk is at least |p - centre| - radius away; the ball
+            // is skipped only when that is beyond the best by more than rounding.
+            let reach = best.0.sqrt() + radius + 1e-9;
+            if squared(p, centre) > reach * reach {
+                continue;
+            }
+            let d2 = self.scan(i, p);
+            if d2 < best.0 {
+                best = (d2, i);
+            }
+        }
+        best
+    }
+
+    fn scan(&self, chunk: usize, p: &[f64; 3]) -> f64 {
+        let start = chunk * CHUNK;
+        let end = (start + CHUNK).min(self.points.len());
+        self.points[start..end]
+            .iter()
+            .map(|q| squared(p, q))
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The bounded search gives the brute-force answer: a helix of planned points per
+    /// module (far more than a chunk), executed points near it and metres from it.
+    #[test]
+    fn deviation_from_paths_is_the_nearest_planned_point_of_the_worst_executed_one() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (mut executed, mut planned) = (Vec::new(), Vec::new());
+        for m in 0..3 {
+            let (scale, off_m) = ([0.01, 2.0, 0.3][m], [0.0, 3.0, 0.0][m]);
+            let (mut e, mut p) = (Vec::new(), Vec::new());
+            for k in 0..1500 {
+                let a = k as f64 * 0.004;
+                let q = [a.cos(), a.sin(), 0.1 * a];
+                p.push(q);
+                // Points wander off the path as a random walk (coherent in time).
+                let last: [f64; 3] = e.last().copied().unwrap_or(q);
+                let step: [f64; 3] =
+                    std::array::from_fn(|_| rng.random_range(-1.0..1.0) * scale * 0.01);
+                let lift = if k > 700 { off_m } else { 0.0 };
+                e.push(std::array::from_fn(|i| {
+                    0.9 * last[i] + 0.1 * q[i] + step[i] + if i == 2 { lift * 0.01 } else { 0.0 }
+                }));
+            }
+            executed.push(e);
+            planned.push(p);
+        }
+        let brute = executed
+            .iter()
+            .zip(&planned)
+            .enumerate()
+            .flat_map(|(m, (e, p))| {
+                e.iter().map(move |x| {
+                    let d = p
+                        .iter()
+                        .map(|q| squared(x, q))
+                        .fold(f64::INFINITY, f64::min);
+                    (d.sqrt(), m + 1)
+                })
+            })
+            .fold((0.0_f64, 0usize), |w, c| if c.0 > w.0 { c } else { w });
+        let got = deviation_from_paths(&executed, &planned);
+        assert_eq!(got, brute);
+        assert!(
+            got.0 > 0.2 && got.1 == 2,
+            "the test must leave the path: {got:?}"
+        );
+    }
 }
