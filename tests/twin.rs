@@ -2460,6 +2460,7 @@ fn a_plan_executed_with_brake_windows_stays_near_its_path() {
             sampling: ErrorSampling::default(),
             valve_offsets_s: None,
             valve_brakes_s: brakes,
+            valve_tracking: None,
         };
         execute_plan(&mut twin, &plan, commanding, None, &mut NoSink).unwrap()
     };
@@ -2521,4 +2522,115 @@ fn a_plan_executed_with_brake_windows_stays_near_its_path() {
             None => assert_eq!(*window, None, "cylinder {i}"),
         }
     }
+}
+
+/// Valves that track the path keep a many-module change on it: the 13-module change of a
+/// crosses plan leaves its constant-speed path by over 500 mm with its valves switched
+/// once, and by under 200 mm with every moving cylinder's valve tracking the 5 s
+/// smoothstep (commanded on arrival within 0.2 % of stroke, it still ends within the
+/// allowable error of its frame, after the reference and before the timeout).
+#[test]
+fn a_plan_executed_with_tracking_valves_stays_near_its_path() {
+    use dahm::planner::metrics::ErrorSampling;
+    use dahm::twin::execution::{Commanding, PlannedMotion, execute_plan};
+    use dahm::twin::tracking::Tracking;
+    let (inputs, model) = counterbalanced_rps20();
+    let from: Code = "88888883337777384844".parse().unwrap();
+    let to: Code = "88887373777888488488".parse().unwrap();
+    let chain = model.chain();
+    let frames = [chain.tip(&from), chain.tip(&to)];
+    let commanded = vec![vec![to.clone()]];
+    let commanding = Commanding::Arrival {
+        stroke_time_s: inputs.stroke_time_s(),
+        timeout_s: 15.0,
+        tolerance: 0.002,
+    };
+    let run = |tracking: Option<Tracking>| {
+        let mut twin = Twin::new(std::sync::Arc::clone(&model), &from).unwrap();
+        let plan = PlannedMotion {
+            start: &from,
+            commanded: &commanded,
+            precision_frames: &frames,
+            w_rot_m_per_rad: 0.1,
+            sampling: ErrorSampling::default(),
+            valve_offsets_s: None,
+            valve_brakes_s: None,
+            valve_tracking: tracking,
+        };
+        execute_plan(&mut twin, &plan, commanding, None, &mut NoSink).unwrap()
+    };
+    let (plain, tracked) = (run(None), run(Some(Tracking::DEFAULT)));
+    assert!(plain.max_deviation_from_path_m > 0.5, "{plain:?}");
+    assert_eq!(plain.valve_switches, 0);
+    assert!(tracked.max_deviation_from_path_m < 0.2, "{tracked:?}");
+    assert!(tracked.max_precision_error_twin < 0.005, "{tracked:?}");
+    assert!((5.0..15.0).contains(&tracked.duration_s), "{tracked:?}");
+    // Dozens of cylinders, each switched back and forth along the way.
+    assert!(tracked.valve_switches > 100, "{tracked:?}");
+    assert!(tracked.valve_tracking.as_deref().unwrap().contains("5 s"));
+}
+
+/// `--schedule track` on the CLI: the law in the report and JSON, and its refusals.
+#[test]
+fn twin_execute_tracks_with_its_valves_on_arrival_only() {
+    let dir = std::env::temp_dir().join(format!("dahm_track_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = prototype_plan(&dir);
+    let plan = plan.to_str().unwrap();
+    let base = ["twin", "execute", "--plan", plan, "--no-record"];
+    fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        [base, extra].concat()
+    }
+    let out = crate::cli::dahm_ok(&with(
+        &base,
+        &[
+            "--schedule",
+            "track",
+            "--on-arrival",
+            "--track-s",
+            "2",
+            "--json",
+        ],
+    ));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let e = &v["execution"];
+    assert!(
+        e["valve_tracking"].as_str().unwrap().contains("over 2 s"),
+        "{e}"
+    );
+    assert!(e["valve_switches"].as_u64().unwrap() > 0, "{e}");
+    // Each of the 2 changes lasts its reference at least.
+    assert!(e["duration_s"].as_f64().unwrap() > 4.0, "{e}");
+    assert!(
+        e["commanding"].as_str().unwrap().contains("at most 7 s"),
+        "{e}"
+    );
+    for (extra, needles) in [
+        (
+            &["--schedule", "track"][..],
+            &["--schedule track", "--on-arrival"][..],
+        ),
+        (
+            &[
+                "--schedule",
+                "track",
+                "--on-arrival",
+                "--arrival-timeout-s",
+                "4",
+            ],
+            &["--arrival-timeout-s", "--track-s", "4"],
+        ),
+        (&["--track-s", "3"], &["--track-s", "--schedule track"]),
+        (
+            &["--schedule", "track", "--on-arrival", "--track-s", "nan"],
+            &["--track-s", "NaN"],
+        ),
+    ] {
+        crate::cli::assert_bad_input(
+            &crate::cli::dahm(&with(&base, extra)),
+            &extra.join(" "),
+            needles,
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

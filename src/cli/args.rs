@@ -247,9 +247,16 @@ pub struct TwinExecuteArgs {
     /// schedule` does, and cached) or brake (each change's brake windows, the valves
     /// commanded back to the change's start before their cylinders' ends: the plan file's
     /// `valve_brakes_ms` when it has them, else searched change by change as `dahm twin
-    /// transition --brake-search` does, on the plan grid, and cached).
-    #[arg(long, default_value = "none", value_parser = ["none", "twin", "brake"])]
+    /// transition --brake-search` does, on the plan grid, and cached) or track (every
+    /// moving cylinder's valve switched at each step to follow a slow smoothstep of its
+    /// stroke: closed loop, on a rig it needs the cylinders' positions; with
+    /// --on-arrival).
+    #[arg(long, default_value = "none", value_parser = ["none", "twin", "brake", "track"])]
     pub schedule: String,
+    /// With --schedule track: the reference's duration, above 0 and at most 60 s
+    /// [default: 5].
+    #[arg(long)]
+    pub track_s: Option<f64>,
     /// With --schedule twin: at most this many runs of a change per search, 10..=100000.
     #[arg(long, default_value_t = 2000)]
     pub schedule_evaluations: usize,
@@ -805,9 +812,15 @@ pub struct BenchDynamicsArgs {
     /// planner assumes), twin (each change's valve schedule, searched with the twin as
     /// `dahm twin schedule` does and cached) or brake (each change's brake windows, as
     /// `dahm twin transition --brake-search` finds them on the plan grid, and cached), in
-    /// the executions and in the dynamic checker's runs alike.
-    #[arg(long, default_value = "none", value_parser = ["none", "twin", "brake"])]
+    /// the executions and in the dynamic checker's runs alike, or track (every moving
+    /// cylinder's valve switched at each step to follow a slow smoothstep of its stroke:
+    /// closed loop; with --on-arrival, not with --collision dynamic).
+    #[arg(long, default_value = "none", value_parser = ["none", "twin", "brake", "track"])]
     pub schedule: String,
+    /// With --schedule track: the reference's duration, above 0 and at most 60 s
+    /// [default: 5].
+    #[arg(long)]
+    pub track_s: Option<f64>,
     /// With --schedule twin: at most this many runs of a change per search, 2..=100000.
     /// The default 2 is the unscheduled run and the offsets that line up its cylinders'
     /// half-stroke crossings (a 20-module run costs about 0.3 s of CPU, and a plan has

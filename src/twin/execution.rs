@@ -17,6 +17,7 @@ use serde::Serialize;
 
 use super::contacts::ContactScene;
 use super::replay::{STOPPED_HOLD_S, Settling, TwinSink, Valves, commanded_lengths_m};
+use super::tracking::{Tracker, Tracking};
 use super::{Twin, TwinError};
 use crate::kinematics::Code;
 use crate::planner::PlanErrors;
@@ -116,6 +117,9 @@ pub struct PlannedMotion<'a> {
     /// Brake windows (`twin::brake`), aligned with `commanded`: each change's window per
     /// cylinder after its command, s (None: that valve is not braked).
     pub valve_brakes_s: Option<&'a [Vec<crate::twin::brake::BrakeWindows>]>,
+    /// Valves that track the constant-speed path (`twin::tracking`), closed loop, in
+    /// every change (with or without offsets and brake windows, which then act first).
+    pub valve_tracking: Option<Tracking>,
 }
 
 /// The executed motion's first overlap with an obstacle.
@@ -135,6 +139,11 @@ pub struct FirstCollision {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlanExecution {
     pub commanding: String,
+    /// With tracking valves: the law (`twin::tracking`), and how many times its valves
+    /// switched over the plan (both ways).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub valve_tracking: Option<String>,
+    pub valve_switches: usize,
     pub changes: usize,
     /// From the first command to the end of the last change, s.
     pub duration_s: f64,
@@ -201,6 +210,7 @@ pub fn execute_plan(
     let mut previous = plan.start.clone();
     let cylinders = model.cylinders().len();
     let mut change_index = 0usize;
+    let mut valve_switches = 0usize;
     for (si, cmds) in plan.commanded.iter().enumerate() {
         let mut path = vec![twin.tip()];
         for (ci, code) in cmds.iter().enumerate() {
@@ -230,9 +240,15 @@ pub fn execute_plan(
             let mut ideal_lengths: Vec<f64> = Vec::new();
             let mut ideal: Vec<Isometry3<f64>> = Vec::new();
             let mut held = false;
+            let mut tracker = plan
+                .valve_tracking
+                .map(|law| Tracker::new(law, twin, &previous, code));
             loop {
                 if k > 0 {
                     valves.switch(twin, code, k as f64 * dt);
+                }
+                if let Some(tracker) = &mut tracker {
+                    tracker.drive(twin, &previous, code, k as f64 * dt);
                 }
                 twin.step()?;
                 k += 1;
@@ -300,6 +316,10 @@ pub fn execute_plan(
             }
             // A valve the change ended before switching switches now.
             valves.switch(twin, code, f64::INFINITY);
+            if let Some(tracker) = &mut tracker {
+                tracker.drive(twin, &previous, code, f64::INFINITY);
+                valve_switches += tracker.switches();
+            }
             previous = code.clone();
             change_index += 1;
         }
@@ -339,6 +359,8 @@ pub fn execute_plan(
     let changes: usize = plan.commanded.iter().map(Vec::len).sum();
     Ok(PlanExecution {
         commanding: commanding.describe(),
+        valve_tracking: plan.valve_tracking.map(|t| t.describe()),
+        valve_switches,
         changes,
         duration_s: twin.time_s() - t0,
         constant_speed_duration_s: changes as f64 * stroke_s,

@@ -36,6 +36,7 @@ pub mod schedule;
 pub mod settings;
 pub mod state;
 pub mod timing;
+pub mod tracking;
 
 pub use engine::CylinderReading;
 pub use model::{ArmCollider, ColliderShape, LegShape, TwinCylinder, TwinError, TwinModel};

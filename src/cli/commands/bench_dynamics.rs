@@ -55,6 +55,17 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
             .arrival_tolerance
             .get_or_insert(crate::twin::checker::DYNAMIC_TOLERANCE);
     }
+    let tracking = super::tracking_for(
+        &args.schedule,
+        args.track_s,
+        &mut commanding_args,
+        inputs.stroke_time_s(),
+    )?;
+    if tracking.is_some() && dynamic.is_some() {
+        return Err(Failure::bad(
+            "--schedule track: not with --collision dynamic (the twin's verdicts switch each valve at most twice)",
+        ));
+    }
     let commanding = commanding_args.commanding(inputs.stroke_time_s())?;
     if dynamic.is_some() && !args.commanding.on_arrival {
         eprintln!("--collision dynamic: every plan is commanded on arrival (--on-arrival)");
@@ -120,6 +131,7 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
         dynamic,
         schedule,
         dynamics_weight,
+        tracking,
     };
     // A 3D Table I plan commands about 15 changes; the executed motion is checked against
     // the constant-speed one and the obstacles at every step (about twice the engine's

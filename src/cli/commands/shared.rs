@@ -352,3 +352,46 @@ pub(crate) fn schedule_cache(
         identity,
     ))
 }
+
+/// `--schedule track`'s law (`twin::tracking`), or None with another schedule; a tracked
+/// change lasts its reference, so it is commanded on arrival, its timeout (default: the
+/// reference and the usual 5 stroke times) longer than the reference. One-line errors
+/// name the flag.
+pub(crate) fn tracking_for(
+    schedule: &str,
+    track_s: Option<f64>,
+    commanding: &mut crate::cli::args::CommandingArgs,
+    stroke_time_s: f64,
+) -> Result<Option<crate::twin::tracking::Tracking>, Failure> {
+    use crate::twin::tracking::Tracking;
+    if schedule != "track" {
+        return match track_s {
+            Some(_) => Err(Failure::bad(
+                "--track-s: only with --schedule track".to_owned(),
+            )),
+            None => Ok(None),
+        };
+    }
+    let duration_s = match track_s {
+        Some(t) => crate::cli::args::seconds_in("--track-s", t, 0.0, 60.0)?,
+        None => Tracking::DEFAULT.duration_s,
+    };
+    if !commanding.on_arrival {
+        return Err(Failure::bad(format!(
+            "--schedule track: expected --on-arrival (a tracked change follows its {duration_s} s reference and ends when the arm has stopped)"
+        )));
+    }
+    let timeout_s = *commanding
+        .arrival_timeout_s
+        .get_or_insert(duration_s + crate::twin::checker::DEFAULT_TIMEOUT_STROKES * stroke_time_s);
+    if timeout_s.is_finite() && timeout_s <= duration_s {
+        return Err(Failure::bad(format!(
+            "--arrival-timeout-s: expected more than --track-s ({duration_s} s) with --schedule track, found {}",
+            crate::diagnostics::Number(timeout_s)
+        )));
+    }
+    Ok(Some(Tracking {
+        duration_s,
+        ..Tracking::DEFAULT
+    }))
+}

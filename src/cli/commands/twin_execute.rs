@@ -24,7 +24,14 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
     let crate::model::Arm::Spatial(chain) = arm else {
         return Err(Failure::bad("the twin needs a 3-RPS arm"));
     };
-    let commanding = args.commanding.commanding(inputs.stroke_time_s())?;
+    let mut commanding_args = args.commanding;
+    let tracking = super::tracking_for(
+        &args.schedule,
+        args.track_s,
+        &mut commanding_args,
+        inputs.stroke_time_s(),
+    )?;
+    let commanding = commanding_args.commanding(inputs.stroke_time_s())?;
     let changes = plan.sequence.len() - 1;
     // A brake search per change the plan file has no windows for: one unbraked run and
     // its braked ones, each at most the search's duration.
@@ -123,6 +130,7 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
         sampling: plan.sampling,
         valve_offsets_s: offsets.as_deref(),
         valve_brakes_s: brakes.as_deref(),
+        valve_tracking: tracking,
     };
     let report = {
         let mut sink = TwinRecorder::new(&rec, twin.settings().dt_s);
@@ -140,7 +148,8 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
             "execution": report,
         }))?;
     } else {
-        let described = format!("{}; valve timing: {}", settings.describe(), args.schedule);
+        let timing = tracking.map_or_else(|| args.schedule.clone(), |t| t.describe());
+        let described = format!("{}; valve timing: {timing}", settings.describe());
         outln!("{}", markdown(&report, shapes.len(), &described));
     }
     if let Some(path) = finish_recorder(rec)? {
@@ -163,12 +172,19 @@ fn markdown(r: &PlanExecution, obstacles: usize, settings: &str) -> String {
             mm(r.max_penetration_m)
         ),
     };
+    let switches = match r.valve_tracking {
+        Some(_) => format!(
+            "\nvalves switched {} times by the tracking",
+            r.valve_switches
+        ),
+        None => String::new(),
+    };
     format!(
         "{} changes commanded {}; executed in {:.3} s (constant speed: {:.3} s); {settings}\n\
          | | constant speed | twin |\n|---|---|---|\n\
          | error I [mm] | {} | {} |\n| error II [mm] | {} | {} |\n\n\
          module frames: up to {} mm from where the constant-speed motion has them at the same time (module {} at {:.3} s), up to {} mm from the constant-speed path at any time (module {}); closures within {} mm\n\
-         collides under dynamics: {collisions}",
+         collides under dynamics: {collisions}{switches}",
         r.changes,
         r.commanding,
         r.duration_s,

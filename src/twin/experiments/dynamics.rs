@@ -66,6 +66,9 @@ pub struct DynamicsSpec {
     /// run. GA is not weighted: its fitness is evaluated on about a thousand chromosomes
     /// per sub-sub-problem, each a change the cost would run in the twin.
     pub dynamics_weight: Option<DynamicsWeight>,
+    /// `--schedule track`: every change's valves track the constant-speed path in the
+    /// executions (`twin::tracking`); not with the dynamic checker.
+    pub tracking: Option<crate::twin::tracking::Tracking>,
 }
 
 /// How a study times each change's valves, and the search that finds the times.
@@ -495,6 +498,7 @@ impl CaseRun<'_> {
                     sampling: opts.sampling,
                     valve_offsets_s: offsets.as_deref(),
                     valve_brakes_s: brakes.as_deref(),
+                    valve_tracking: spec.tracking,
                 };
                 let run =
                     execute_plan(&mut twin, &motion, spec.commanding, self.scene, &mut NoSink)?;
@@ -699,7 +703,10 @@ pub fn dynamics_study(
     Ok(DynamicsStudy {
         settings: spec.settings.json(),
         commanding: spec.commanding.describe(),
-        valve_timing: describe_valve_timing(spec.schedule.as_ref()),
+        valve_timing: match spec.tracking {
+            Some(t) => t.describe(),
+            None => describe_valve_timing(spec.schedule.as_ref()),
+        },
         scatter: Some(scatter),
         scattered,
         dynamics_cost: spec.dynamics_weight.map(|w| w.cost),
