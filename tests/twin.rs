@@ -2135,6 +2135,24 @@ fn the_dynamic_checker_refuses_what_it_cannot_judge() {
         "replot of a URDF",
         &["models/prototype.urdf", "expected a bench dynamics study"],
     );
+    // Tracking valves switch at every step: the twin's verdicts do not.
+    bad(
+        &[&dynamics[..], &["--schedule", "track", "--on-arrival"]].concat(),
+        "track with the dynamic checker",
+        &["--schedule track", "--collision dynamic"],
+    );
+    bad(
+        &[
+            "bench",
+            "dynamics",
+            "--problems",
+            "1",
+            "--schedule",
+            "track",
+        ],
+        "track at a period",
+        &["--schedule track", "--on-arrival"],
+    );
 }
 
 #[test]

@@ -868,6 +868,11 @@ pub struct BenchDynamicsArgs {
     /// merge`) and write its --plot.
     #[arg(long, value_name = "STUDY.json", conflicts_with_all = ["json", "shard"])]
     pub replot: Option<PathBuf>,
+    /// With --replot and --plot: a second study of the same plans (say, with another
+    /// --schedule); the plot is then each plan's largest distance from the constant-speed
+    /// path in both, plan by plan, and the table is printed for both.
+    #[arg(long, value_name = "STUDY.json", requires_all = ["replot", "plot"])]
+    pub versus: Option<PathBuf>,
     #[command(flatten)]
     pub planner: PlannerArgs,
 }

@@ -583,3 +583,77 @@ pub fn plot_dynamics(
         draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 12)
     })
 }
+
+/// `dahm bench dynamics --replot A.json --versus B.json`: every plan's largest
+/// module-frame distance from the constant-speed path (regardless of time, mm) in two
+/// studies of the same plans (say, valves at the command and tracking), plan by plan
+/// along the x axis (cases and methods in the studies' order), a line from A's to B's; a
+/// plan whose executed motion collides is drawn as a cross. The studies' records must
+/// match (case, method, checker, weight, index); the caller checks.
+pub fn plot_dynamics_versus(
+    path: &Path,
+    a: (&str, &crate::twin::experiments::DynamicsStudy),
+    b: (&str, &crate::twin::experiments::DynamicsStudy),
+) -> Result<(), PlotError> {
+    let mm = |r: &crate::twin::experiments::DynamicsRecord| r.max_deviation_from_path_m * 1e3;
+    let pairs: Vec<_> = a.1.records.iter().zip(&b.1.records).collect();
+    let y_max = pairs
+        .iter()
+        .flat_map(|(x, y)| [mm(x), mm(y)])
+        .fold(1.0, f64::max)
+        * 1.3;
+    let n = pairs.len().max(1) as f64;
+    let colour_of = |case: &str| match case {
+        "3d_crosses" => BLUE,
+        "3d_free" => RED,
+        _ => RGBColor(0, 140, 60),
+    };
+    write_svg(path, (1000, 520), |root| {
+        root.fill(&WHITE).map_err(draw)?;
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                format!(
+                    "Largest module-frame distance from the constant-speed path, per plan: {} (hollow) -> {} (filled); x: collides under dynamics",
+                    a.0, b.0
+                ),
+                ("sans-serif", 14),
+            )
+            .margin(12)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-0.5..n - 0.5, 0.0..y_max)
+            .map_err(draw)?;
+        chart
+            .configure_mesh()
+            .x_desc("plan (by case and method, problems in order): blue crosses, red obstacle-free, green scattered boxes")
+            .y_desc("max deviation from the path [mm]")
+            .draw()
+            .map_err(draw)?;
+        for (i, (x, y)) in pairs.iter().enumerate() {
+            let (i, colour) = (i as f64, colour_of(&x.case));
+            chart
+                .draw_series(LineSeries::new(
+                    [(i, mm(x)), (i, mm(y))],
+                    colour.mix(0.4).stroke_width(1),
+                ))
+                .map_err(draw)?;
+            for (r, filled) in [(x, false), (y, true)] {
+                let style = if filled {
+                    colour.filled()
+                } else {
+                    colour.stroke_width(2)
+                };
+                if r.collides_under_dynamics {
+                    chart
+                        .draw_series([Cross::new((i, mm(r)), 5, colour.stroke_width(2))])
+                        .map_err(draw)?;
+                } else {
+                    chart
+                        .draw_series([Circle::new((i, mm(r)), 4, style)])
+                        .map_err(draw)?;
+                }
+            }
+        }
+        Ok(())
+    })
+}

@@ -10,7 +10,7 @@ use crate::twin::experiments as twin_ex;
 
 pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     if let Some(path) = &args.replot {
-        return replot(path, args.plot.as_deref());
+        return replot(path, args.versus.as_deref(), args.plot.as_deref());
     }
     let files = TwinModelArgs {
         model: args.model.clone(),
@@ -260,8 +260,67 @@ fn read_timing(
     Ok(fit.model)
 }
 
-/// `--replot STUDY.json`: the table and plot of a written study.
-fn replot(path: &std::path::Path, plot: Option<&std::path::Path>) -> Result<(), Failure> {
+/// `--replot STUDY.json [--versus OTHER.json]`: the table and plot of a written study,
+/// or of two studies of the same plans side by side.
+fn replot(
+    path: &std::path::Path,
+    versus: Option<&std::path::Path>,
+    plot: Option<&std::path::Path>,
+) -> Result<(), Failure> {
+    let study = read_study(path)?;
+    outln!("{}", study.markdown());
+    if let Some(other_path) = versus {
+        let other = read_study(other_path)?;
+        outln!("{}", other.markdown());
+        let key = |r: &twin_ex::DynamicsRecord| {
+            (
+                r.case.clone(),
+                r.method,
+                r.checker.clone(),
+                r.dynamics_weight.to_bits(),
+                r.index,
+            )
+        };
+        let same = study.records.len() == other.records.len()
+            && study
+                .records
+                .iter()
+                .zip(&other.records)
+                .all(|(a, b)| key(a) == key(b));
+        if !same || study.seed != other.seed {
+            return Err(Failure::bad(format!(
+                "{}: records: expected the plans of {} (the same problems, seed, cases, methods and checkers)",
+                other_path.display(),
+                path.display()
+            )));
+        }
+        if let Some(plot) = plot {
+            let name = |p: &std::path::Path| {
+                p.file_stem().map_or_else(
+                    || p.display().to_string(),
+                    |s| s.to_string_lossy().into_owned(),
+                )
+            };
+            crate::telemetry::plot::plot_dynamics_versus(
+                plot,
+                (&name(path), &study),
+                (&name(other_path), &other),
+            )
+            .map_err(Failure::run)?;
+            outln!("plot: {}", plot.display());
+        }
+        return Ok(());
+    }
+    if let Some(plot) = plot {
+        crate::telemetry::plot::plot_dynamics(plot, &study).map_err(Failure::run)?;
+        outln!("plot: {}", plot.display());
+    }
+    Ok(())
+}
+
+/// A study written by `bench dynamics --json` (or merged), or a one-line error naming
+/// the file.
+fn read_study(path: &std::path::Path) -> Result<twin_ex::DynamicsStudy, Failure> {
     let bad = |what: String| Failure::bad(format!("{}: {what}", path.display()));
     let size = std::fs::metadata(path)
         .map_err(|e| bad(format!("cannot read: {e}")))?
@@ -273,12 +332,6 @@ fn replot(path: &std::path::Path, plot: Option<&std::path::Path>) -> Result<(), 
         )));
     }
     let text = std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read: {e}")))?;
-    let study: twin_ex::DynamicsStudy = serde_json::from_str(&text)
-        .map_err(|e| bad(format!("expected a bench dynamics study (--json): {e}")))?;
-    outln!("{}", study.markdown());
-    if let Some(plot) = plot {
-        crate::telemetry::plot::plot_dynamics(plot, &study).map_err(Failure::run)?;
-        outln!("plot: {}", plot.display());
-    }
-    Ok(())
+    serde_json::from_str(&text)
+        .map_err(|e| bad(format!("expected a bench dynamics study (--json): {e}")))
 }
