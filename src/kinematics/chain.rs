@@ -177,15 +177,7 @@ impl<M: Module> Chain<M> {
         &self,
         lengths_m: &[[f64; 3]],
     ) -> Result<Vec<M::Pose>, KinematicsError> {
-        let mut acc = M::Pose::identity();
-        self.modules
-            .iter()
-            .zip(lengths_m)
-            .map(|(m, l)| {
-                acc = acc.compose(&m.top_from_base(*l)?);
-                Ok(acc)
-            })
-            .collect()
+        self.compose_frames(lengths_m, |_| None)
     }
 
     /// Frames at `lengths_m` (as [`Self::frames_at_lengths`]) for lengths on the
@@ -197,17 +189,28 @@ impl<M: Module> Chain<M> {
         to: &Code,
         lengths_m: &[[f64; 3]],
     ) -> Result<Vec<M::Pose>, KinematicsError> {
+        self.compose_frames(lengths_m, |k| {
+            let s = from.state(k);
+            (s == to.state(k)).then(|| self.top_from_base(k, s))
+        })
+    }
+
+    /// Every module's top frame, module k's pose from `table(k)` when it has one, else
+    /// solved at its lengths.
+    fn compose_frames<'a>(
+        &'a self,
+        lengths_m: &[[f64; 3]],
+        table: impl Fn(usize) -> Option<&'a M::Pose>,
+    ) -> Result<Vec<M::Pose>, KinematicsError> {
         let mut acc = M::Pose::identity();
         self.modules
             .iter()
             .zip(lengths_m)
             .enumerate()
             .map(|(k, (m, l))| {
-                let s = from.state(k);
-                acc = if s == to.state(k) {
-                    acc.compose(self.top_from_base(k, s))
-                } else {
-                    acc.compose(&m.top_from_base(*l)?)
+                acc = match table(k) {
+                    Some(pose) => acc.compose(pose),
+                    None => acc.compose(&m.top_from_base(*l)?),
                 };
                 Ok(acc)
             })
