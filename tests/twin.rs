@@ -2135,11 +2135,10 @@ fn the_dynamic_checker_refuses_what_it_cannot_judge() {
         "replot of a URDF",
         &["models/prototype.urdf", "expected a bench dynamics study"],
     );
-    // Tracking valves switch at every step: the twin's verdicts do not.
     bad(
-        &[&dynamics[..], &["--schedule", "track", "--on-arrival"]].concat(),
-        "track with the dynamic checker",
-        &["--schedule track", "--collision dynamic"],
+        &[&dynamics[..], &["--schedule", "track", "--track-s", "20"]].concat(),
+        "a reference longer than the dynamic checker's timeout",
+        &["--arrival-timeout-s", "--track-s (20 s)", "15"],
     );
     bad(
         &[

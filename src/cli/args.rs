@@ -814,7 +814,7 @@ pub struct BenchDynamicsArgs {
     /// `dahm twin transition --brake-search` finds them on the plan grid, and cached), in
     /// the executions and in the dynamic checker's runs alike, or track (every moving
     /// cylinder's valve switched at each step to follow a slow smoothstep of its stroke:
-    /// closed loop; with --on-arrival, not with --collision dynamic).
+    /// closed loop; with --on-arrival, in the executions and the dynamic checker's runs).
     #[arg(long, default_value = "none", value_parser = ["none", "twin", "brake", "track"])]
     pub schedule: String,
     /// With --schedule track: the reference's duration, above 0 and at most 60 s

@@ -104,6 +104,7 @@ pub struct TwinChecker<'a> {
     margin_m: f64,
     settling: Settling,
     valve_timing: Option<ValveTiming<'a>>,
+    tracking: Option<crate::twin::tracking::Tracking>,
     cache: Mutex<HashMap<(Code, Code), ChangeCheck>>,
     runs: AtomicUsize,
     hits: AtomicUsize,
@@ -118,10 +119,10 @@ impl std::fmt::Debug for TwinChecker<'_> {
             self.inner.name(),
             self.margin_m,
             self.settling,
-            if self.valve_timing.is_some() {
-                "scheduled"
-            } else {
-                "at the command"
+            match (self.tracking.is_some(), self.valve_timing.is_some()) {
+                (true, _) => "tracking",
+                (false, true) => "scheduled",
+                (false, false) => "at the command",
             }
         )
     }
@@ -144,6 +145,7 @@ impl<'a> TwinChecker<'a> {
             margin_m,
             settling,
             valve_timing: None,
+            tracking: None,
             cache: Mutex::new(HashMap::new()),
             runs: AtomicUsize::new(0),
             hits: AtomicUsize::new(0),
@@ -156,6 +158,14 @@ impl<'a> TwinChecker<'a> {
     /// (`Judgement::Failed`).
     pub fn with_valve_timing(mut self, timing: ValveTiming<'a>) -> Self {
         self.valve_timing = Some(timing);
+        self
+    }
+
+    /// Every change run with its valves tracking the constant-speed path
+    /// (`twin::tracking`, after any valve timing), as executions with `--schedule track`
+    /// run them.
+    pub fn with_tracking(mut self, tracking: Option<crate::twin::tracking::Tracking>) -> Self {
+        self.tracking = tracking;
         self
     }
 
@@ -225,9 +235,15 @@ impl<'a> TwinChecker<'a> {
         let ends = commanded_lengths_m(&self.model, to);
         let mut valves = times.valves(from, ends.len(), dt);
         let mut settle = self.settling.tracker(dt);
+        let mut tracker = self
+            .tracking
+            .map(|law| crate::twin::tracking::Tracker::new(law, &twin, from, to));
         let mut k = 0usize;
         loop {
             valves.switch(&mut twin, to, k as f64 * dt);
+            if let Some(tracker) = &mut tracker {
+                tracker.drive(&mut twin, from, to, k as f64 * dt);
+            }
             if twin.step().is_err() {
                 return ChangeCheck {
                     time_s: k as f64 * dt,

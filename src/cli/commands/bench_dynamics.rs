@@ -61,11 +61,6 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
         &mut commanding_args,
         inputs.stroke_time_s(),
     )?;
-    if tracking.is_some() && dynamic.is_some() {
-        return Err(Failure::bad(
-            "--schedule track: not with --collision dynamic (the twin's verdicts switch each valve at most twice)",
-        ));
-    }
     let commanding = commanding_args.commanding(inputs.stroke_time_s())?;
     if dynamic.is_some() && !args.commanding.on_arrival {
         eprintln!("--collision dynamic: every plan is commanded on arrival (--on-arrival)");

@@ -66,8 +66,8 @@ pub struct DynamicsSpec {
     /// run. GA is not weighted: its fitness is evaluated on about a thousand chromosomes
     /// per sub-sub-problem, each a change the cost would run in the twin.
     pub dynamics_weight: Option<DynamicsWeight>,
-    /// `--schedule track`: every change's valves track the constant-speed path in the
-    /// executions (`twin::tracking`); not with the dynamic checker.
+    /// `--schedule track`: every change's valves track the constant-speed path
+    /// (`twin::tracking`), in the executions and in the dynamic checker's runs alike.
     pub tracking: Option<crate::twin::tracking::Tracking>,
 }
 
@@ -668,6 +668,7 @@ pub fn dynamics_study(
                 d.margin_m,
                 spec.commanding.settling(),
             );
+            let checker = checker.with_tracking(spec.tracking);
             match &valve_timing {
                 Some(timing) => checker.with_valve_timing(timing),
                 None => checker,
