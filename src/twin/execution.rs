@@ -512,7 +512,8 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     /// The bounded search gives the brute-force answer: a helix of planned points per
-    /// module (far more than a chunk), executed points near it and metres from it.
+    /// module (far more than a chunk), executed points near it and, for one module,
+    /// tenths of a metre from it.
     #[test]
     fn deviation_from_paths_is_the_nearest_planned_point_of_the_worst_executed_one() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);

@@ -55,13 +55,12 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
             .arrival_tolerance
             .get_or_insert(crate::twin::checker::DYNAMIC_TOLERANCE);
     }
-    let tracking = super::tracking_for(
+    let (commanding, tracking) = super::commanding_and_tracking(
         &args.schedule,
         args.track_s,
-        &mut commanding_args,
+        commanding_args,
         inputs.stroke_time_s(),
     )?;
-    let commanding = commanding_args.commanding(inputs.stroke_time_s())?;
     if dynamic.is_some() && !args.commanding.on_arrival {
         eprintln!("--collision dynamic: every plan is commanded on arrival (--on-arrival)");
     }

@@ -353,24 +353,30 @@ pub(crate) fn schedule_cache(
     ))
 }
 
-/// `--schedule track`'s law (`twin::tracking`), or None with another schedule; a tracked
-/// change lasts its reference, so it is commanded on arrival, its timeout (default: the
-/// reference and the usual 5 stroke times) longer than the reference. One-line errors
-/// name the flag.
-pub(crate) fn tracking_for(
+/// The commanding of `commanding` and `--schedule track`'s law (`twin::tracking`; None
+/// with another schedule): a tracked change lasts its reference, so it is commanded on
+/// arrival, its timeout (default: the reference and the usual 5 stroke times) longer than
+/// the reference. One-line errors name the flag.
+pub(crate) fn commanding_and_tracking(
     schedule: &str,
     track_s: Option<f64>,
-    commanding: &mut crate::cli::args::CommandingArgs,
+    mut commanding: crate::cli::args::CommandingArgs,
     stroke_time_s: f64,
-) -> Result<Option<crate::twin::tracking::Tracking>, Failure> {
+) -> Result<
+    (
+        crate::twin::execution::Commanding,
+        Option<crate::twin::tracking::Tracking>,
+    ),
+    Failure,
+> {
     use crate::twin::tracking::Tracking;
     if schedule != "track" {
-        return match track_s {
-            Some(_) => Err(Failure::bad(
+        if track_s.is_some() {
+            return Err(Failure::bad(
                 "--track-s: only with --schedule track".to_owned(),
-            )),
-            None => Ok(None),
-        };
+            ));
+        }
+        return Ok((commanding.commanding(stroke_time_s)?, None));
     }
     let duration_s = match track_s {
         Some(t) => crate::cli::args::seconds_in("--track-s", t, 0.0, 60.0)?,
@@ -390,8 +396,9 @@ pub(crate) fn tracking_for(
             crate::diagnostics::Number(timeout_s)
         )));
     }
-    Ok(Some(Tracking {
+    let tracking = Tracking {
         duration_s,
         ..Tracking::DEFAULT
-    }))
+    };
+    Ok((commanding.commanding(stroke_time_s)?, Some(tracking)))
 }

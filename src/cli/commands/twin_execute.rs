@@ -24,14 +24,12 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
     let crate::model::Arm::Spatial(chain) = arm else {
         return Err(Failure::bad("the twin needs a 3-RPS arm"));
     };
-    let mut commanding_args = args.commanding;
-    let tracking = super::tracking_for(
+    let (commanding, tracking) = super::commanding_and_tracking(
         &args.schedule,
         args.track_s,
-        &mut commanding_args,
+        args.commanding,
         inputs.stroke_time_s(),
     )?;
-    let commanding = commanding_args.commanding(inputs.stroke_time_s())?;
     let changes = plan.sequence.len() - 1;
     // A brake search per change the plan file has no windows for: one unbraked run and
     // its braked ones, each at most the search's duration.
