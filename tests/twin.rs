@@ -1244,6 +1244,9 @@ fn a_plan_scheduled_by_the_twin_carries_its_valve_offsets_and_executes_with_them
     // The plan as it was, its own provenance kept, and one offset per cylinder for every
     // change of every sub-problem, in whole ms within the search's bounds.
     assert_eq!(v["sequence"], original["sequence"]);
+    for (field, was) in original.as_object().unwrap() {
+        assert_eq!(&v[field], was, "{field}");
+    }
     assert_eq!(v["provenance"], original["provenance"]);
     assert_eq!(
         v["valve_schedules"]["provenance"]["command"],
@@ -1397,6 +1400,9 @@ fn a_plan_braked_by_the_twin_carries_its_brake_windows_and_executes_with_them() 
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&braked).unwrap()).unwrap();
     assert_eq!(v["sequence"], original["sequence"]);
+    for (field, was) in original.as_object().unwrap() {
+        assert_eq!(&v[field], was, "{field}");
+    }
     assert_eq!(v["valve_brakes"]["provenance"]["command"], "twin schedule");
     // One entry per cylinder for every change of every sub-problem: null, or a window of
     // whole ms that closes after it opens and within the 8 s of a search's runs.

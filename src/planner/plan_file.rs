@@ -60,6 +60,9 @@ pub struct PlanFile {
     /// Brake windows (`twin::brake`), aligned with `commanded`: each change's window per
     /// cylinder after its command, s (the file holds ms).
     pub valve_brakes_s: Option<Vec<Vec<Vec<ValveWindow>>>>,
+    /// The file's JSON as read: what `dahm twin schedule` writes its schedules into, so
+    /// that the plan it writes keeps every other field of the one it read.
+    pub document: serde_json::Value,
 }
 
 /// The plan-file field that holds valve schedules: per sub-problem, per change, per
@@ -234,6 +237,7 @@ pub fn read_plan(path: &Path, modules: usize, arm: &str) -> Result<PlanFile, Pla
         sampling,
         valve_offsets_s,
         valve_brakes_s,
+        document: json,
     })
 }
 

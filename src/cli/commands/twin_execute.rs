@@ -59,7 +59,12 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
     let shapes = obstacles::shapes(&field, &checker.grid);
     let model = inputs.model(&settings).map_err(Failure::run)?;
     let scene = (!shapes.is_empty()).then(|| ContactScene::new(&model, &shapes));
-    // Valve schedules: the plan file's, else searched (and cached) change by change.
+    // Valve timing the plan file lacks is searched change by change (and cached).
+    let searching = |what: &str| -> Result<_, Failure> {
+        let cache = schedule_cache(&args.cache, &args.files, &inputs, &settings)?;
+        Ok((cache, super::Bar::new(changes, what)))
+    };
+    // Valve schedules: the plan file's, else searched.
     let offsets = match args.schedule.as_str() {
         "twin" => {
             count_in(
@@ -75,8 +80,7 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
                         max_evaluations: args.schedule_evaluations,
                         ..Default::default()
                     };
-                    let cache = schedule_cache(&args.cache, &args.files, &inputs, &settings)?;
-                    let bar = super::Bar::new(changes, "valve schedules");
+                    let (cache, bar) = searching("valve schedules")?;
                     let (found, _) = schedule_plan(
                         &cache,
                         &model,
@@ -98,8 +102,7 @@ pub fn execute(args: &TwinExecuteArgs) -> Result<(), Failure> {
         ("brake", Some(b)) => Some(b.clone()),
         ("brake", None) => {
             let options = BrakeOptions::plans();
-            let cache = schedule_cache(&args.cache, &args.files, &inputs, &settings)?;
-            let bar = super::Bar::new(changes, "brake windows");
+            let (cache, bar) = searching("brake windows")?;
             let (found, _) = brake_plan(
                 &cache,
                 &model,

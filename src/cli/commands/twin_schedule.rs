@@ -58,9 +58,9 @@ pub fn schedule(args: &TwinScheduleArgs) -> Result<(), Failure> {
     };
     let stroke_time = inputs.stroke_time_s();
     if args.brake
-        && let (Some(plan), Some(path), Some(output)) = (&plan, &args.plan, &args.output)
+        && let (Some(plan), Some(output)) = (&plan, &args.output)
     {
-        return brake_plan_file(args, &inputs, &settings, plan, path, output, changes.len());
+        return brake_plan_file(args, &inputs, &settings, plan, output, changes.len());
     }
     // Each candidate run lasts at most the longest offset plus 2.5 stroke times.
     let run_s = max_offset_s + options.stroke_times * stroke_time;
@@ -80,12 +80,12 @@ pub fn schedule(args: &TwinScheduleArgs) -> Result<(), Failure> {
     note_uncalibrated(&inputs);
     let model = inputs.model(&settings).map_err(Failure::run)?;
     let cache = schedule_cache(&args.cache, &args.files, &inputs, &settings)?;
-    if let (Some(plan), Some(path), Some(output)) = (&plan, &args.plan, &args.output) {
+    if let (Some(plan), Some(output)) = (&plan, &args.output) {
         let (found, cached) = {
             let bar = Bar::new(changes.len(), "twin schedule");
             schedule_plan(&cache, &model, plan, stroke_time, &options, &bar)?
         };
-        write_scheduled_plan(path, output, plan, &found, &settings, stroke_time, &options)?;
+        write_scheduled_plan(output, plan, &found, &settings, stroke_time, &options)?;
         let without: Vec<f64> = found.iter().map(|s| s.without.spread).collect();
         let with: Vec<f64> = found.iter().map(|s| s.with.spread).collect();
         outln!(
@@ -130,10 +130,9 @@ pub fn schedule(args: &TwinScheduleArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The plan file at `path` with every change's valve offsets (ms) added as
+/// The plan file read as `plan` with every change's valve offsets (ms) added as
 /// `valve_offsets_ms`, and how they were found as `valve_schedules`, written to `output`.
 fn write_scheduled_plan(
-    path: &std::path::Path,
     output: &std::path::Path,
     plan: &crate::planner::plan_file::PlanFile,
     found: &[schedule::ValveSchedule],
@@ -142,10 +141,7 @@ fn write_scheduled_plan(
     options: &ScheduleOptions,
 ) -> Result<(), Failure> {
     use crate::planner::plan_file::VALVE_OFFSETS_FIELD;
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Failure::bad(format!("{}: cannot read: {e}", path.display())))?;
-    let mut json: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| Failure::bad(format!("{}: not JSON: {e}", path.display())))?;
+    let mut json = plan.document.clone();
     let offsets = by_sub_problem(plan, found.iter().map(|s| s.with.offsets_s.clone()));
     json[VALVE_OFFSETS_FIELD] = serde_json::to_value(offsets_ms(&offsets)).map_err(Failure::run)?;
     json["valve_schedules"] = serde_json::json!({
@@ -170,7 +166,6 @@ fn brake_plan_file(
     inputs: &crate::twin::inputs::TwinInputs,
     settings: &crate::twin::TwinSettings,
     plan: &crate::planner::plan_file::PlanFile,
-    path: &std::path::Path,
     output: &std::path::Path,
     changes: usize,
 ) -> Result<(), Failure> {
@@ -198,10 +193,7 @@ fn brake_plan_file(
         let bar = Bar::new(changes, "brake windows");
         brake_plan(&cache, &model, plan, stroke_time_s, &options, &bar)?
     };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Failure::bad(format!("{}: cannot read: {e}", path.display())))?;
-    let mut json: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| Failure::bad(format!("{}: not JSON: {e}", path.display())))?;
+    let mut json = plan.document.clone();
     let cylinders = model.cylinders().len();
     let windows = by_sub_problem(plan, found.iter().map(|s| windows_or_none(s, cylinders)));
     json[VALVE_BRAKES_FIELD] = serde_json::to_value(brakes_ms(&windows)).map_err(Failure::run)?;
