@@ -11,7 +11,7 @@ use dahm::planner::{
 };
 #[cfg(feature = "dev-tools")]
 use proptest::prelude::*;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn vgt(n: usize) -> Chain<VgtModule> {
@@ -593,4 +593,167 @@ fn default_plans_among_the_crosses_never_collide_by_the_exact_checker() {
     // real plans, not on empty ones.
     assert!(run(v) > 150);
     assert!(run(r) > 100);
+}
+
+/// A change cost of nothing, for the via configurations' tests (they do not use it).
+struct NoCost;
+
+impl dahm::planner::motion::ChangeCost for NoCost {
+    fn cost_m(&self, _: &Code, _: &Code) -> f64 {
+        0.0
+    }
+    fn name(&self) -> &'static str {
+        "none"
+    }
+}
+
+/// Refuses every change but one.
+struct OnlyChange(Code, Code);
+
+impl dahm::collision::ValidityChecker for OnlyChange {
+    fn check_motion(&self, from: &Code, to: &Code) -> Verdict {
+        if (from, to) == (&self.0, &self.1) {
+            Verdict::Free
+        } else {
+            Verdict::Collision { first_module: 0 }
+        }
+    }
+    fn name(&self) -> &'static str {
+        "only one change"
+    }
+}
+
+#[test]
+fn a_change_made_through_vias_takes_smaller_steps_to_the_same_end() {
+    use dahm::collision::ValidityChecker as _;
+    use dahm::planner::motion::{Dynamics, PlanContext, VIA_SHRINK, with_vias};
+    use dahm::planner::tbt::{displacement_midpoint, frame_displacement_m};
+    let chain = Chain::new("r", vec![RpsModule::case_study(); 20]).unwrap();
+    let code = |s: &str| -> Code { s.parse().unwrap() };
+    // Two modules shortened: a via shortens one of them. Each module shortens by 25 mm
+    // and carries the frames above it, so the change moves frame 1 by 25 mm and frames
+    // 2-20 by 50 mm; a via with one module short is at most 25 mm from either end on 20
+    // frames (0.025 sqrt(20) m), and the search may lower that by moving the top frame
+    // alone, never below half the whole.
+    let (from, to) = (code("88888888888888888888"), code("11888888888888888888"));
+    let whole = frame_displacement_m(&chain, &from, &to);
+    assert!((whole - (0.025f64.powi(2) + 19.0 * 0.05f64.powi(2)).sqrt()).abs() < 1e-12);
+    let (via, larger) = displacement_midpoint(&chain, &from, &to);
+    let short = (0..2).filter(|&m| via.state(m) == 0).count();
+    assert_eq!(short, 1, "{via}");
+    assert!((2..19).all(|m| via.state(m) == 7), "{via}");
+    assert!(
+        larger <= 0.025 * 20f64.sqrt() + 1e-12 && larger >= 0.5 * whole,
+        "{larger} of {whole}"
+    );
+    // Between half the whole (a norm) and the whole (the start is a candidate), on
+    // changes of many modules.
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for _ in 0..20 {
+        let mut random =
+            || Code::from_states((0..20).map(|_| rng.random_range(0..8u8)).collect()).unwrap();
+        let (a, b) = (random(), random());
+        let whole = frame_displacement_m(&chain, &a, &b);
+        let (via, larger) = displacement_midpoint(&chain, &a, &b);
+        let halves =
+            frame_displacement_m(&chain, &a, &via).max(frame_displacement_m(&chain, &via, &b));
+        assert!((halves - larger).abs() < 1e-12);
+        assert!(
+            larger >= 0.5 * whole - 1e-12 && larger <= whole + 1e-12,
+            "{larger} of {whole}"
+        );
+    }
+
+    // Two levels on a 9-module change of an RFC plan: at most 3 vias, the same end, every
+    // step free to the checker and at most 0.9 of the change it halves.
+    let free =
+        GridChecker::for_field(&chain, &ObstacleField::None, CheckMode::Certified, None).unwrap();
+    let opts = ValidOptions::default();
+    let mut ctx = PlanContext::new(&chain, &free, &opts);
+    ctx.dynamics = Some(Dynamics {
+        cost: &NoCost,
+        weight: 1.0,
+        via_levels: 2,
+    });
+    let (from, to) = (code("88888888883373747888"), code("88888888377377754888"));
+    let whole = frame_displacement_m(&chain, &from, &to);
+    let steps = with_vias(&ctx, &from, &to, 2);
+    assert!((2..=4).contains(&steps.len()), "{steps:?}");
+    assert_eq!(steps.last(), Some(&to));
+    let mut at = from.clone();
+    let mut largest: f64 = 0.0;
+    for s in &steps {
+        assert_eq!(free.check_motion(&at, s), Verdict::Free);
+        largest = largest.max(frame_displacement_m(&chain, &at, s));
+        at = s.clone();
+    }
+    assert!(largest <= VIA_SHRINK * whole, "{largest} of {whole}");
+    assert_eq!(ctx.checks(), 2 * (steps.len() - 1));
+    assert_eq!(with_vias(&ctx, &from, &to, 0), vec![to.clone()]);
+
+    // A checker that refuses the halves leaves the change whole, after one verdict.
+    let only = OnlyChange(from.clone(), to.clone());
+    let ctx = PlanContext::new(&chain, &only, &opts);
+    assert_eq!(with_vias(&ctx, &from, &to, 3), vec![to.clone()]);
+    assert_eq!(ctx.checks(), 1);
+}
+
+#[test]
+fn vias_add_configurations_between_the_planned_ones_and_change_none_of_them() {
+    use dahm::planner::motion::{Dynamics, VIA_SHRINK};
+    use dahm::planner::tbt::frame_displacement_m;
+    let chain = Chain::new("r", vec![RpsModule::case_study(); 20]).unwrap();
+    let free =
+        GridChecker::for_field(&chain, &ObstacleField::None, CheckMode::Certified, None).unwrap();
+    let opts = ValidOptions::default();
+    let (problem, _) = random_real_problem(&chain, &free, 3).unwrap();
+    let with = |levels: usize| {
+        let dynamics = Dynamics {
+            cost: &NoCost,
+            weight: 1.0,
+            via_levels: levels,
+        };
+        let p = dahm::planner::plan_weighted(
+            &chain,
+            &free,
+            Some(dynamics),
+            &problem,
+            &opts,
+            Method::Rfc,
+            1,
+        );
+        assert_eq!(p.status, PlanStatus::Exact, "{levels} levels");
+        p
+    };
+    let (plain, via) = (with(0), with(2));
+    // The same sub-problem ends (the vias take no random draws), every planned change
+    // made as 1 to 4 changes, the largest step smaller.
+    assert_eq!(plain.before, via.before);
+    let largest = |seq: &[Code]| {
+        seq.windows(2)
+            .map(|w| frame_displacement_m(&chain, &w[0], &w[1]))
+            .fold(0.0, f64::max)
+    };
+    let mut at = 0;
+    for w in plain.sequence.windows(2) {
+        let next = at
+            + 1
+            + via.sequence[at + 1..]
+                .iter()
+                .position(|c| *c == w[1])
+                .unwrap();
+        assert!((1..=4).contains(&(next - at)), "{} steps", next - at);
+        assert!(
+            largest(&via.sequence[at..=next]) <= frame_displacement_m(&chain, &w[0], &w[1]) + 1e-12
+        );
+        at = next;
+    }
+    assert_eq!(at + 1, via.sequence.len());
+    assert!(via.sequence.len() > plain.sequence.len());
+    assert!(
+        largest(&via.sequence) <= VIA_SHRINK * largest(&plain.sequence),
+        "{} vs {}",
+        largest(&via.sequence),
+        largest(&plain.sequence)
+    );
 }

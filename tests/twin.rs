@@ -2111,6 +2111,20 @@ fn the_dynamic_checker_refuses_what_it_cannot_judge() {
         &["--dynamics-cost timing", "--timing"],
     );
     bad(
+        &[&study[..], &["--dynamics-via", "2"]].concat(),
+        "vias without a weight",
+        &["--dynamics-via", "only with --dynamics-weight"],
+    );
+    bad(
+        &[
+            &study[..],
+            &["--dynamics-weight", "1", "--dynamics-via", "5"],
+        ]
+        .concat(),
+        "five via levels",
+        &["--dynamics-via", "0..=4", "5"],
+    );
+    bad(
         &[&study[..], &["--timing", "models/prototype.urdf"]].concat(),
         "timing model without a weight",
         &["--timing", "--dynamics-weight"],

@@ -843,6 +843,13 @@ pub struct BenchDynamicsArgs {
     /// which is then two-by-two with the penalty instead of the suffix tables).
     #[arg(long, default_value = "twin", value_parser = ["twin", "timing", "displacement"])]
     pub dynamics_cost: String,
+    /// With --dynamics-weight: make every change of the weighted plans through via
+    /// configurations, 0..=4 levels (each level splits a change at the configuration
+    /// whose larger frame displacement from its two ends is least, when that shrinks it
+    /// to 0.9 of the whole or less and both halves are collision-free; 2 levels: up to 3
+    /// vias a change). The precision frames' configurations stay as planned.
+    #[arg(long, value_name = "LEVELS")]
+    pub dynamics_via: Option<usize>,
     /// A timing model written by `dahm twin timing -o FILE.json` for this arm and
     /// settings (with --dynamics-cost timing).
     #[arg(long, value_name = "FILE.json")]

@@ -185,11 +185,20 @@ pub trait ChangeCost: Sync {
 pub struct Dynamics<'a> {
     pub cost: &'a dyn ChangeCost,
     pub weight: f64,
+    /// `--dynamics-via`: every commanded change made through up to `2^levels - 1` via
+    /// configurations ([`with_vias`]); 0: as the sub-sub-problems propose them.
+    pub via_levels: usize,
 }
 
 impl std::fmt::Debug for Dynamics<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Dynamics({} x {})", self.weight, self.cost.name())
+        write!(
+            f,
+            "Dynamics({} x {}, {} via levels)",
+            self.weight,
+            self.cost.name(),
+            self.via_levels
+        )
     }
 }
 
@@ -281,6 +290,18 @@ pub fn plan_with_dynamics<M: Module, S: SubSubSolver<M>>(
             commanded,
             changeable_modules,
         } = end;
+        let commanded = match ctx.dynamics.map_or(0, |d| d.via_levels) {
+            0 => commanded,
+            levels => {
+                let mut from = before.clone();
+                let mut out = Vec::with_capacity(commanded.len());
+                for to in commanded {
+                    out.extend(with_vias(&ctx, &from, &to, levels));
+                    from = to;
+                }
+                out
+            }
+        };
         current = reached;
         let error = DistanceParts::between(&chain.tip(&current), target, w);
         subs.push(SubProblemReport {
@@ -312,6 +333,43 @@ pub fn plan_with_dynamics<M: Module, S: SubSubSolver<M>>(
         before: befores,
         commanded: commanded_all,
     }
+}
+
+/// A change that must shrink this much to be made through a via configuration: the
+/// larger half's frame displacement at most this fraction of the whole's.
+pub const VIA_SHRINK: f64 = 0.9;
+
+/// `--dynamics-via`: the change `from -> to` as a sequence of changes ending at `to`,
+/// each split at its [`super::tbt::displacement_midpoint`] while `levels` remain, the
+/// larger half is at most [`VIA_SHRINK`] of the whole in frame displacement, and both
+/// halves are free to the checker (the verdicts counted); a change the split cannot
+/// shrink or the checker refuses stays whole. The frame displacement is what the
+/// deviation from the constant-speed path grows with (`twin::deviation`): on the
+/// counterbalanced 20-module arm a change made through its midpoint leaves its path by
+/// 0.62 of the whole change's distance in the median (README, "Plans chosen for their
+/// dynamics").
+pub fn with_vias<M: Module>(
+    ctx: &PlanContext<'_, M>,
+    from: &Code,
+    to: &Code,
+    levels: usize,
+) -> Vec<Code> {
+    if levels == 0 || from == to {
+        return vec![to.clone()];
+    }
+    let whole = super::tbt::frame_displacement_m(ctx.chain, from, to);
+    let (via, larger) = super::tbt::displacement_midpoint(ctx.chain, from, to);
+    if via == *from
+        || via == *to
+        || larger > VIA_SHRINK * whole
+        || ctx.check(from, &via) != Verdict::Free
+        || ctx.check(&via, to) != Verdict::Free
+    {
+        return vec![to.clone()];
+    }
+    let mut out = with_vias(ctx, from, &via, levels - 1);
+    out.extend(with_vias(ctx, &via, to, levels - 1));
+    out
 }
 
 /// Where one attempt at a sub-problem ended.

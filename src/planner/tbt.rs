@@ -159,6 +159,70 @@ impl Displacement {
     }
 }
 
+/// The configuration between `from` and `to` whose larger displacement from the two
+/// ([`frame_displacement_m`]) is least, and that displacement, m: a via configuration
+/// that makes one change two smaller ones (`--dynamics-via`). Coordinate descent (every
+/// state of every module, until no single state lowers it) from `from`, `to` and every
+/// mix of them that takes the first or the last k changed modules to `to`; the least
+/// end kept (ties to the earlier start). It is at most the change's own displacement
+/// (`from` itself is a start) and at least half of it (the frame origins' distance is a
+/// norm).
+pub fn displacement_midpoint<M: Module>(chain: &Chain<M>, from: &Code, to: &Code) -> (Code, f64) {
+    let n = chain.module_count();
+    let origins = |c: &Code| -> Vec<nalgebra::Vector3<f64>> {
+        chain.frames(c).iter().map(|f| f.origin_m()).collect()
+    };
+    let rss = |a: &[nalgebra::Vector3<f64>], b: &[nalgebra::Vector3<f64>]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).norm_squared())
+            .sum::<f64>()
+            .sqrt()
+    };
+    let (o_from, o_to) = (origins(from), origins(to));
+    let larger = |o: &[nalgebra::Vector3<f64>]| rss(&o_from, o).max(rss(o, &o_to));
+    let changed: Vec<usize> = (0..n).filter(|&m| from.state(m) != to.state(m)).collect();
+    let mut starts = vec![from.clone(), to.clone()];
+    for k in 1..changed.len() {
+        for part in [&changed[..k], &changed[changed.len() - k..]] {
+            let mut c = from.clone();
+            for &m in part {
+                c.set_state(m, to.state(m));
+            }
+            starts.push(c);
+        }
+    }
+    let mut best: Option<(f64, Code)> = None;
+    for mut c in starts {
+        let mut e = larger(&origins(&c));
+        loop {
+            let mut improved = false;
+            for m in 0..n {
+                for s in 0..STATES_PER_MODULE as u8 {
+                    if s == c.state(m) {
+                        continue;
+                    }
+                    let mut t = c.clone();
+                    t.set_state(m, s);
+                    let et = larger(&origins(&t));
+                    if et < e - 1e-12 {
+                        (c, e) = (t, et);
+                        improved = true;
+                    }
+                }
+            }
+            if !improved {
+                break;
+            }
+        }
+        if best.as_ref().is_none_or(|(be, _)| e < *be) {
+            best = Some((e, c));
+        }
+    }
+    let (e, c) = best.expect("from is a start");
+    (c, e)
+}
+
 /// Every module frame of a configuration with the states of modules `i <= j` replaced,
 /// from the prefix products of the configuration and the frames above `i` and `j`
 /// relative to their tops (`i == j`: one module).

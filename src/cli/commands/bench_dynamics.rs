@@ -82,6 +82,15 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
         _ => None,
     };
     let cache = super::schedule_cache(&args.cache, &files, &inputs, &settings)?;
+    let via_levels = match (args.dynamics_via, args.dynamics_weight) {
+        (None, _) => 0,
+        (Some(_), None) => {
+            return Err(Failure::bad(
+                "--dynamics-via: only with --dynamics-weight".to_owned(),
+            ));
+        }
+        (Some(levels), Some(_)) => super::count_in("--dynamics-via", levels, 0, 4)?,
+    };
     let dynamics_weight = args
         .dynamics_weight
         .map(|weight| -> Result<_, Failure> {
@@ -97,6 +106,7 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
                     "displacement" => twin_ex::DeviationCost::Displacement,
                     _ => twin_ex::DeviationCost::Twin,
                 },
+                via_levels,
             })
         })
         .transpose()?;

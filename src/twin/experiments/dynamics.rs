@@ -86,6 +86,9 @@ pub enum ValveScheduling {
 pub struct DynamicsWeight {
     pub weight: f64,
     pub cost: DeviationCost,
+    /// `--dynamics-via`: levels of via configurations in every weighted plan's changes
+    /// (`planner::motion::with_vias`).
+    pub via_levels: usize,
 }
 
 /// How `--dynamics-weight` finds a change's deviation from its constant-speed path.
@@ -323,6 +326,10 @@ pub struct DynamicsStudy {
     /// With `--dynamics-cost displacement`: the gain's fit.
     #[serde(default)]
     pub displacement_fit: Option<DisplacementFit>,
+    /// With a dynamics weight: `--dynamics-via`, the levels of via configurations in the
+    /// weighted plans' changes (`planner::motion::with_vias`; 0: none).
+    #[serde(default)]
+    pub dynamics_via: usize,
     pub problems: usize,
     pub seed: u64,
     pub records: Vec<DynamicsRecord>,
@@ -409,10 +416,14 @@ impl CaseRun<'_> {
         variant: Variant,
     ) -> Option<Result<DynamicsRecord, ExperimentError>> {
         let Variant { dynamic, weight } = variant;
-        let dynamics = self
-            .predictor
-            .filter(|_| weight > 0.0)
-            .map(|cost| crate::planner::motion::Dynamics { cost, weight });
+        let dynamics =
+            self.predictor
+                .filter(|_| weight > 0.0)
+                .map(|cost| crate::planner::motion::Dynamics {
+                    cost,
+                    weight,
+                    via_levels: self.spec.dynamics_weight.map_or(0, |w| w.via_levels),
+                });
         let spec = self.spec;
         let opts = spec.set.opts;
         let (problem, goal) =
@@ -712,6 +723,7 @@ pub fn dynamics_study(
         scattered,
         dynamics_cost: spec.dynamics_weight.map(|w| w.cost),
         displacement_fit,
+        dynamics_via: spec.dynamics_weight.map_or(0, |w| w.via_levels),
         problems: spec.set.problems,
         seed: spec.set.seed,
         records,
@@ -758,6 +770,7 @@ impl DynamicsStudy {
         let valve_timing = first.valve_timing.clone();
         let (scatter, scattered) = (first.scatter, first.scattered.clone());
         let (dynamics_cost, displacement_fit) = (first.dynamics_cost, first.displacement_fit);
+        let dynamics_via = first.dynamics_via;
         let order = |case: &str| DYNAMICS_CASES.iter().position(|c| c.name() == case);
         let mut records = Vec::new();
         for (k, part) in parts.into_iter().enumerate() {
@@ -777,6 +790,7 @@ impl DynamicsStudy {
                 &part.displacement_fit,
                 &displacement_fit,
             )?;
+            same_field(k, "dynamics_via", &part.dynamics_via, &dynamics_via)?;
             same_field(k, "problems", &part.problems, &problems)?;
             same_field(k, "seed", &part.seed, &seed)?;
             for r in part.records {
@@ -819,6 +833,7 @@ impl DynamicsStudy {
             scattered,
             dynamics_cost,
             displacement_fit,
+            dynamics_via,
             problems,
             seed,
             records,
@@ -919,7 +934,7 @@ impl DynamicsStudy {
             }
         }
         format!(
-            "Table I under dynamics: {} problems per case (seed {}), each plan executed in its twin, commanded {}; valve timing: {}{}\n{}",
+            "Table I under dynamics: {} problems per case (seed {}), each plan executed in its twin, commanded {}; valve timing: {}{}{}\n{}",
             self.problems,
             self.seed,
             self.commanding,
@@ -937,6 +952,13 @@ impl DynamicsStudy {
                     None => "; dynamics weight predicted from the frames' displacement".to_owned(),
                 },
                 None => String::new(),
+            },
+            match self.dynamics_via {
+                0 => String::new(),
+                l => format!(
+                    "; the weighted plans' changes made through up to {} via configurations each ({l} levels of the least larger frame displacement)",
+                    (1usize << l) - 1
+                ),
             },
             markdown_table(
                 &[
@@ -977,6 +999,7 @@ mod tests {
             scattered: Vec::new(),
             dynamics_cost: None,
             displacement_fit: None,
+            dynamics_via: 0,
             problems: 4,
             seed,
             records: Vec::new(),
