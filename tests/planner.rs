@@ -595,18 +595,6 @@ fn default_plans_among_the_crosses_never_collide_by_the_exact_checker() {
     assert!(run(r) > 100);
 }
 
-/// A change cost of nothing, for the via configurations' tests (they do not use it).
-struct NoCost;
-
-impl dahm::planner::motion::ChangeCost for NoCost {
-    fn cost_m(&self, _: &Code, _: &Code) -> f64 {
-        0.0
-    }
-    fn name(&self) -> &'static str {
-        "none"
-    }
-}
-
 /// Refuses every change but one.
 struct OnlyChange(Code, Code);
 
@@ -626,7 +614,7 @@ impl dahm::collision::ValidityChecker for OnlyChange {
 #[test]
 fn a_change_made_through_vias_takes_smaller_steps_to_the_same_end() {
     use dahm::collision::ValidityChecker as _;
-    use dahm::planner::motion::{Dynamics, PlanContext, VIA_SHRINK, with_vias};
+    use dahm::planner::motion::{PlanContext, VIA_SHRINK, with_vias};
     use dahm::planner::tbt::{displacement_midpoint, frame_displacement_m};
     let chain = Chain::new("r", vec![RpsModule::case_study(); 20]).unwrap();
     let code = |s: &str| -> Code { s.parse().unwrap() };
@@ -669,12 +657,7 @@ fn a_change_made_through_vias_takes_smaller_steps_to_the_same_end() {
     let free =
         GridChecker::for_field(&chain, &ObstacleField::None, CheckMode::Certified, None).unwrap();
     let opts = ValidOptions::default();
-    let mut ctx = PlanContext::new(&chain, &free, &opts);
-    ctx.dynamics = Some(Dynamics {
-        cost: &NoCost,
-        weight: 1.0,
-        via_levels: 2,
-    });
+    let ctx = PlanContext::new(&chain, &free, &opts);
     let (from, to) = (code("88888888883373747888"), code("88888888377377754888"));
     let whole = frame_displacement_m(&chain, &from, &to);
     let steps = with_vias(&ctx, &from, &to, 2);
@@ -700,28 +683,20 @@ fn a_change_made_through_vias_takes_smaller_steps_to_the_same_end() {
 
 #[test]
 fn vias_add_configurations_between_the_planned_ones_and_change_none_of_them() {
-    use dahm::planner::motion::{Dynamics, VIA_SHRINK};
+    use dahm::planner::motion::VIA_SHRINK;
     use dahm::planner::tbt::frame_displacement_m;
     let chain = Chain::new("r", vec![RpsModule::case_study(); 20]).unwrap();
     let free =
         GridChecker::for_field(&chain, &ObstacleField::None, CheckMode::Certified, None).unwrap();
-    let opts = ValidOptions::default();
     let (problem, _) = random_real_problem(&chain, &free, 3).unwrap();
     let with = |levels: usize| {
-        let dynamics = Dynamics {
-            cost: &NoCost,
-            weight: 1.0,
+        let opts = PlannerOptions {
             via_levels: levels,
-        };
-        let p = dahm::planner::plan_weighted(
-            &chain,
-            &free,
-            Some(dynamics),
-            &problem,
-            &opts,
-            Method::Rfc,
-            1,
-        );
+            ..PlannerOptions::default()
+        }
+        .validated()
+        .unwrap();
+        let p = plan(&chain, &free, &problem, &opts, Method::Rfc, 1);
         assert_eq!(p.status, PlanStatus::Exact, "{levels} levels");
         p
     };

@@ -240,6 +240,17 @@ fn every_failure_of_the_campaign_is_a_clean_refusal() {
         ("--ramp", vec!["bench", "table1"]),
         ("--passes", vec!["bench", "table1"]),
         ("--rfc-restarts", vec!["bench", "table1"]),
+        ("--via-levels", vec!["bench", "table1"]),
+        (
+            "--via-levels",
+            vec![
+                "plan",
+                "--model",
+                "models/rps20.urdf",
+                "--target",
+                "44444444444444444444",
+            ],
+        ),
         ("--problems", vec!["bench", "table1"]),
         ("--problems", vec!["bench", "fig8"]),
         ("--repeats", vec!["bench", "twin"]),

@@ -635,6 +635,14 @@ pub struct PlannerArgs {
     /// no closer collision-free change, 0..=100; 0 = the paper's single attempt.
     #[arg(long, default_value_t = planner_default().rfc_restarts)]
     pub rfc_restarts: usize,
+    /// Make every commanded change through via configurations, 0..=4 levels (0, the
+    /// default: none): each change split at the configuration whose larger frame
+    /// displacement from its two ends is least, when that shrinks it to 0.9 of the whole
+    /// or less and both halves are collision-free (2 levels: up to 3 vias a change). The
+    /// configurations the sub-problems reach stay as planned; the arm's executed motion
+    /// leaves its planned path less (README, "Plans chosen for their dynamics").
+    #[arg(long, default_value_t = planner_default().via_levels)]
+    pub via_levels: usize,
     /// Do not search every pair of modules above the IK tables once more when a
     /// sub-problem ends outside the allowable error (the polish is on by default for RFC
     /// with --ik tables; the other IKs and the GA baseline never polish).
@@ -710,6 +718,7 @@ impl PlannerArgs {
             passes: self.passes.unwrap_or(self.ik.default_passes()),
             rfc_restarts: self.rfc_restarts,
             polish: !self.no_polish,
+            via_levels: self.via_levels,
             ..crate::planner::PlannerOptions::default()
         }
         .validated()
@@ -843,11 +852,11 @@ pub struct BenchDynamicsArgs {
     /// which is then two-by-two with the penalty instead of the suffix tables).
     #[arg(long, default_value = "twin", value_parser = ["twin", "timing", "displacement"])]
     pub dynamics_cost: String,
-    /// With --dynamics-weight: make every change of the weighted plans through via
-    /// configurations, 0..=4 levels (each level splits a change at the configuration
-    /// whose larger frame displacement from its two ends is least, when that shrinks it
-    /// to 0.9 of the whole or less and both halves are collision-free; 2 levels: up to 3
-    /// vias a change). The precision frames' configurations stay as planned.
+    /// With --dynamics-weight: the weighted plans' --via-levels, 0..=4 (the other plans
+    /// keep --via-levels): every change made through via configurations, each level
+    /// splitting a change at the configuration whose larger frame displacement from its
+    /// two ends is least, when that shrinks it to 0.9 of the whole or less and both
+    /// halves are collision-free.
     #[arg(long, value_name = "LEVELS")]
     pub dynamics_via: Option<usize>,
     /// A timing model written by `dahm twin timing -o FILE.json` for this arm and

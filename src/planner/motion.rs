@@ -185,20 +185,11 @@ pub trait ChangeCost: Sync {
 pub struct Dynamics<'a> {
     pub cost: &'a dyn ChangeCost,
     pub weight: f64,
-    /// `--dynamics-via`: every commanded change made through up to `2^levels - 1` via
-    /// configurations ([`with_vias`]); 0: as the sub-sub-problems propose them.
-    pub via_levels: usize,
 }
 
 impl std::fmt::Debug for Dynamics<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "Dynamics({} x {}, {} via levels)",
-            self.weight,
-            self.cost.name(),
-            self.via_levels
-        )
+        write!(f, "Dynamics({} x {})", self.weight, self.cost.name())
     }
 }
 
@@ -290,7 +281,7 @@ pub fn plan_with_dynamics<M: Module, S: SubSubSolver<M>>(
             commanded,
             changeable_modules,
         } = end;
-        let commanded = match ctx.dynamics.map_or(0, |d| d.via_levels) {
+        let commanded = match opts.via_levels {
             0 => commanded,
             levels => {
                 let mut from = before.clone();
@@ -339,7 +330,7 @@ pub fn plan_with_dynamics<M: Module, S: SubSubSolver<M>>(
 /// larger half's frame displacement at most this fraction of the whole's.
 pub const VIA_SHRINK: f64 = 0.9;
 
-/// `--dynamics-via`: the change `from -> to` as a sequence of changes ending at `to`,
+/// `--via-levels`: the change `from -> to` as a sequence of changes ending at `to`,
 /// each split at its [`super::tbt::displacement_midpoint`] while `levels` remain, the
 /// larger half is at most [`VIA_SHRINK`] of the whole in frame displacement, and both
 /// halves are free to the checker (the verdicts counted); a change the split cannot

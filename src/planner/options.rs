@@ -74,6 +74,14 @@ pub struct PlannerOptions {
     /// inflated sweep closes is often the only way to the frame (default: true; the GA
     /// baseline runs without it, and checkers without an escalation ignore it).
     pub escalate_resolves: bool,
+    /// Levels of via configurations in every commanded change, 0..=4 (default: 0, the
+    /// changes as the sub-sub-problems propose them): each change is split at the
+    /// configuration whose larger frame displacement from its ends is least, when that
+    /// shrinks it to [`super::motion::VIA_SHRINK`] of the whole and the checker passes
+    /// both halves, `via_levels` deep ([`super::motion::with_vias`]). Smaller changes
+    /// leave the constant-speed path less under the arm's dynamics (README, "Plans
+    /// chosen for their dynamics").
+    pub via_levels: usize,
 }
 
 impl Default for PlannerOptions {
@@ -92,6 +100,7 @@ impl Default for PlannerOptions {
             ga: GaOptions::default(),
             polish: true,
             escalate_resolves: true,
+            via_levels: 0,
         }
     }
 }
@@ -108,6 +117,7 @@ pub enum PlannerField {
     Pending,
     Passes,
     RfcRestarts,
+    ViaLevels,
     SubProblemRetries,
     RetryError,
     GaPopulation,
@@ -131,6 +141,7 @@ impl PlannerField {
             PlannerField::Pending => "--pending",
             PlannerField::Passes => "--passes",
             PlannerField::RfcRestarts => "--rfc-restarts",
+            PlannerField::ViaLevels => "--via-levels",
             // Settings no flag sets: their field names.
             other => other.field_name(),
         }
@@ -148,6 +159,7 @@ impl PlannerField {
             PlannerField::Pending => "planner.pending",
             PlannerField::Passes => "planner.passes",
             PlannerField::RfcRestarts => "planner.rfc_restarts",
+            PlannerField::ViaLevels => "planner.via_levels",
             other => other.field_name(),
         }
     }
@@ -165,6 +177,7 @@ impl PlannerField {
             PlannerField::Pending => "tbt.pending",
             PlannerField::Passes => "passes",
             PlannerField::RfcRestarts => "rfc_restarts",
+            PlannerField::ViaLevels => "via_levels",
             PlannerField::SubProblemRetries => "sub_problem_retries",
             PlannerField::RetryError => "retry_error_m",
             PlannerField::GaPopulation => "ga.population",
@@ -216,6 +229,9 @@ fn count_in(field: PlannerField, v: usize, lo: usize, hi: usize) -> Result<(), O
 /// trivially done.
 pub const MAX_WEIGHT: f64 = 1e3;
 
+/// Most via levels: up to 15 vias a change (a fourth level already adds little, README).
+pub const MAX_VIA_LEVELS: usize = 4;
+
 /// `v` in `0..=hi` (NaN and infinities are not).
 fn number_in(field: PlannerField, v: f64, hi: f64) -> Result<(), OptionsError> {
     if (0.0..=hi).contains(&v) {
@@ -252,6 +268,7 @@ impl PlannerOptions {
         count_in(F::Pending, self.tbt.pending, 2, super::tbt::MAX_PENDING)?;
         count_in(F::Passes, self.passes, 1, MAX_PASSES)?;
         count_in(F::RfcRestarts, self.rfc_restarts, 0, MAX_RFC_RESTARTS)?;
+        count_in(F::ViaLevels, self.via_levels, 0, MAX_VIA_LEVELS)?;
         count_in(
             F::SubProblemRetries,
             self.sub_problem_retries,

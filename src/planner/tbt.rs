@@ -192,7 +192,8 @@ pub fn displacement_midpoint<M: Module>(chain: &Chain<M>, from: &Code, to: &Code
             starts.push(c);
         }
     }
-    let mut best: Option<(f64, Code)> = None;
+    // `from` itself: the larger of 0 and the whole.
+    let mut best = (rss(&o_from, &o_to), from.clone());
     for mut c in starts {
         let mut e = larger(&origins(&c));
         loop {
@@ -215,12 +216,11 @@ pub fn displacement_midpoint<M: Module>(chain: &Chain<M>, from: &Code, to: &Code
                 break;
             }
         }
-        if best.as_ref().is_none_or(|(be, _)| e < *be) {
-            best = Some((e, c));
+        if e < best.0 {
+            best = (e, c);
         }
     }
-    let (e, c) = best.expect("from is a start");
-    (c, e)
+    (best.1, best.0)
 }
 
 /// Every module frame of a configuration with the states of modules `i <= j` replaced,

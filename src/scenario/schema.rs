@@ -86,6 +86,7 @@ impl PlannerSection {
             },
             passes: self.ik.default_passes(),
             rfc_restarts: self.rfc_restarts,
+            via_levels: self.via_levels,
             ..PlannerOptions::default()
         }
     }
@@ -127,6 +128,9 @@ pub struct PlannerSection {
     pub rfc_restarts: usize,
     /// Audit the plan's changes with the exact checker (default: true).
     pub exact_audit: bool,
+    /// Levels of via configurations in every commanded change, 0..=4 (default: 0; the
+    /// flag `--via-levels`).
+    pub via_levels: usize,
 }
 
 impl Default for PlannerSection {
@@ -148,6 +152,7 @@ impl Default for PlannerSection {
             cells_per_axis: None,
             rfc_restarts: o.rfc_restarts,
             exact_audit: true,
+            via_levels: o.via_levels,
         }
     }
 }

@@ -222,13 +222,14 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
     outln!("{}", study.markdown());
     let o = &spec.set.opts;
     outln!(
-        "arm {}; planner: {:?} checker, {} precision frames, ramp {}, allowable error {} m, {:?} IK; the exact checker draws the problems and audits the plans; {}",
+        "arm {}; planner: {:?} checker, {} precision frames, ramp {}, allowable error {} m, {:?} IK, {} via levels; the exact checker draws the problems and audits the plans; {}",
         args.model.display(),
         args.planner.collision,
         o.precision_frames,
         o.ramp,
         o.allowable_error,
         o.tbt.ik,
+        o.via_levels,
         settings.describe()
     );
     if let Some(path) = &args.json {

@@ -86,8 +86,8 @@ pub enum ValveScheduling {
 pub struct DynamicsWeight {
     pub weight: f64,
     pub cost: DeviationCost,
-    /// `--dynamics-via`: levels of via configurations in every weighted plan's changes
-    /// (`planner::motion::with_vias`).
+    /// `--dynamics-via`: the weighted plans' via levels (`PlannerOptions::via_levels`;
+    /// the other plans keep the study's).
     pub via_levels: usize,
 }
 
@@ -416,16 +416,24 @@ impl CaseRun<'_> {
         variant: Variant,
     ) -> Option<Result<DynamicsRecord, ExperimentError>> {
         let Variant { dynamic, weight } = variant;
-        let dynamics =
-            self.predictor
-                .filter(|_| weight > 0.0)
-                .map(|cost| crate::planner::motion::Dynamics {
-                    cost,
-                    weight,
-                    via_levels: self.spec.dynamics_weight.map_or(0, |w| w.via_levels),
-                });
+        let dynamics = self
+            .predictor
+            .filter(|_| weight > 0.0)
+            .map(|cost| crate::planner::motion::Dynamics { cost, weight });
         let spec = self.spec;
-        let opts = spec.set.opts;
+        // The weighted plans take `--dynamics-via` as their via levels.
+        let opts = match spec.dynamics_weight {
+            Some(w) if weight > 0.0 => match (crate::planner::PlannerOptions {
+                via_levels: w.via_levels,
+                ..*spec.set.opts
+            })
+            .validated()
+            {
+                Ok(o) => o,
+                Err(e) => return Some(Err(e.into())),
+            },
+            _ => spec.set.opts,
+        };
         let (problem, goal) =
             random_real_problem(self.chain, self.exact, problem_seed(spec.set.seed, i))?;
         let run = || -> Result<DynamicsRecord, ExperimentError> {
