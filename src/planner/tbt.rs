@@ -161,7 +161,7 @@ impl Displacement {
 
 /// The configuration between `from` and `to` whose larger displacement from the two
 /// ([`frame_displacement_m`]) is least, and that displacement, m: a via configuration
-/// that makes one change two smaller ones (`--dynamics-via`). Coordinate descent (every
+/// that makes one change two smaller ones (`--via-levels`). Coordinate descent (every
 /// state of every module, until no single state lowers it) from `from`, `to` and every
 /// mix of them that takes the first or the last k changed modules to `to`; the least
 /// end kept (ties to the earlier start). It is at most the change's own displacement
@@ -169,18 +169,16 @@ impl Displacement {
 /// norm).
 pub fn displacement_midpoint<M: Module>(chain: &Chain<M>, from: &Code, to: &Code) -> (Code, f64) {
     let n = chain.module_count();
-    let origins = |c: &Code| -> Vec<nalgebra::Vector3<f64>> {
-        chain.frames(c).iter().map(|f| f.origin_m()).collect()
+    let (off_from, off_to) = (
+        Displacement::new(chain, from, 1.0),
+        Displacement::new(chain, to, 1.0),
+    );
+    let larger = |c: &Code| {
+        let frames = chain.frames(c);
+        off_from
+            .penalty(frames.iter().copied())
+            .max(off_to.penalty(frames.iter().copied()))
     };
-    let rss = |a: &[nalgebra::Vector3<f64>], b: &[nalgebra::Vector3<f64>]| {
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).norm_squared())
-            .sum::<f64>()
-            .sqrt()
-    };
-    let (o_from, o_to) = (origins(from), origins(to));
-    let larger = |o: &[nalgebra::Vector3<f64>]| rss(&o_from, o).max(rss(o, &o_to));
     let changed: Vec<usize> = (0..n).filter(|&m| from.state(m) != to.state(m)).collect();
     let mut starts = vec![from.clone(), to.clone()];
     for k in 1..changed.len() {
@@ -193,9 +191,9 @@ pub fn displacement_midpoint<M: Module>(chain: &Chain<M>, from: &Code, to: &Code
         }
     }
     // `from` itself: the larger of 0 and the whole.
-    let mut best = (rss(&o_from, &o_to), from.clone());
+    let mut best = (larger(from), from.clone());
     for mut c in starts {
-        let mut e = larger(&origins(&c));
+        let mut e = larger(&c);
         loop {
             let mut improved = false;
             for m in 0..n {
@@ -205,7 +203,7 @@ pub fn displacement_midpoint<M: Module>(chain: &Chain<M>, from: &Code, to: &Code
                     }
                     let mut t = c.clone();
                     t.set_state(m, s);
-                    let et = larger(&origins(&t));
+                    let et = larger(&t);
                     if et < e - 1e-12 {
                         (c, e) = (t, et);
                         improved = true;

@@ -89,7 +89,12 @@ pub fn dynamics(args: &BenchDynamicsArgs) -> Result<(), Failure> {
                 "--dynamics-via: only with --dynamics-weight".to_owned(),
             ));
         }
-        (Some(levels), Some(_)) => super::count_in("--dynamics-via", levels, 0, 4)?,
+        (Some(levels), Some(_)) => super::count_in(
+            "--dynamics-via",
+            levels,
+            0,
+            crate::planner::options::MAX_VIA_LEVELS,
+        )?,
     };
     let dynamics_weight = args
         .dynamics_weight
